@@ -1,0 +1,220 @@
+//! The wire format of a fixed-point policy.
+//!
+//! ```text
+//! offset size field
+//!  0     4    magic "BASC"
+//!  4     2    format version, little endian (this build: FORMAT_VERSION)
+//!  6     1    state variables
+//!  7     1    action dimensions
+//!  8     2    weights
+//! 10     2    reserved, zero
+//! 12     4    payload length n, little endian
+//! 16     n    payload: the policy, postcard
+//! 16+n   4    CRC-32 (ISO-HDLC) of bytes 0..16+n, little endian
+//! ```
+//! The header's counts are checked against the build's capacities *before* decoding, so a
+//! blob for another board says which capacity it exceeds. Loading never allocates and never
+//! panics; every single-bit flip is caught by the CRC.
+use crc::{Crc, NoTable, CRC_32_ISO_HDLC};
+
+use crate::error::Error;
+use crate::num::Fixed;
+use crate::policy::Policy;
+
+/// The first four bytes of every blob.
+pub const MAGIC: [u8; 4] = *b"BASC";
+/// The format version this build writes and reads.
+pub const FORMAT_VERSION: u16 = 1;
+/// Header size in bytes.
+pub const HEADER_LEN: usize = 16;
+/// Checksum size in bytes.
+pub const CRC_LEN: usize = 4;
+
+const CRC32: Crc<u32, NoTable> = Crc::<u32, NoTable>::new(&CRC_32_ISO_HDLC);
+
+fn le16(b: &[u8], at: usize) -> u16 {
+    let mut x = [0u8; 2];
+    if let Some(s) = b.get(at..at.saturating_add(2)) {
+        x.copy_from_slice(s);
+    }
+    u16::from_le_bytes(x)
+}
+
+fn le32(b: &[u8], at: usize) -> u32 {
+    let mut x = [0u8; 4];
+    if let Some(s) = b.get(at..at.saturating_add(4)) {
+        x.copy_from_slice(s);
+    }
+    u32::from_le_bytes(x)
+}
+
+/// The header of a blob, readable without decoding the policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Header {
+    /// Format version.
+    pub version: u16,
+    /// State variables.
+    pub state_len: u8,
+    /// Action dimensions.
+    pub action_dims: u8,
+    /// Weights.
+    pub weights: u16,
+    /// Payload bytes.
+    pub payload_len: u32,
+}
+
+impl Header {
+    /// Read and check the header and checksum of `blob` (magic, version, length, CRC).
+    ///
+    /// ```
+    /// use bas_embedded::blob::Header;
+    /// assert!(Header::read(b"not a blob").is_err());
+    /// ```
+    pub fn read(blob: &[u8]) -> Result<Header, Error> {
+        if blob.len() < HEADER_LEN {
+            return Err(Error::Truncated {
+                needed: HEADER_LEN,
+                got: blob.len(),
+            });
+        }
+        if blob.get(0..4) != Some(&MAGIC[..]) {
+            return Err(Error::BadMagic);
+        }
+        let version = le16(blob, 4);
+        if version != FORMAT_VERSION {
+            return Err(Error::UnsupportedVersion {
+                found: version,
+                supported: FORMAT_VERSION,
+            });
+        }
+        let payload_len = le32(blob, 12);
+        let body = HEADER_LEN.saturating_add(payload_len as usize);
+        let total = body.saturating_add(CRC_LEN);
+        if blob.len() < total {
+            return Err(Error::Truncated {
+                needed: total,
+                got: blob.len(),
+            });
+        }
+        if blob.len() > total {
+            return Err(Error::TrailingBytes {
+                expected: total,
+                got: blob.len(),
+            });
+        }
+        let stored = le32(blob, body);
+        let computed = CRC32.checksum(blob.get(..body).unwrap_or(&[]));
+        if stored != computed {
+            return Err(Error::BadChecksum { stored, computed });
+        }
+        if le16(blob, 10) != 0 {
+            return Err(Error::Invalid("header.reserved: not zero"));
+        }
+        Ok(Header {
+            version,
+            state_len: blob.get(6).copied().unwrap_or(0),
+            action_dims: blob.get(7).copied().unwrap_or(0),
+            weights: le16(blob, 8),
+            payload_len,
+        })
+    }
+}
+
+impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
+    /// Load a policy from a blob made by `bas-train export`.
+    ///
+    /// Checks, in order: length, magic, version, CRC, the capacities S, D and F, the
+    /// payload, and the consistency of the decoded policy. Allocates nothing.
+    ///
+    /// ```
+    /// use bas_embedded::{blob::FORMAT_VERSION, Error, PendulumPolicy};
+    /// let mut blob = *b"BASC\x02\x00\x02\x01\x1f\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00";
+    /// assert_eq!(PendulumPolicy::from_blob(&blob[..3]), Err(Error::Truncated { needed: 16, got: 3 }));
+    /// assert_eq!(
+    ///     PendulumPolicy::from_blob(&blob),
+    ///     Err(Error::UnsupportedVersion { found: 2, supported: FORMAT_VERSION })
+    /// );
+    /// blob[0] = b'X';
+    /// assert_eq!(PendulumPolicy::from_blob(&blob), Err(Error::BadMagic));
+    /// ```
+    pub fn from_blob(blob: &[u8]) -> Result<Self, Error> {
+        let header = Header::read(blob)?;
+        if usize::from(header.state_len) > S {
+            return Err(Error::Capacity {
+                what: "state variables",
+                needed: header.state_len.into(),
+                capacity: S,
+            });
+        }
+        if usize::from(header.action_dims) > D {
+            return Err(Error::Capacity {
+                what: "action dimensions",
+                needed: header.action_dims.into(),
+                capacity: D,
+            });
+        }
+        if usize::from(header.weights) > F {
+            return Err(Error::Capacity {
+                what: "weights",
+                needed: header.weights.into(),
+                capacity: F,
+            });
+        }
+        let end = HEADER_LEN.saturating_add(header.payload_len as usize);
+        let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
+        let (policy, rest): (Self, &[u8]) =
+            postcard::take_from_bytes(payload).map_err(|_| Error::Decode)?;
+        if !rest.is_empty() {
+            return Err(Error::Invalid("payload: bytes after the policy"));
+        }
+        if usize::from(policy.state_len) != usize::from(header.state_len)
+            || policy.action.dims.len() != usize::from(header.action_dims)
+            || policy.weights.len() != usize::from(header.weights)
+        {
+            return Err(Error::Invalid("header: counts differ from the payload"));
+        }
+        policy.validate()?;
+        Ok(policy)
+    }
+
+    /// Write the policy as a blob into `buf`; returns the number of bytes used.
+    pub fn to_blob(&self, buf: &mut [u8]) -> Result<usize, Error> {
+        self.validate()?;
+        if buf.len() < HEADER_LEN.saturating_add(CRC_LEN) {
+            return Err(Error::BufferTooSmall);
+        }
+        let (head, rest) = buf.split_at_mut(HEADER_LEN);
+        let room = rest.len().saturating_sub(CRC_LEN);
+        let n = postcard::to_slice(self, rest.get_mut(..room).ok_or(Error::BufferTooSmall)?)
+            .map_err(|_| Error::BufferTooSmall)?
+            .len();
+        head.copy_from_slice(&[0u8; HEADER_LEN]);
+        head.get_mut(0..4)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&MAGIC);
+        head.get_mut(4..6)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+        if let Some(b) = head.get_mut(6) {
+            *b = self.state_len;
+        }
+        if let Some(b) = head.get_mut(7) {
+            *b = (self.action.dims.len() & 0xFF) as u8;
+        }
+        let w = u16::try_from(self.weights.len())
+            .map_err(|_| Error::Invalid("weights: more than 65535"))?;
+        head.get_mut(8..10)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&w.to_le_bytes());
+        let n32 = u32::try_from(n).map_err(|_| Error::BufferTooSmall)?;
+        head.get_mut(12..16)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&n32.to_le_bytes());
+        let body = HEADER_LEN.saturating_add(n);
+        let crc = CRC32.checksum(buf.get(..body).ok_or(Error::BufferTooSmall)?);
+        buf.get_mut(body..body.saturating_add(CRC_LEN))
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&crc.to_le_bytes());
+        Ok(body.saturating_add(CRC_LEN))
+    }
+}

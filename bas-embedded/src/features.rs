@@ -1,0 +1,105 @@
+//! The feature map φ(s, p) over the augmented state (state, search point).
+//!
+//! Coordinates: the state is projected to a few coordinates (the thesis: the first principal
+//! component of the z-scored state, divided by n_pc), each search point to one coordinate
+//! per action dimension (u / n_u); all are in *kernel units* (divided by σ² for the thesis
+//! kernel, by σ for the Gaussian) so the kernels below need no parameters.
+//!
+//! Two families:
+//! - [`Features::Rbf`]: a constant, then a regular grid of radial basis functions over all
+//!   axes (state axes first, then action axes; the last axis varies fastest). Thesis kernel
+//!   exp(-‖x - c‖ / 2σ²) (distance *not* squared) or the Gaussian exp(-‖x - c‖² / 2σ²).
+//! - [`Features::Poly`]: monomials of the axes (the double integrator's 12 terms).
+use heapless::Vec;
+use serde::{Deserialize, Serialize};
+
+use crate::num::Arith;
+
+/// Most axes (state coordinates + action dimensions) a feature map may have.
+pub const MAX_AXES: usize = 6;
+/// Most RBF centres along one axis.
+pub const MAX_CENTRES: usize = 8;
+/// Most cells of the state part (or of the action part) of an RBF grid.
+pub const MAX_CELLS: usize = 64;
+/// Most monomials of a polynomial feature map.
+pub const MAX_TERMS: usize = 32;
+
+/// The radial basis function, as a function of the squared distance t in kernel units.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(test, derive(Hash))]
+pub enum Kernel {
+    /// The thesis's printed form, exp(-√t / 2): the distance is not squared.
+    Thesis,
+    /// The usual Gaussian, exp(-t / 2).
+    Gaussian,
+}
+
+/// The feature family and its parameters (centres in kernel units).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "")]
+pub enum Features<A: Arith> {
+    /// A constant plus an RBF grid over every axis.
+    Rbf {
+        /// The kernel.
+        kernel: Kernel,
+        /// Centres per axis: the state axes, then the action axes.
+        centres: Vec<Vec<A::Coord, MAX_CENTRES>, MAX_AXES>,
+    },
+    /// Monomials: each term lists the exponent of every axis (all zero = the constant).
+    Poly {
+        /// Exponents per term, one per axis (state axes, then action axes).
+        terms: Vec<Vec<u8, MAX_AXES>, MAX_TERMS>,
+    },
+}
+
+impl<A: Arith> Features<A> {
+    /// Number of features (per weight block).
+    pub fn len(&self) -> usize {
+        match self {
+            Features::Rbf { centres, .. } => centres
+                .iter()
+                .fold(1usize, |acc, c| acc.saturating_mul(c.len()))
+                .saturating_add(1),
+            Features::Poly { terms } => terms.len(),
+        }
+    }
+    /// Whether the map has no features (never true of a valid policy).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Number of cells of the grid over `axes` (product of centre counts).
+pub(crate) fn cells<C>(axes: &[Vec<C, MAX_CENTRES>]) -> usize {
+    axes.iter()
+        .fold(1usize, |acc, c| acc.saturating_mul(c.len()))
+}
+
+/// Sum of per-axis terms for every cell of the grid over `terms`, last axis fastest.
+///
+/// `terms[a][c]` is the squared distance of axis a's coordinate to its centre c. Fixed trip
+/// counts (set by the blob), no data-dependent branches.
+pub(crate) fn cell_sums<A: Arith>(
+    terms: &[Vec<A::Sq, MAX_CENTRES>],
+    out: &mut Vec<A::Sq, MAX_CELLS>,
+) {
+    out.clear();
+    let _ = out.push(A::sq_zero());
+    for axis in terms {
+        // Replace every partial sum by its extensions along this axis (in place, from the end).
+        let prev = out.len();
+        let n = axis.len();
+        let total = prev.saturating_mul(n).min(MAX_CELLS);
+        while out.len() < total {
+            let _ = out.push(A::sq_zero());
+        }
+        for i in (0..prev).rev() {
+            let base = out.get(i).copied().unwrap_or_default();
+            for (c, t) in axis.iter().enumerate() {
+                if let Some(slot) = out.get_mut(i.saturating_mul(n).saturating_add(c)) {
+                    *slot = A::add_sq(base, *t);
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,47 @@
+//! Binary action search on a microcontroller: `no_std`, no allocator, fixed point.
+//!
+//! A policy trained by `bas-train` arrives as a blob (postcard, with magic, format version
+//! and CRC-32). [`Policy::from_blob`] checks and loads it without allocating;
+//! [`Policy::decide`] walks the action tree of Pazis & Lagoudakis — one comparison per
+//! resolution bit — and returns one integer code per action dimension, what a PWM compare
+//! register takes. Every decision executes the same instructions whatever the state.
+//!
+//! ```
+//! use bas_embedded::{num::input_from_f32, PendulumPolicy};
+//! # fn blob() -> &'static [u8] { &[] }
+//! match PendulumPolicy::from_blob(blob()) {
+//!     Ok(policy) => {
+//!         let state = [input_from_f32(0.05), input_from_f32(-0.2)];
+//!         let action = policy.decide(&state).unwrap_or_default();
+//!         let _pwm = action.codes.first().copied().unwrap_or(128);
+//!     }
+//!     Err(e) => { let _ = e; /* refuse to run on a corrupted blob */ }
+//! }
+//! ```
+#![cfg_attr(not(test), no_std)]
+
+pub mod action;
+pub mod blob;
+mod error;
+pub mod features;
+pub mod num;
+pub mod policy;
+pub mod quantise;
+pub mod search;
+mod tables;
+
+pub use action::{Action, ActionSpace, Dimension};
+pub use error::Error;
+pub use features::{Features, Kernel};
+pub use num::{Arith, Fixed, F64};
+pub use policy::{Policy, Search};
+
+/// Capacity for the pendulum: 2 state variables, 1 action dimension, 64 weights.
+pub type PendulumPolicy = Policy<Fixed, 2, 1, 64>;
+/// Capacity for the bicycle: 4 state variables, 2 action dimensions, 128 weights.
+pub type BicyclePolicy = Policy<Fixed, 4, 2, 128>;
+/// A generous capacity for any built-in plant (host tools): 8 state variables,
+/// 4 action dimensions, 512 weights.
+pub type AnyPolicy = Policy<Fixed, 8, 4, 512>;
+/// The f64 twin of [`AnyPolicy`] (what the trainer builds).
+pub type AnyPolicyF64 = Policy<F64, 8, 4, 512>;

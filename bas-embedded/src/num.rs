@@ -1,0 +1,421 @@
+//! The arithmetic the controller is written over, and its two instances.
+//!
+//! The feature map, the value of a node and the action search are written once, generic
+//! over [`Arith`]. The trainer runs them with [`F64`]; the microcontroller with [`Fixed`].
+//! "Fixed point agrees with f64" therefore compares two instances of the same code.
+//!
+//! # Fixed-point formats ([`Fixed`]) and why
+//!
+//! | quantity | format | range | resolution | why |
+//! |---|---|---|---|---|
+//! | state reading | `I16F16` | ±32768 | 1.5e-5 | physical units of every built-in plant fit with room |
+//! | projection coefficient | `I12F20` | ±2048 | 9.5e-7 | z-scoring by a small spread (bicycle ω: ~0.01) makes coefficients ~100 |
+//! | coordinate (kernel units) | `I8F24` | ±128 | 6.0e-8 | coordinates are O(1); clamped to the blob's limit (≤ 64) |
+//! | search-point step | `I24F40` | ±2^23 | 9.1e-13 | 16-bit dimensions step by ~1.5e-5; the product with a 17-bit half-code stays exact to 1 LSB of a coordinate |
+//! | squared distance t | `I8F24`, 0 ≤ t < 128 | [0, 128) | 6.0e-8 | saturates at 128, where the thesis kernel is 0.0035 and the Gaussian 1.6e-28 |
+//! | feature value | `I2F30` | ±2 | 9.3e-10 | kernels lie in (0, 1]; polynomial terms are kept below 2 by their limit |
+//! | weight | `i32` with a blob-wide exponent | ±2^23 raw | 2^-23 of the largest weight | keeps 23 significant bits whatever the weights' scale |
+//! | node value | `i64` | | | exact sum of up to 512 products (2^54 each) |
+//!
+//! Every operation on the decision path is branch-free or has a fixed trip count, so a
+//! decision costs the same instructions for every state.
+use fixed::types::{I12F20, I16F16, I24F40, I2F30, I8F24};
+use serde::{de::DeserializeOwned, Serialize};
+
+use crate::features::Kernel;
+use crate::tables;
+
+/// Largest squared distance (kernel units) the feature map distinguishes: just below 128.
+pub const T_MAX: f64 = 128.0 - 1.0 / (1u64 << 24) as f64;
+
+/// Largest number of weights a policy may have (keeps the `i64` node value exact).
+pub const MAX_WEIGHTS: usize = 512;
+
+/// Largest weight magnitude, raw, after the exporter's scaling (2^23).
+pub const WEIGHT_RAW_MAX: i32 = 1 << 23;
+
+/// The numbers a policy is computed in. See the module docs for the formats.
+pub trait Arith {
+    /// A state reading, in the plant's units.
+    type Input: Copy + Default + core::fmt::Debug;
+    /// A coefficient of the state projection.
+    type Coef: Copy + Default + PartialEq + core::fmt::Debug + Serialize + DeserializeOwned;
+    /// A coordinate of the feature space (kernel units).
+    type Coord: Copy + Default + PartialEq + core::fmt::Debug + Serialize + DeserializeOwned;
+    /// The coordinate change per half-code of a search point.
+    type Step: Copy + Default + PartialEq + core::fmt::Debug + Serialize + DeserializeOwned;
+    /// A squared distance.
+    type Sq: Copy + Default + core::fmt::Debug;
+    /// A feature value.
+    type Feat: Copy + Default + core::fmt::Debug;
+    /// A weight.
+    type Weight: Copy + Default + PartialEq + core::fmt::Debug + Serialize + DeserializeOwned;
+    /// The value of a node (or of a choice); only compared, never converted.
+    type Value: Copy + core::fmt::Debug;
+
+    /// `clamp(Σ row_k · s_k + offset, -limit, limit)`.
+    fn project(
+        row: &[Self::Coef],
+        s: &[Self::Input],
+        offset: Self::Coord,
+        limit: Self::Coord,
+    ) -> Self::Coord;
+    /// The coordinate of the search point `origin + h · step` (h in half-codes).
+    fn point(origin: Self::Coord, step: Self::Step, h: u32) -> Self::Coord;
+    /// `min((a - c)², T_MAX)`.
+    fn sq_dist(a: Self::Coord, c: Self::Coord) -> Self::Sq;
+    /// The zero squared distance.
+    fn sq_zero() -> Self::Sq;
+    /// `min(a + b, T_MAX)`.
+    fn add_sq(a: Self::Sq, b: Self::Sq) -> Self::Sq;
+    /// The radial basis function of a squared distance.
+    fn kernel(kernel: Kernel, t: Self::Sq) -> Self::Feat;
+    /// The constant feature, 1.
+    fn one() -> Self::Feat;
+    /// A coordinate used as a polynomial factor.
+    fn coord_feat(c: Self::Coord) -> Self::Feat;
+    /// The product of two polynomial factors (saturating).
+    fn mul_feat(a: Self::Feat, b: Self::Feat) -> Self::Feat;
+    /// The zero value.
+    fn zero() -> Self::Value;
+    /// `acc + w · f`.
+    fn mac(acc: Self::Value, w: Self::Weight, f: Self::Feat) -> Self::Value;
+    /// All ones when `left > right` strictly (go left), else zero (ties go right).
+    fn left_mask(left: Self::Value, right: Self::Value) -> u32;
+    /// All ones when `candidate >= best` (a later maximum wins, as ties go right).
+    fn ge_mask(candidate: Self::Value, best: Self::Value) -> u32;
+    /// `if mask != 0 { a } else { b }` for values.
+    fn select_value(mask: u32, a: Self::Value, b: Self::Value) -> Self::Value;
+}
+
+/// Reference arithmetic in `f64`: what the trainer optimises.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct F64;
+
+impl Arith for F64 {
+    type Input = f64;
+    type Coef = f64;
+    type Coord = f64;
+    type Step = f64;
+    type Sq = f64;
+    type Feat = f64;
+    type Weight = f64;
+    type Value = f64;
+
+    fn project(row: &[f64], s: &[f64], offset: f64, limit: f64) -> f64 {
+        let x = row.iter().zip(s).fold(offset, |acc, (c, v)| acc + c * v);
+        // NaN readings saturate like the fixed-point path (which reads NaN as 0).
+        if x.is_nan() {
+            0.0_f64.clamp(-limit, limit)
+        } else {
+            x.clamp(-limit, limit)
+        }
+    }
+    fn point(origin: f64, step: f64, h: u32) -> f64 {
+        origin + f64::from(h) * step
+    }
+    fn sq_dist(a: f64, c: f64) -> f64 {
+        let d = a - c;
+        (d * d).min(T_MAX)
+    }
+    fn sq_zero() -> f64 {
+        0.0
+    }
+    fn add_sq(a: f64, b: f64) -> f64 {
+        (a + b).min(T_MAX)
+    }
+    fn kernel(kernel: Kernel, t: f64) -> f64 {
+        match kernel {
+            Kernel::Thesis => libm::exp(-libm::sqrt(t) / 2.0),
+            Kernel::Gaussian => libm::exp(-t / 2.0),
+        }
+    }
+    fn one() -> f64 {
+        1.0
+    }
+    fn coord_feat(c: f64) -> f64 {
+        c
+    }
+    fn mul_feat(a: f64, b: f64) -> f64 {
+        a * b
+    }
+    fn zero() -> f64 {
+        0.0
+    }
+    fn mac(acc: f64, w: f64, f: f64) -> f64 {
+        acc + w * f
+    }
+    fn left_mask(left: f64, right: f64) -> u32 {
+        if left > right {
+            u32::MAX
+        } else {
+            0
+        }
+    }
+    fn ge_mask(candidate: f64, best: f64) -> u32 {
+        if candidate >= best {
+            u32::MAX
+        } else {
+            0
+        }
+    }
+    fn select_value(mask: u32, a: f64, b: f64) -> f64 {
+        if mask != 0 {
+            a
+        } else {
+            b
+        }
+    }
+}
+
+/// The microcontroller's arithmetic: integers only, branch-free. Formats in the module docs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Fixed;
+
+/// Raw squared-distance ceiling (Q8.24, just below 128).
+const T_MAX_RAW: i32 = i32::MAX;
+
+/// `a` where `mask` is all ones, `b` where it is zero (for i64).
+#[inline(always)]
+fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
+    let m = i64::from(mask as i32); // 0 or -1
+    (a & m) | (b & !m)
+}
+
+/// All ones if `x < 0` (i64), else zero.
+#[inline(always)]
+fn neg_mask_i64(x: i64) -> u32 {
+    (x >> 63) as u32
+}
+
+/// Branch-free clamp of `x` to `[-lim, lim]` (lim ≥ 0, |x| < 2^62).
+#[inline(always)]
+fn clamp_i64(x: i64, lim: i64) -> i64 {
+    let hi = select_i64(neg_mask_i64(lim.wrapping_sub(x)), lim, x);
+    let lo = lim.wrapping_neg();
+    select_i64(neg_mask_i64(hi.wrapping_sub(lo)), lo, hi)
+}
+
+/// Branch-free `min(x, ceiling)` for non-negative i64 below 2^62.
+#[inline(always)]
+fn min_i64(x: i64, ceiling: i64) -> i64 {
+    select_i64(neg_mask_i64(ceiling.wrapping_sub(x)), ceiling, x)
+}
+
+/// Index of the highest set bit of `x` (x ≥ 1), branch-free.
+#[inline(always)]
+fn top_bit(x: u32) -> u32 {
+    #[cfg(has_clz)]
+    {
+        31u32.wrapping_sub(x.leading_zeros())
+    }
+    #[cfg(not(has_clz))]
+    {
+        // Binary bit scan with masks instead of branches (ARMv6-M has no CLZ); x < 2^31.
+        let mut x = x;
+        let mut r = 0u32;
+        let b = (0xFFFFu32.wrapping_sub(x) >> 31) << 4;
+        x >>= b;
+        r |= b;
+        let b = (0xFFu32.wrapping_sub(x) >> 31) << 3;
+        x >>= b;
+        r |= b;
+        let b = (0xFu32.wrapping_sub(x) >> 31) << 2;
+        x >>= b;
+        r |= b;
+        let b = (0x3u32.wrapping_sub(x) >> 31) << 1;
+        x >>= b;
+        r |= b;
+        r | (0x1u32.wrapping_sub(x) >> 31)
+    }
+}
+
+/// Interpolate a kernel table at the raw squared distance `t` (Q8.24, 0 ≤ t < 2^31).
+///
+/// Below 2^(SEG_BITS+1) LSB each raw value has its node; above, octave e is cut into
+/// 2^SEG_BITS segments. Fixed instruction count for every `t`.
+#[inline(always)]
+pub(crate) fn kernel_lookup(table: &[i32], t: i32) -> i32 {
+    let t = (t & i32::MAX) as u32;
+    let top = top_bit(t | 1);
+    let d = top.wrapping_sub(tables::SEG_BITS) as i32;
+    let s = (d & !(d >> 31)) as u32; // max(top - SEG_BITS, 0)
+    let idx = ((s << tables::SEG_BITS).wrapping_add(t >> s)) as usize;
+    let frac = t & ((1u32 << s).wrapping_sub(1));
+    let a = table.get(idx).copied().unwrap_or(0);
+    let b = table.get(idx.wrapping_add(1)).copied().unwrap_or(0);
+    let slope = i64::from(b.wrapping_sub(a));
+    a.wrapping_add((slope.wrapping_mul(i64::from(frac)) >> s) as i32)
+}
+
+impl Arith for Fixed {
+    type Input = I16F16;
+    type Coef = I12F20;
+    type Coord = I8F24;
+    type Step = I24F40;
+    type Sq = I8F24;
+    type Feat = I2F30;
+    type Weight = i32;
+    type Value = i64;
+
+    #[inline(always)]
+    fn project(row: &[I12F20], s: &[I16F16], offset: I8F24, limit: I8F24) -> I8F24 {
+        // Q12.20 × Q16.16 = Q28.36; >> 12 gives Q8.24 (each term < 2^51, a sum of ≤ 8 fits).
+        let sum = row.iter().zip(s).fold(0i64, |acc, (c, v)| {
+            acc.wrapping_add(i64::from(c.to_bits()).wrapping_mul(i64::from(v.to_bits())) >> 12)
+        });
+        let x = sum.wrapping_add(i64::from(offset.to_bits()));
+        I8F24::from_bits(clamp_i64(x, i64::from(limit.to_bits())) as i32)
+    }
+    #[inline(always)]
+    fn point(origin: I8F24, step: I24F40, h: u32) -> I8F24 {
+        // Q24.40 × h >> 16 = Q8.24; |h·step| stays below 2^58 for h < 2^17, |step| < 2^1.
+        let y = i64::from(h).wrapping_mul(step.to_bits()) >> 16;
+        I8F24::from_bits(i64::from(origin.to_bits()).wrapping_add(y) as i32)
+    }
+    #[inline(always)]
+    fn sq_dist(a: I8F24, c: I8F24) -> I8F24 {
+        let d = i64::from(a.to_bits()).wrapping_sub(i64::from(c.to_bits()));
+        let t = d.wrapping_mul(d) >> 24;
+        I8F24::from_bits(min_i64(t, i64::from(T_MAX_RAW)) as i32)
+    }
+    #[inline(always)]
+    fn sq_zero() -> I8F24 {
+        I8F24::ZERO
+    }
+    #[inline(always)]
+    fn add_sq(a: I8F24, b: I8F24) -> I8F24 {
+        let t = i64::from(a.to_bits()).wrapping_add(i64::from(b.to_bits()));
+        I8F24::from_bits(min_i64(t, i64::from(T_MAX_RAW)) as i32)
+    }
+    #[inline(always)]
+    fn kernel(kernel: Kernel, t: I8F24) -> I2F30 {
+        let table: &[i32] = match kernel {
+            Kernel::Thesis => &tables::THESIS,
+            Kernel::Gaussian => &tables::GAUSSIAN,
+        };
+        I2F30::from_bits(kernel_lookup(table, t.to_bits()))
+    }
+    #[inline(always)]
+    fn one() -> I2F30 {
+        I2F30::from_bits(1 << 30)
+    }
+    #[inline(always)]
+    fn coord_feat(c: I8F24) -> I2F30 {
+        // The exporter keeps polynomial coordinates below 2 in magnitude.
+        let v = i64::from(c.to_bits()) << 6;
+        I2F30::from_bits(clamp_i64(v, i64::from(i32::MAX)) as i32)
+    }
+    #[inline(always)]
+    fn mul_feat(a: I2F30, b: I2F30) -> I2F30 {
+        let p = i64::from(a.to_bits()).wrapping_mul(i64::from(b.to_bits())) >> 30;
+        I2F30::from_bits(clamp_i64(p, i64::from(i32::MAX)) as i32)
+    }
+    #[inline(always)]
+    fn zero() -> i64 {
+        0
+    }
+    #[inline(always)]
+    fn mac(acc: i64, w: i32, f: I2F30) -> i64 {
+        acc.wrapping_add(i64::from(w).wrapping_mul(i64::from(f.to_bits())))
+    }
+    #[inline(always)]
+    fn left_mask(left: i64, right: i64) -> u32 {
+        // left > right  ⇔  right - left < 0 (no overflow: |values| < 2^63 / 2).
+        neg_mask_i64(right.wrapping_sub(left))
+    }
+    #[inline(always)]
+    fn ge_mask(candidate: i64, best: i64) -> u32 {
+        !neg_mask_i64(candidate.wrapping_sub(best))
+    }
+    #[inline(always)]
+    fn select_value(mask: u32, a: i64, b: i64) -> i64 {
+        select_i64(mask, a, b)
+    }
+}
+
+/// Convert a reading to the fixed-point input format, saturating.
+///
+/// NaN reads as 0; ±∞ and values beyond ±32768 saturate to the format's extremes. The
+/// projection then clamps the coordinate to the blob's limit, so any reading gives a
+/// defined action.
+pub fn input_from_f32(x: f32) -> I16F16 {
+    if x.is_nan() {
+        I16F16::ZERO
+    } else {
+        I16F16::saturating_from_num(x)
+    }
+}
+
+/// [`input_from_f32`] for `f64` readings.
+pub fn input_from_f64(x: f64) -> I16F16 {
+    if x.is_nan() {
+        I16F16::ZERO
+    } else {
+        I16F16::saturating_from_num(x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kernel_f64(k: Kernel, t: f64) -> f64 {
+        F64::kernel(k, t)
+    }
+
+    /// The tables agree with f64 over a dense grid of t, with the stated bounds:
+    /// thesis kernel |err| ≤ 2.5e-5, Gaussian ≤ 6.5e-5 (linear interpolation, 32 segments per
+    /// octave; the Q2.30 rounding adds ≤ 1e-9).
+    #[test]
+    fn kernel_tables_match_f64() {
+        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 6.5e-5)] {
+            let mut worst = 0.0f64;
+            let mut raw = 0u32;
+            while raw < (1u32 << 31) - 1 {
+                let t = f64::from(raw) / f64::from(1u32 << 24);
+                let fx = f64::from(kernel_lookup(
+                    match k {
+                        Kernel::Thesis => &tables::THESIS,
+                        Kernel::Gaussian => &tables::GAUSSIAN,
+                    },
+                    raw as i32,
+                )) / f64::from(1u32 << 30);
+                worst = worst.max((fx - kernel_f64(k, t)).abs());
+                // Geometric-ish walk: every small value, then ~20k points per octave.
+                raw = raw.saturating_add(1 + raw / 20_000);
+            }
+            assert!(worst <= bound, "{k:?}: worst error {worst:e} > {bound:e}");
+        }
+    }
+
+    #[test]
+    fn top_bit_matches_leading_zeros() {
+        let mut x = 1u32;
+        while x < (1 << 31) {
+            for y in [x, x + x / 3, (x << 1) - 1] {
+                assert_eq!(top_bit(y), 31 - y.leading_zeros(), "x = {y}");
+            }
+            x <<= 1;
+        }
+    }
+
+    #[test]
+    fn clamp_and_select_are_exact() {
+        for (x, lim, want) in [(5, 3, 3), (-5, 3, -3), (2, 3, 2), (-3, 3, -3), (0, 0, 0)] {
+            assert_eq!(clamp_i64(x, lim), want);
+        }
+        assert_eq!(Fixed::left_mask(2, 1), u32::MAX);
+        assert_eq!(Fixed::left_mask(1, 1), 0, "ties go right");
+        assert_eq!(Fixed::left_mask(1, 2), 0);
+        assert_eq!(F64::left_mask(1.0, 1.0), 0, "ties go right");
+    }
+
+    #[test]
+    fn nan_and_infinite_readings_saturate() {
+        assert_eq!(input_from_f32(f32::NAN), I16F16::ZERO);
+        assert_eq!(input_from_f32(f32::INFINITY), I16F16::MAX);
+        assert_eq!(input_from_f32(f32::NEG_INFINITY), I16F16::MIN);
+        assert_eq!(input_from_f64(1e300), I16F16::MAX);
+    }
+}

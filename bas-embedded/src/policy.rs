@@ -1,0 +1,257 @@
+//! The policy: how the state becomes coordinates, the feature map, the weights, and how the
+//! search reads them.
+use heapless::Vec;
+use serde::{Deserialize, Serialize};
+
+use crate::action::ActionSpace;
+use crate::error::Error;
+use crate::features::{cell_sums, cells, Features, MAX_AXES, MAX_CELLS, MAX_CENTRES};
+use crate::num::{Arith, MAX_WEIGHTS};
+
+/// How values steer the search (thesis chapter 5, appendix A, and the baselines).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum Search {
+    /// V-value formulation: compare V(s, p - Δ) with V(s, p + Δ) (one weight block).
+    BinaryV,
+    /// Q-value formulation: compare Q((s, p), decrease) with Q((s, p), increase) (two blocks).
+    BinaryQ,
+    /// The exhaustive baseline: Q(s, a) over every leaf, the largest wins (one block).
+    Exhaustive,
+}
+
+impl Search {
+    /// Weight blocks this search reads.
+    pub fn blocks(self) -> usize {
+        match self {
+            Search::BinaryQ => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// One state coordinate: `clamp(row · s + offset, ±limit)`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "")]
+pub struct StateAxis<A: Arith, const S: usize> {
+    /// Coefficient per state variable.
+    pub row: Vec<A::Coef, S>,
+    /// Constant term.
+    pub offset: A::Coord,
+    /// Saturation limit (readings far outside the trained range saturate here).
+    pub limit: A::Coord,
+}
+
+/// One action coordinate: `origin + h · step` for a search point of h half-codes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "")]
+pub struct ActionAxis<A: Arith> {
+    /// Coordinate of half-code 0 (code 0).
+    pub origin: A::Coord,
+    /// Coordinate change per half-code.
+    pub step: A::Step,
+}
+
+/// A complete controller: S state variables, D action dimensions, F weights at most.
+///
+/// The same type serves the trainer (`Policy<F64, ..>`) and the microcontroller
+/// (`Policy<Fixed, ..>`, loaded from a blob by [`Policy::from_blob`](crate::blob)).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(bound = "")]
+pub struct Policy<A: Arith, const S: usize, const D: usize, const F: usize> {
+    /// The action space, in search order.
+    pub action: ActionSpace<D>,
+    /// How the values steer the search.
+    pub search: Search,
+    /// Number of state variables a decision reads.
+    pub state_len: u8,
+    /// State coordinates.
+    pub state_axes: Vec<StateAxis<A, S>, MAX_AXES>,
+    /// One coordinate per action dimension.
+    pub action_axes: Vec<ActionAxis<A>, D>,
+    /// The feature map.
+    pub features: Features<A>,
+    /// Weights: `search.blocks()` blocks of `features.len()`.
+    pub weights: Vec<A::Weight, F>,
+    /// Weights are `raw · 2^-weight_exp` (fixed point; 0 in f64). Informative only: the
+    /// search compares values and never needs the scale.
+    pub weight_exp: i8,
+}
+
+/// What a decision computes once from the state, before walking the tree.
+pub(crate) enum StateTerms<A: Arith> {
+    Rbf(Vec<A::Sq, MAX_CELLS>),
+    Poly(Vec<A::Coord, MAX_AXES>),
+}
+
+impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
+    const CAPACITY_OK: () = assert!(F <= MAX_WEIGHTS && D >= 1 && S >= 1);
+
+    /// Number of features per weight block.
+    pub fn feature_len(&self) -> usize {
+        self.features.len()
+    }
+
+    /// Check the policy's parts agree with each other and with the capacities.
+    pub fn validate(&self) -> Result<(), Error> {
+        let () = Self::CAPACITY_OK;
+        let dims = self.action.dims.len();
+        if dims == 0 {
+            return Err(Error::Invalid("action.dims: none"));
+        }
+        if self
+            .action
+            .dims
+            .iter()
+            .any(|d| d.bits == 0 || d.bits > crate::action::MAX_BITS)
+        {
+            return Err(Error::Invalid("action.dims.bits: not in 1..=16"));
+        }
+        if self
+            .action
+            .dims
+            .iter()
+            .any(|d| !(d.min < d.max) || !d.min.is_finite() || !d.max.is_finite())
+        {
+            return Err(Error::Invalid(
+                "action.dims: min must be below max, both finite",
+            ));
+        }
+        if self.action_axes.len() != dims {
+            return Err(Error::Invalid("action_axes: one per action dimension"));
+        }
+        if usize::from(self.state_len) > S || self.state_len == 0 {
+            return Err(Error::Invalid("state_len: zero or above capacity"));
+        }
+        if self.state_axes.is_empty() {
+            return Err(Error::Invalid("state_axes: none"));
+        }
+        if self
+            .state_axes
+            .iter()
+            .any(|a| a.row.len() != usize::from(self.state_len))
+        {
+            return Err(Error::Invalid(
+                "state_axes.row: length differs from state_len",
+            ));
+        }
+        let axes = self.state_axes.len().saturating_add(dims);
+        match &self.features {
+            Features::Rbf { centres, .. } => {
+                if centres.len() != axes {
+                    return Err(Error::Invalid("features.centres: one list per axis"));
+                }
+                if centres.iter().any(|c| c.is_empty()) {
+                    return Err(Error::Invalid("features.centres: an axis has no centre"));
+                }
+                let (state, action) = centres.split_at(self.state_axes.len());
+                if cells(state) > MAX_CELLS || cells(action) > MAX_CELLS {
+                    return Err(Error::Capacity {
+                        what: "grid cells",
+                        needed: cells(state).max(cells(action)),
+                        capacity: MAX_CELLS,
+                    });
+                }
+            }
+            Features::Poly { terms } => {
+                if terms.is_empty() || terms.iter().any(|t| t.len() != axes) {
+                    return Err(Error::Invalid("features.terms: one exponent per axis"));
+                }
+                if terms.iter().flatten().any(|&e| e > 4) {
+                    return Err(Error::Invalid("features.terms: exponent above 4"));
+                }
+            }
+        }
+        let want = self.feature_len().saturating_mul(self.search.blocks());
+        if self.weights.len() != want {
+            return Err(Error::Invalid(
+                "weights: count differs from features × blocks",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The state part of every feature, computed once per decision.
+    pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A> {
+        let mut coords: Vec<A::Coord, MAX_AXES> = Vec::new();
+        for axis in &self.state_axes {
+            let _ = coords.push(A::project(&axis.row, state, axis.offset, axis.limit));
+        }
+        match &self.features {
+            Features::Rbf { centres, .. } => {
+                let mut terms: Vec<Vec<A::Sq, MAX_CENTRES>, MAX_AXES> = Vec::new();
+                for (x, cs) in coords.iter().zip(centres.iter()) {
+                    let _ = terms.push(cs.iter().map(|c| A::sq_dist(*x, *c)).collect());
+                }
+                let mut sums = Vec::new();
+                cell_sums::<A>(&terms, &mut sums);
+                StateTerms::Rbf(sums)
+            }
+            Features::Poly { .. } => StateTerms::Poly(coords),
+        }
+    }
+
+    /// Value of the search point `h` (half-codes per dimension) under weight block `block`.
+    /// With `out`, also writes the feature vector there (the trainer's use).
+    pub(crate) fn node_value(
+        &self,
+        terms: &StateTerms<A>,
+        h: &[u32],
+        block: usize,
+        mut out: Option<&mut [A::Feat]>,
+    ) -> A::Value {
+        let n = self.feature_len();
+        let w = self.weights.get(block.saturating_mul(n)..).unwrap_or(&[]);
+        let mut w = w.iter();
+        let mut acc = A::zero();
+        let mut k = 0usize;
+        let mut emit = |f: A::Feat, acc: &mut A::Value| {
+            if let Some(o) = out.as_deref_mut() {
+                if let Some(slot) = o.get_mut(k) {
+                    *slot = f;
+                }
+            }
+            k = k.wrapping_add(1);
+            if let Some(wi) = w.next() {
+                *acc = A::mac(*acc, *wi, f);
+            }
+        };
+        match (&self.features, terms) {
+            (Features::Rbf { kernel, centres }, StateTerms::Rbf(state_sums)) => {
+                emit(A::one(), &mut acc);
+                let action_centres = centres.get(self.state_axes.len()..).unwrap_or(&[]);
+                let mut aterms: Vec<Vec<A::Sq, MAX_CENTRES>, MAX_AXES> = Vec::new();
+                for ((axis, cs), hj) in self.action_axes.iter().zip(action_centres).zip(h) {
+                    let y = A::point(axis.origin, axis.step, *hj);
+                    let _ = aterms.push(cs.iter().map(|c| A::sq_dist(y, *c)).collect());
+                }
+                let mut action_sums = Vec::new();
+                cell_sums::<A>(&aterms, &mut action_sums);
+                for s in state_sums {
+                    for a in &action_sums {
+                        emit(A::kernel(*kernel, A::add_sq(*s, *a)), &mut acc);
+                    }
+                }
+            }
+            (Features::Poly { terms: monomials }, StateTerms::Poly(coords)) => {
+                let mut all: Vec<A::Feat, MAX_AXES> =
+                    coords.iter().map(|c| A::coord_feat(*c)).collect();
+                for (axis, hj) in self.action_axes.iter().zip(h) {
+                    let _ = all.push(A::coord_feat(A::point(axis.origin, axis.step, *hj)));
+                }
+                for term in monomials {
+                    let mut f = A::one();
+                    for (e, x) in term.iter().zip(all.iter()) {
+                        for _ in 0..*e {
+                            f = A::mul_feat(f, *x);
+                        }
+                    }
+                    emit(f, &mut acc);
+                }
+            }
+            // A policy's terms always come from its own feature family.
+            _ => {}
+        }
+        acc
+    }
+}

@@ -1,0 +1,169 @@
+//! Binary action search (thesis figure 5.3) and the exhaustive search of the baseline.
+//!
+//! All dimensions start at their middles; dimension 0's levels are searched first, then
+//! dimension 1's, and so on. At each level the two children of the current node are
+//! compared; the search goes left only when the left value is strictly greater (ties go
+//! right, in f64 and in fixed point alike). The choice is applied with a mask, not a branch,
+//! so a decision costs the same for every state.
+use heapless::Vec;
+
+use crate::action::Action;
+use crate::error::Error;
+use crate::num::Arith;
+use crate::policy::{Policy, Search};
+
+/// Largest number of action dimensions any search supports (a bound on stack use).
+pub const MAX_DIMS: usize = 4;
+
+/// Per-node values visited by a search, for tests and for the trainer's diagnostics.
+#[derive(Clone, Copy, Debug)]
+pub struct Probe<V> {
+    /// Dimension searched.
+    pub dim: usize,
+    /// Level within the dimension, 1-based.
+    pub level: u32,
+    /// Value of the left child (or of "decrease").
+    pub left: V,
+    /// Value of the right child (or of "increase").
+    pub right: V,
+}
+
+impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
+    /// Decide the action for one state: one code per dimension.
+    ///
+    /// `state` must hold exactly `state_len` readings.
+    pub fn decide(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
+        self.decide_with(state, |_| {})
+    }
+
+    /// [`decide`](Self::decide), reporting every comparison to `probe`.
+    pub fn decide_with(
+        &self,
+        state: &[A::Input],
+        mut probe: impl FnMut(Probe<A::Value>),
+    ) -> Result<Action<D>, Error> {
+        if state.len() != usize::from(self.state_len) {
+            return Err(Error::StateLength {
+                expected: self.state_len,
+                got: state.len(),
+            });
+        }
+        let terms = self.state_terms(state);
+        let mut h: Vec<u32, D> = self.action.dims.iter().map(|d| d.middle()).collect();
+        match self.search {
+            Search::BinaryV | Search::BinaryQ => {
+                for (j, dim) in self.action.dims.iter().enumerate() {
+                    let n = u32::from(dim.bits);
+                    for level in 1..=n {
+                        let step = 1u32 << (n.wrapping_sub(level) & 31);
+                        let here = h.get(j).copied().unwrap_or(0);
+                        let (left, right) = if self.search == Search::BinaryV {
+                            if let Some(x) = h.get_mut(j) {
+                                *x = here.wrapping_sub(step);
+                            }
+                            let l = self.node_value(&terms, &h, 0, None);
+                            if let Some(x) = h.get_mut(j) {
+                                *x = here.wrapping_add(step);
+                            }
+                            let r = self.node_value(&terms, &h, 0, None);
+                            (l, r)
+                        } else {
+                            let l = self.node_value(&terms, &h, 0, None);
+                            let r = self.node_value(&terms, &h, 1, None);
+                            (l, r)
+                        };
+                        probe(Probe {
+                            dim: j,
+                            level,
+                            left,
+                            right,
+                        });
+                        // here + step - (2 step if left is strictly better).
+                        let mask = A::left_mask(left, right);
+                        let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+                        if let Some(x) = h.get_mut(j) {
+                            *x = next;
+                        }
+                    }
+                }
+            }
+            Search::Exhaustive => {
+                let mut best = h.clone();
+                let mut best_value = None;
+                let mut leaf: Vec<u32, D> = self.action.dims.iter().map(|_| 0).collect();
+                loop {
+                    let v = self.node_value(&terms, &leaf, 0, None);
+                    let take = match best_value {
+                        None => u32::MAX,
+                        Some(b) => A::ge_mask(v, b),
+                    };
+                    if take != 0 {
+                        best.clone_from(&leaf);
+                    }
+                    best_value = Some(match best_value {
+                        None => v,
+                        Some(b) => A::select_value(take, v, b),
+                    });
+                    // Odometer over leaves (h = 2k), last dimension fastest.
+                    let mut carry = true;
+                    for (x, dim) in leaf.iter_mut().zip(self.action.dims.iter()).rev() {
+                        if !carry {
+                            break;
+                        }
+                        let top = u32::from(dim.max_code()).wrapping_mul(2);
+                        if *x >= top {
+                            *x = 0;
+                        } else {
+                            *x = x.wrapping_add(2);
+                            carry = false;
+                        }
+                    }
+                    if carry {
+                        break;
+                    }
+                }
+                h = best;
+            }
+        }
+        Ok(Action {
+            codes: h.iter().map(|x| ((x >> 1) & 0xFFFF) as u16).collect(),
+        })
+    }
+
+    /// The feature vector φ(s, p) at search point `h` (half-codes), for the trainer.
+    ///
+    /// `out` must have room for [`feature_len`](Self::feature_len) values.
+    pub fn features_at(
+        &self,
+        state: &[A::Input],
+        h: &[u32],
+        out: &mut [A::Feat],
+    ) -> Result<(), Error> {
+        if state.len() != usize::from(self.state_len) {
+            return Err(Error::StateLength {
+                expected: self.state_len,
+                got: state.len(),
+            });
+        }
+        if out.len() < self.feature_len() || h.len() != self.action.dims.len() {
+            return Err(Error::Invalid(
+                "features_at: buffer or search point of the wrong size",
+            ));
+        }
+        let terms = self.state_terms(state);
+        let _ = self.node_value(&terms, h, 0, Some(out));
+        Ok(())
+    }
+
+    /// The value of search point `h` under weight block `block` (0, or 1 = "increase").
+    pub fn value_at(&self, state: &[A::Input], h: &[u32], block: usize) -> Result<A::Value, Error> {
+        if state.len() != usize::from(self.state_len) {
+            return Err(Error::StateLength {
+                expected: self.state_len,
+                got: state.len(),
+            });
+        }
+        let terms = self.state_terms(state);
+        Ok(self.node_value(&terms, h, block, None))
+    }
+}

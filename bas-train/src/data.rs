@@ -1,0 +1,84 @@
+//! Transitions and random-episode sample collection.
+use rand::Rng;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::plant::{ActionVariable, Plant};
+
+/// One logged interaction (s, a, r, s', terminal), with the action on the code grid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    /// State before the action.
+    pub state: Vec<f64>,
+    /// Code per action dimension.
+    pub codes: Vec<u16>,
+    /// Reward.
+    pub reward: f64,
+    /// State after the control interval.
+    pub next: Vec<f64>,
+    /// Whether `next` is absorbing.
+    pub terminal: bool,
+}
+
+/// Physical value of code `k` of an action variable.
+pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
+    let max = ((1u32 << var.bits) - 1) as f64;
+    var.min + (var.max - var.min) * f64::from(code) / max
+}
+
+/// Collect `episodes` random-policy episodes (uniform over every dimension's codes) from the
+/// plant's training start distribution, each until termination or the training horizon.
+///
+/// The same seed gives the same transitions, bit for bit.
+pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Transition> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let vars = plant.action_variables();
+    let mut out = Vec::new();
+    for _ in 0..episodes {
+        let mut s = plant.training_start(&mut rng);
+        for _ in 0..plant.training_horizon() {
+            let codes: Vec<u16> = vars
+                .iter()
+                .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
+                .collect();
+            let action: Vec<f64> = vars
+                .iter()
+                .zip(&codes)
+                .map(|(v, &c)| code_value(v, c))
+                .collect();
+            let step = plant.step(&s, &action, &mut rng);
+            let terminal = step.terminal;
+            out.push(Transition {
+                state: s,
+                codes,
+                reward: step.reward,
+                next: step.next.clone(),
+                terminal,
+            });
+            s = step.next;
+            if terminal {
+                break;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Domain;
+
+    #[test]
+    fn same_seed_same_samples() {
+        let p = Domain::Pendulum.plant();
+        let a = collect_random(p.as_ref(), 20, 3);
+        let b = collect_random(p.as_ref(), 20, 3);
+        assert_eq!(a, b);
+        assert_ne!(a, collect_random(p.as_ref(), 20, 4));
+        // Random-policy pendulum episodes last about 9 steps (spec 1.9.6).
+        let n = collect_random(p.as_ref(), 500, 1).len() as f64 / 500.0;
+        assert!((7.0..11.0).contains(&n), "{n}");
+    }
+}

@@ -1,0 +1,149 @@
+//! Closed-loop evaluation: a controller against a plant, repeated, with a 95 % interval.
+use anyhow::{anyhow, Result};
+use bas_embedded::num::input_from_f64;
+use bas_embedded::{AnyPolicy, AnyPolicyF64};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::plant::Plant;
+
+/// Results of a set of test episodes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    /// Episodes run.
+    pub episodes: usize,
+    /// Mean undiscounted total reward.
+    pub mean_return: f64,
+    /// Half-width of the 95 % confidence interval of the mean (1.96 standard errors).
+    pub ci95: f64,
+    /// Mean episode length in steps.
+    pub mean_steps: f64,
+    /// Fraction of episodes that reached the step limit without terminating.
+    pub balanced_fraction: f64,
+    /// Total reward of each episode.
+    pub returns: Vec<f64>,
+    /// Length of each episode.
+    pub steps: Vec<usize>,
+}
+
+/// Mean and 95 % half-width (1.96 · s / √n) of `xs`.
+pub fn mean_ci95(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    if xs.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = xs.iter().sum::<f64>() / n;
+    if xs.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, 1.96 * (var / n).sqrt())
+}
+
+/// The random stream of test episode `i` under `seed` (independent of the others, so
+/// episodes can run in parallel and still give the same bits).
+pub fn episode_rng(seed: u64, i: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(i as u64 + 1);
+    rng
+}
+
+/// One episode from the plant's test start; `visit` sees every state the controller acts on.
+pub fn episode(
+    plant: &dyn Plant,
+    controller: &(dyn Fn(&[f64]) -> Vec<f64> + Sync),
+    rng: &mut ChaCha8Rng,
+    horizon: usize,
+    mut visit: impl FnMut(&[f64]),
+) -> (f64, usize, bool) {
+    let mut s = plant.test_start(rng);
+    let mut total = 0.0;
+    for t in 0..horizon {
+        visit(&s);
+        let a = controller(&s);
+        let step = plant.step(&s, &a, rng);
+        total += step.reward;
+        if step.terminal {
+            return (total, t + 1, false);
+        }
+        s = step.next;
+    }
+    (total, horizon, true)
+}
+
+/// Run `episodes` test episodes (in parallel, deterministic in `seed`).
+pub fn evaluate(
+    plant: &dyn Plant,
+    controller: &(dyn Fn(&[f64]) -> Vec<f64> + Sync),
+    episodes: usize,
+    seed: u64,
+) -> EvalReport {
+    let horizon = plant.test_horizon();
+    let runs: Vec<(f64, usize, bool)> = (0..episodes)
+        .into_par_iter()
+        .map(|i| {
+            episode(
+                plant,
+                controller,
+                &mut episode_rng(seed, i),
+                horizon,
+                |_| {},
+            )
+        })
+        .collect();
+    let returns: Vec<f64> = runs.iter().map(|r| r.0).collect();
+    let steps: Vec<usize> = runs.iter().map(|r| r.1).collect();
+    let (mean_return, ci95) = mean_ci95(&returns);
+    EvalReport {
+        episodes,
+        mean_return,
+        ci95,
+        mean_steps: steps.iter().sum::<usize>() as f64 / episodes.max(1) as f64,
+        balanced_fraction: runs.iter().filter(|r| r.2).count() as f64 / episodes.max(1) as f64,
+        returns,
+        steps,
+    }
+}
+
+/// Physical action values of a decision's codes.
+pub fn codes_to_values(policy_dims: &[bas_embedded::Dimension], codes: &[u16]) -> Vec<f64> {
+    policy_dims
+        .iter()
+        .zip(codes)
+        .map(|(d, &k)| d.value_at(2 * u32::from(k)))
+        .collect()
+}
+
+/// The fixed-point controller of a blob: readings saturate into I16F16, the search runs in
+/// bas-embedded's fixed point.
+pub fn fixed_controller(policy: &AnyPolicy) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
+    move |s: &[f64]| {
+        let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+        match policy.decide(&input) {
+            Ok(a) => codes_to_values(&policy.action.dims, &a.codes),
+            Err(_) => vec![f64::NAN; policy.action.dims.len()],
+        }
+    }
+}
+
+/// The f64 controller of a compiled model.
+pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
+    move |s: &[f64]| match policy.decide(s) {
+        Ok(a) => codes_to_values(&policy.action.dims, &a.codes),
+        Err(_) => vec![f64::NAN; policy.action.dims.len()],
+    }
+}
+
+/// Decide with both instances; `Err` if either refuses.
+pub fn both_codes(
+    fixed: &AnyPolicy,
+    float: &AnyPolicyF64,
+    s: &[f64],
+) -> Result<(Vec<u16>, Vec<u16>)> {
+    let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+    let a = fixed.decide(&input).map_err(|e| anyhow!("{e}"))?;
+    let b = float.decide(s).map_err(|e| anyhow!("{e}"))?;
+    Ok((a.codes.to_vec(), b.codes.to_vec()))
+}

@@ -1,0 +1,324 @@
+//! Batch learners over transformed samples: LSPI (LSTD-Q policy iteration) and Fitted
+//! (V or Q) Iteration with a linear least-squares regressor, in both formulations.
+use nalgebra::{DMatrix, DVector};
+
+use crate::tree::{QSamples, VSamples};
+
+/// Stopping rule and regularisation of a learner.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LearnOptions {
+    /// Stop when ‖w - w_old‖ drops below this.
+    pub epsilon: f64,
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Ridge added to the least-squares normal equations (FQI) or, as a fallback, to A (LSPI).
+    pub ridge: f64,
+}
+
+impl LearnOptions {
+    /// LSPI's defaults: ε = 1e-5, 30 iterations.
+    pub fn lspi() -> Self {
+        LearnOptions {
+            epsilon: 1e-5,
+            max_iterations: 30,
+            ridge: 1e-6,
+        }
+    }
+    /// FQI's defaults: ε = 1e-4, 400 iterations (γ = 0.98 needs a long horizon).
+    pub fn fqi() -> Self {
+        LearnOptions {
+            epsilon: 1e-4,
+            max_iterations: 400,
+            ridge: 1e-6,
+        }
+    }
+}
+
+/// What a learner returns.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Learned {
+    /// The weights.
+    pub weights: Vec<f64>,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Whether the stopping rule was met before the limit.
+    pub converged: bool,
+    /// Ridge terms that had to be added to solve A w = b (LSPI), 0 if none.
+    pub ridge_used: f64,
+}
+
+/// Solve A w = b; where A is singular or the solution is not finite, add a growing ridge.
+pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f64) {
+    if let Some(w) = a.clone().lu().solve(b) {
+        if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
+            return (w, 0.0);
+        }
+    }
+    let scale = a.diagonal().amax().max(1e-12);
+    let mut lambda = ridge * scale;
+    loop {
+        let mut r = a.clone();
+        for i in 0..r.nrows() {
+            r[(i, i)] += lambda;
+        }
+        if let Some(w) = r.lu().solve(b) {
+            if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
+                return (w, lambda);
+            }
+        }
+        lambda *= 10.0;
+        if lambda > scale * 1e6 {
+            return (DVector::zeros(b.len()), lambda);
+        }
+    }
+}
+
+/// Rows of `left` where `left·w > right·w` strictly, otherwise of `right` (ties go right),
+/// each scaled by its discount.
+fn greedy_next(s: &VSamples, w: &DVector<f64>) -> DMatrix<f64> {
+    let vl = &s.left * w;
+    let vr = &s.right * w;
+    let mut next = s.right.clone();
+    for i in 0..next.nrows() {
+        if vl[i] > vr[i] {
+            next.row_mut(i).copy_from(&s.left.row(i));
+        }
+        let d = s.discount[i];
+        next.row_mut(i).scale_mut(d);
+    }
+    next
+}
+
+/// LSPI in the V form: the policy picks the better child; LSTD on the transformed samples.
+pub fn lspi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+    let f = s.phi.ncols();
+    let mut w = DVector::zeros(f);
+    let phi_t = s.phi.transpose();
+    let b = &phi_t * &s.reward;
+    let mut ridge_used: f64 = 0.0;
+    for it in 1..=opts.max_iterations {
+        let next = greedy_next(s, &w);
+        let a = &phi_t * (&s.phi - next);
+        let (w_new, r) = solve(&a, &b, opts.ridge);
+        ridge_used = ridge_used.max(r);
+        let delta = (&w_new - &w).norm();
+        w = w_new;
+        progress(it);
+        if delta < opts.epsilon {
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: true,
+                ridge_used,
+            };
+        }
+    }
+    Learned {
+        weights: w.iter().copied().collect(),
+        iterations: opts.max_iterations,
+        converged: false,
+        ridge_used,
+    }
+}
+
+/// Cholesky-solved ridge regression `(ΦᵀΦ + λI)⁻¹ Φᵀ`, prepared once.
+struct Regressor {
+    phi_t: DMatrix<f64>,
+    chol: Option<nalgebra::Cholesky<f64, nalgebra::Dyn>>,
+}
+
+impl Regressor {
+    fn new(phi: &DMatrix<f64>, ridge: f64) -> Regressor {
+        let phi_t = phi.transpose();
+        let mut g = &phi_t * phi;
+        let lambda = ridge * (phi.nrows() as f64).max(1.0);
+        for i in 0..g.nrows() {
+            g[(i, i)] += lambda;
+        }
+        Regressor {
+            phi_t,
+            chol: g.cholesky(),
+        }
+    }
+    fn fit(&self, y: &DVector<f64>) -> DVector<f64> {
+        let rhs = &self.phi_t * y;
+        match &self.chol {
+            Some(c) => c.solve(&rhs),
+            None => DVector::zeros(rhs.len()),
+        }
+    }
+}
+
+/// Fitted V iteration: regress V on r + d · max(V(left), V(right)), repeat.
+pub fn fqi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+    let reg = Regressor::new(&s.phi, opts.ridge);
+    let mut w = DVector::zeros(s.phi.ncols());
+    for it in 1..=opts.max_iterations {
+        let vl = &s.left * &w;
+        let vr = &s.right * &w;
+        let y = DVector::from_iterator(
+            s.phi.nrows(),
+            (0..s.phi.nrows()).map(|i| s.reward[i] + s.discount[i] * vl[i].max(vr[i])),
+        );
+        let w_new = reg.fit(&y);
+        let delta = (&w_new - &w).norm();
+        w = w_new;
+        progress(it);
+        if delta < opts.epsilon {
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: true,
+                ridge_used: 0.0,
+            };
+        }
+    }
+    Learned {
+        weights: w.iter().copied().collect(),
+        iterations: opts.max_iterations,
+        converged: false,
+        ridge_used: 0.0,
+    }
+}
+
+/// Features of (x, c) in the two-block layout: φ in block c, zeros in the other.
+fn blocked(phi: &DMatrix<f64>, choice: impl Fn(usize) -> usize) -> DMatrix<f64> {
+    let (n, f) = phi.shape();
+    let mut out = DMatrix::zeros(n, 2 * f);
+    for i in 0..n {
+        let c = choice(i);
+        out.view_mut((i, c * f), (1, f)).copy_from(&phi.row(i));
+    }
+    out
+}
+
+/// The greedy choice at each next state: 1 (increase) unless Q(decrease) is strictly larger.
+fn q_greedy(next: &DMatrix<f64>, w: &DVector<f64>) -> Vec<usize> {
+    let f = next.ncols();
+    let q0 = next * w.rows(0, f);
+    let q1 = next * w.rows(f, f);
+    (0..next.nrows())
+        .map(|i| usize::from(q0[i] <= q1[i]))
+        .collect()
+}
+
+/// LSPI in the Q form of appendix A: a two-action MDP over (s, p), one block per choice.
+pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+    let f = s.phi.ncols();
+    let phi_sa = blocked(&s.phi, |i| usize::from(s.choice[i]));
+    let phi_t = phi_sa.transpose();
+    let b = &phi_t * &s.reward;
+    let mut w = DVector::zeros(2 * f);
+    let mut ridge_used: f64 = 0.0;
+    for it in 1..=opts.max_iterations {
+        let pi = q_greedy(&s.next, &w);
+        let mut next = blocked(&s.next, |i| pi[i]);
+        for i in 0..next.nrows() {
+            next.row_mut(i).scale_mut(s.discount[i]);
+        }
+        let a = &phi_t * (&phi_sa - next);
+        let (w_new, r) = solve(&a, &b, opts.ridge);
+        ridge_used = ridge_used.max(r);
+        let delta = (&w_new - &w).norm();
+        w = w_new;
+        progress(it);
+        if delta < opts.epsilon {
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: true,
+                ridge_used,
+            };
+        }
+    }
+    Learned {
+        weights: w.iter().copied().collect(),
+        iterations: opts.max_iterations,
+        converged: false,
+        ridge_used,
+    }
+}
+
+/// Fitted Q iteration in the Q form: one least-squares regressor per choice.
+pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+    let f = s.phi.ncols();
+    let rows =
+        |c: u8| -> Vec<usize> { (0..s.choice.len()).filter(|&i| s.choice[i] == c).collect() };
+    let idx = [rows(0), rows(1)];
+    let regs: Vec<Regressor> = idx
+        .iter()
+        .map(|r| Regressor::new(&s.phi.select_rows(r.iter()), opts.ridge))
+        .collect();
+    let mut w = DVector::zeros(2 * f);
+    for it in 1..=opts.max_iterations {
+        let q0 = &s.next * w.rows(0, f);
+        let q1 = &s.next * w.rows(f, f);
+        let mut w_new = DVector::zeros(2 * f);
+        for c in 0..2 {
+            let y = DVector::from_iterator(
+                idx[c].len(),
+                idx[c]
+                    .iter()
+                    .map(|&i| s.reward[i] + s.discount[i] * q0[i].max(q1[i])),
+            );
+            w_new.rows_mut(c * f, f).copy_from(&regs[c].fit(&y));
+        }
+        let delta = (&w_new - &w).norm();
+        w = w_new;
+        progress(it);
+        if delta < opts.epsilon {
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: true,
+                ridge_used: 0.0,
+            };
+        }
+    }
+    Learned {
+        weights: w.iter().copied().collect(),
+        iterations: opts.max_iterations,
+        converged: false,
+        ridge_used: 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solve_falls_back_to_ridge_on_singular_a() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        let b = DVector::from_vec(vec![2.0, 2.0]);
+        let (w, ridge) = solve(&a, &b, 1e-6);
+        assert!(ridge > 0.0);
+        assert!(((&a * &w) - &b).norm() < 1e-3, "{w}");
+    }
+
+    /// A two-state chain with exact features: LSPI must recover V exactly.
+    #[test]
+    fn lspi_v_recovers_a_known_value() {
+        // One sample: node features [1], reward 1, terminal (discount 0): V = 1.
+        let s = VSamples {
+            phi: DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]),
+            left: DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]),
+            right: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 0.0]),
+            reward: DVector::from_vec(vec![0.0, 1.0]),
+            discount: DVector::from_vec(vec![0.9, 0.0]),
+        };
+        let l = lspi_v(&s, LearnOptions::lspi(), |_| {});
+        assert!(l.converged);
+        assert!((l.weights[1] - 1.0).abs() < 1e-9);
+        assert!(
+            (l.weights[0] - 0.9).abs() < 1e-9,
+            "V(x0) = 0.9 · max(V(x1), 0)"
+        );
+        let f = fqi_v(&s, LearnOptions::fqi(), |_| {});
+        assert!(
+            (f.weights[0] - 0.9).abs() < 1e-3 && (f.weights[1] - 1.0).abs() < 1e-3,
+            "{:?}",
+            f.weights
+        );
+    }
+}

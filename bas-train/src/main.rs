@@ -1,0 +1,427 @@
+//! `bas-train`: train, export, inspect and run binary-action-search controllers.
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use bas_embedded::blob::Header;
+use bas_embedded::num::input_from_f64;
+use bas_embedded::{Features, Search};
+use bas_train::eval::{self, evaluate, fixed_controller};
+use bas_train::export::{export, load_blob};
+use bas_train::model::Model;
+use bas_train::plant::Domain;
+use bas_train::train::{train_domain, Formulation, Method, TrainConfig};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Parser)]
+#[command(
+    name = "bas-train",
+    version,
+    about = "Train binary-action-search controllers and export them for microcontrollers"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum KernelArg {
+    /// exp(-‖x-c‖/2σ²), distance not squared (as printed in the thesis)
+    Thesis,
+    /// exp(-‖x-c‖²/2σ²)
+    Gaussian,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Collect random episodes from a plant and learn a controller.
+    Train {
+        /// The plant.
+        #[arg(long, value_enum)]
+        domain: Domain,
+        /// The learner.
+        #[arg(long, value_enum, default_value = "bas-lspi")]
+        method: Method,
+        /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
+        #[arg(long, value_enum)]
+        formulation: Option<Formulation>,
+        /// The RBF kernel.
+        #[arg(long, value_enum, default_value = "thesis")]
+        kernel: KernelArg,
+        /// PCA on raw units instead of z-scored states (the spec explains why the default is z-scored).
+        #[arg(long)]
+        raw_pca: bool,
+        /// Random training episodes.
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Seed of sample collection.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Where to write the model file (JSON).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Quantise a model file to the blob the microcontroller loads.
+    Export {
+        /// The model file.
+        model: PathBuf,
+        /// Where to write the blob.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Show what is inside a blob.
+    Inspect {
+        /// The blob.
+        blob: PathBuf,
+    },
+    /// Hardware-in-the-loop: read states on stdin (one per line), answer codes and values.
+    Act {
+        /// The blob.
+        #[arg(long)]
+        policy: PathBuf,
+    },
+    /// The main job on built-in defaults: train the pendulum, export, run in fixed point, plot.
+    Demo {
+        /// Directory for the model, the blob and the plot.
+        #[arg(long, default_value = "bas-demo")]
+        out: PathBuf,
+        /// Training episodes.
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Seed of sample collection.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+fn train_cmd(
+    domain: Domain,
+    method: Method,
+    formulation: Option<Formulation>,
+    kernel: KernelArg,
+    raw_pca: bool,
+    episodes: usize,
+    seed: u64,
+) -> Result<Model> {
+    let plant = domain.plant();
+    let mut cfg = TrainConfig::thesis(domain, method);
+    if let Some(f) = formulation {
+        cfg.formulation = f;
+    }
+    cfg.kernel = match kernel {
+        KernelArg::Thesis => bas_embedded::Kernel::Thesis,
+        KernelArg::Gaussian => bas_embedded::Kernel::Gaussian,
+    };
+    cfg.zscore = !raw_pca;
+    let limit = match method {
+        Method::BasLspi => {
+            cfg.learn
+                .unwrap_or_else(bas_train::learn::LearnOptions::lspi)
+                .max_iterations
+        }
+        Method::BasFqi => {
+            cfg.learn
+                .unwrap_or_else(bas_train::learn::LearnOptions::fqi)
+                .max_iterations
+        }
+    };
+    let pb = bar(limit as u64, method.name());
+    let options = vec![
+        format!("formulation={:?}", cfg.formulation),
+        format!("kernel={:?}", cfg.kernel),
+        format!("pca={}", if cfg.zscore { "z-scored" } else { "raw" }),
+    ];
+    let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, options, |i| {
+        pb.set_position(i as u64)
+    })?;
+    pb.finish_and_clear();
+    Ok(model)
+}
+
+fn print_train(model: &Model, out: &Path) {
+    let p = &model.provenance;
+    println!(
+        "trained {} on {}: {} episodes, {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
+        p.method,
+        p.source,
+        p.episodes,
+        p.transitions,
+        p.samples,
+        p.iterations,
+        if p.converged { "converged" } else { "iteration limit" },
+        model.weights.len(),
+        out.display()
+    );
+}
+
+fn export_cmd(model_path: &Path, out: &Path) -> Result<()> {
+    let model = Model::load(model_path)?;
+    let (blob, report) = export(&model)?;
+    bas_train::write_atomic(out, &blob)?;
+    println!(
+        "wrote {} ({} bytes, {} weights, weight exponent {}); max weight rounding {:.2e} of the largest; \
+         fixed point and f64 choose the same codes in {:.2} % of {} probe states",
+        out.display(),
+        report.blob_bytes,
+        report.weights,
+        report.weight_exp,
+        report.max_weight_error,
+        100.0 * report.agreement,
+        report.probes
+    );
+    Ok(())
+}
+
+fn inspect_cmd(path: &Path) -> Result<()> {
+    let (policy, bytes) = load_blob(path)?;
+    let h = Header::read(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    println!(
+        "{}: {} bytes, format version {}, CRC-32 ok",
+        path.display(),
+        bytes.len(),
+        h.version
+    );
+    println!("state variables: {}", policy.state_len);
+    for (j, d) in policy.action.dims.iter().enumerate() {
+        println!(
+            "action dimension {j}: [{}, {}], {} bits = {} codes, step {}",
+            d.min,
+            d.max,
+            d.bits,
+            d.codes(),
+            (d.max - d.min) / f32::from(d.max_code())
+        );
+    }
+    let search = match policy.search {
+        Search::BinaryV => "binary action search, V-value formulation",
+        Search::BinaryQ => "binary action search, Q-value formulation",
+        Search::Exhaustive => "exhaustive search over every action",
+        _ => "other",
+    };
+    println!(
+        "search: {search}; {} comparisons per decision",
+        policy.action.levels()
+    );
+    match &policy.features {
+        Features::Rbf { kernel, centres } => {
+            let counts: Vec<String> = centres.iter().map(|c| c.len().to_string()).collect();
+            println!(
+                "features: constant + {} RBF grid ({:?} kernel) over {} state coordinate(s) and {} action coordinate(s) = {} features",
+                counts.join(" x "),
+                kernel,
+                policy.state_axes.len(),
+                policy.action_axes.len(),
+                policy.feature_len()
+            );
+        }
+        Features::Poly { terms } => println!("features: {} polynomial terms", terms.len()),
+    }
+    for (i, a) in policy.state_axes.iter().enumerate() {
+        let row: Vec<String> = a.row.iter().map(|c| format!("{c:.6}")).collect();
+        println!(
+            "state coordinate {i}: [{}] . s + {:.6}, saturating at ±{}",
+            row.join(", "),
+            a.offset,
+            a.limit
+        );
+    }
+    println!(
+        "weights: {} ({} block(s)), i32 with exponent {} (w = raw * 2^-{})",
+        policy.weights.len(),
+        policy.search.blocks(),
+        policy.weight_exp,
+        policy.weight_exp
+    );
+    Ok(())
+}
+
+/// Parse one line of numbers separated by spaces and/or commas.
+fn parse_state(line: &str, expected: usize) -> std::result::Result<Vec<f64>, String> {
+    let fields: Vec<&str> = line
+        .split(|c: char| c == ',' || c.is_whitespace())
+        .filter(|f| !f.is_empty())
+        .collect();
+    if fields.len() != expected {
+        return Err(format!("expected {expected} numbers, got {}", fields.len()));
+    }
+    fields
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let x: f64 = f
+                .parse()
+                .map_err(|_| format!("field {}: {f:?} is not a number", i + 1))?;
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(format!("field {}: {f:?} is not finite", i + 1))
+            }
+        })
+        .collect()
+}
+
+fn act_cmd(path: &Path) -> Result<bool> {
+    let (policy, _) = load_blob(path)?;
+    let n = usize::from(policy.state_len);
+    let stdin = std::io::stdin();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut all_good = true;
+    for (i, line) in stdin.lock().lines().enumerate() {
+        let line = line.context("cannot read stdin")?;
+        let reply = match parse_state(&line, n) {
+            Ok(s) => {
+                let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+                match policy.decide(&input) {
+                    Ok(a) => {
+                        let codes: Vec<String> = a.codes.iter().map(u16::to_string).collect();
+                        let values: Vec<String> =
+                            eval::codes_to_values(&policy.action.dims, &a.codes)
+                                .iter()
+                                .map(|v| format!("{v:.6}"))
+                                .collect();
+                        format!("{} {}", codes.join(" "), values.join(" "))
+                    }
+                    Err(e) => {
+                        all_good = false;
+                        format!("error line {}: {e}", i + 1)
+                    }
+                }
+            }
+            Err(e) => {
+                all_good = false;
+                format!("error line {}: {e}", i + 1)
+            }
+        };
+        writeln!(out, "{reply}")?;
+        out.flush()?;
+    }
+    Ok(all_good)
+}
+
+fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
+    let model_path = dir.join("pendulum.model.json");
+    let blob_path = dir.join("pendulum.bas");
+    let plot_path = dir.join("pendulum-episode.svg");
+    println!("1/4 training the inverted pendulum with binary action search + LSPI ({episodes} random episodes, seed {seed})");
+    let model = train_cmd(
+        Domain::Pendulum,
+        Method::BasLspi,
+        None,
+        KernelArg::Thesis,
+        false,
+        episodes,
+        seed,
+    )?;
+    model.save(&model_path)?;
+    print_train(&model, &model_path);
+    println!("2/4 exporting the fixed-point blob");
+    export_cmd(&model_path, &blob_path)?;
+    println!("3/4 running the fixed-point controller (bas-embedded) in closed loop, 20 test episodes of 3000 steps");
+    let (policy, _) = load_blob(&blob_path)?;
+    let plant = Domain::Pendulum.plant();
+    let ctl = fixed_controller(&policy);
+    let report = evaluate(plant.as_ref(), &ctl, 20, 7);
+    println!(
+        "    mean total reward {:.1} ± {:.1} (95 %), {:.0} % of episodes balanced for 3000 steps, mean {:.0} steps (best possible 3000)",
+        report.mean_return,
+        report.ci95,
+        100.0 * report.balanced_fraction,
+        report.mean_steps
+    );
+    println!("4/4 plotting one episode");
+    let mut rng = eval::episode_rng(7, 0);
+    let (mut angles, mut forces) = (Vec::new(), Vec::new());
+    let _ = eval::episode(plant.as_ref(), &ctl, &mut rng, 300, |s| {
+        angles.push(s[0]);
+        forces.push(ctl(s)[0]);
+    });
+    bas_train::plot::episode_svg(
+        &plot_path,
+        "Inverted pendulum, fixed-point action search (first 30 s of a test episode)",
+        0.1,
+        ("angle [rad]", &angles),
+        ("force [N]", &forces),
+    )?;
+    println!("    wrote {}", plot_path.display());
+    if report.balanced_fraction < 1.0 {
+        bail!(
+            "not every test episode balanced ({:.0} %)",
+            100.0 * report.balanced_fraction
+        );
+    }
+    Ok(())
+}
+
+fn run() -> Result<ExitCode> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Train {
+            domain,
+            method,
+            formulation,
+            kernel,
+            raw_pca,
+            episodes,
+            seed,
+            out,
+        } => {
+            let model = train_cmd(domain, method, formulation, kernel, raw_pca, episodes, seed)?;
+            model.save(&out)?;
+            print_train(&model, &out);
+        }
+        Command::Export { model, out } => export_cmd(&model, &out)?,
+        Command::Inspect { blob } => inspect_cmd(&blob)?,
+        Command::Act { policy } => {
+            if !act_cmd(&policy)? {
+                return Ok(ExitCode::from(1));
+            }
+        }
+        Command::Demo {
+            out,
+            episodes,
+            seed,
+        } => demo_cmd(&out, episodes, seed)?,
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_state;
+
+    #[test]
+    fn state_lines_parse_or_say_why() {
+        assert_eq!(parse_state("0.1 -0.2", 2), Ok(vec![0.1, -0.2]));
+        assert_eq!(parse_state(" 0.1, -0.2 ", 2), Ok(vec![0.1, -0.2]));
+        assert_eq!(parse_state("0.1,,-0.2", 2), Ok(vec![0.1, -0.2]));
+        assert!(parse_state("0.1", 2)
+            .unwrap_err()
+            .contains("expected 2 numbers, got 1"));
+        assert!(parse_state("0.1 x", 2).unwrap_err().contains("field 2"));
+        assert!(parse_state("nan 1", 2).unwrap_err().contains("not finite"));
+    }
+}

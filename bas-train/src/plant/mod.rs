@@ -1,0 +1,93 @@
+//! The plants of the thesis's chapter 6 behind one trait, so that sampling, learning and
+//! evaluation are written once and a new plant is a new implementation of [`Plant`].
+
+pub mod bicycle;
+pub mod double_integrator;
+pub mod pendulum;
+
+use rand_chacha::ChaCha8Rng;
+
+/// One action variable of a plant: its name, physical range and resolution.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ActionVariable {
+    /// Name with unit, e.g. `"force [N]"`.
+    pub name: String,
+    /// Smallest value (code 0).
+    pub min: f64,
+    /// Largest value (code 2^bits - 1).
+    pub max: f64,
+    /// Resolution bits (the thesis uses 8).
+    pub bits: u8,
+}
+
+/// The outcome of one control interval.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Step {
+    /// State at the end of the interval.
+    pub next: Vec<f64>,
+    /// Reward of the transition.
+    pub reward: f64,
+    /// The next state is absorbing (value 0). Hitting a step limit is *not* terminal.
+    pub terminal: bool,
+}
+
+/// A simulated plant: dynamics, noise, reward, termination and start distributions.
+///
+/// Every random draw goes through the `rng` the caller passes, so a seed fixes the bits.
+pub trait Plant: Send + Sync {
+    /// Short name used on the command line, e.g. `"pendulum"`.
+    fn name(&self) -> &'static str;
+    /// Names (with units) of the state variables, in order.
+    fn state_names(&self) -> Vec<String>;
+    /// The action variables, in the order the search visits them.
+    fn action_variables(&self) -> Vec<ActionVariable>;
+    /// Discount factor the thesis uses for this plant.
+    fn gamma(&self) -> f64;
+    /// Start state of a training episode (random-policy sample collection).
+    fn training_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64>;
+    /// Start state of a test episode.
+    fn test_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64>;
+    /// Step limit of a training episode (truncation, not absorption).
+    fn training_horizon(&self) -> usize;
+    /// Step limit of a test episode (truncation, not absorption).
+    fn test_horizon(&self) -> usize;
+    /// Advance one control interval under the chosen physical `action` (noise, if the plant
+    /// has any, is drawn from `rng` and added inside).
+    fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step;
+}
+
+/// The sign function with `sgn(0) = 0` (Rust's `f64::signum(0.0)` is `1.0`).
+pub fn sgn(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// The built-in plants, by command-line name.
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Domain {
+    /// Inverted pendulum on a cart, regulation variant (thesis 6.1).
+    Pendulum,
+    /// Double integrator with constraints (thesis 6.2).
+    DoubleIntegrator,
+    /// Bicycle balancing, two action variables (thesis 6.3).
+    Bicycle,
+}
+
+impl Domain {
+    /// The plant with the spec's default options.
+    pub fn plant(self) -> Box<dyn Plant> {
+        match self {
+            Domain::Pendulum => Box::new(pendulum::Pendulum::default()),
+            Domain::DoubleIntegrator => Box::new(double_integrator::DoubleIntegrator::default()),
+            Domain::Bicycle => Box::new(bicycle::Bicycle::default()),
+        }
+    }
+}

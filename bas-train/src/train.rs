@@ -1,0 +1,234 @@
+//! From a plant (or logged transitions) to a trained [`Model`].
+use anyhow::{bail, Result};
+use bas_embedded::{Kernel, Search};
+use serde::{Deserialize, Serialize};
+
+use crate::data::{collect_random, Transition};
+use crate::learn::{self, LearnOptions, Learned};
+use crate::model::{grid, FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
+use crate::plant::{ActionVariable, Domain, Plant};
+use crate::tree;
+
+/// The learner.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Action search with LSPI on the transformed samples.
+    BasLspi,
+    /// Action search with fitted (V or Q) iteration, linear least squares.
+    BasFqi,
+}
+
+impl Method {
+    /// Command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::BasLspi => "bas-lspi",
+            Method::BasFqi => "bas-fqi",
+        }
+    }
+}
+
+/// Which formulation of the transformed MDP.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+pub enum Formulation {
+    /// V values over the tree's nodes (chapter 5).
+    V,
+    /// Q values of the binary choice (appendix A).
+    Q,
+}
+
+/// Everything a training run needs besides the data.
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    /// The learner.
+    pub method: Method,
+    /// The formulation.
+    pub formulation: Formulation,
+    /// The RBF kernel (RBF feature maps only).
+    pub kernel: Kernel,
+    /// z-score the state before PCA (the spec's default).
+    pub zscore: bool,
+    /// Stopping rule; `None` takes the learner's defaults.
+    pub learn: Option<LearnOptions>,
+}
+
+impl TrainConfig {
+    /// The thesis's choices for a domain.
+    pub fn thesis(domain: Domain, method: Method) -> TrainConfig {
+        TrainConfig {
+            method,
+            formulation: match domain {
+                Domain::DoubleIntegrator => Formulation::Q,
+                _ => Formulation::V,
+            },
+            kernel: Kernel::Thesis,
+            zscore: true,
+            learn: None,
+        }
+    }
+}
+
+/// The thesis's feature map for a built-in domain, fitted to the training states.
+pub fn thesis_features(
+    domain: Domain,
+    data: &[Transition],
+    cfg: &TrainConfig,
+) -> Result<FeatureSpec> {
+    let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
+    Ok(match domain {
+        Domain::Pendulum => FeatureSpec::thesis_rbf(
+            Projection::pca(&states, 1, cfg.zscore)?,
+            1.5,
+            vec![50.0],
+            grid(5),
+            vec![grid(6)],
+            cfg.kernel,
+        ),
+        Domain::Bicycle => FeatureSpec::thesis_rbf(
+            Projection::pca(&states, 1, cfg.zscore)?,
+            2.0 / 3.0,
+            vec![2.0, 0.02],
+            grid(3),
+            vec![grid(3), grid(3)],
+            cfg.kernel,
+        ),
+        Domain::DoubleIntegrator => FeatureSpec::Poly {
+            projection: Projection::identity(vec![0.0, 0.0], vec![1.0, 1.0]),
+            state_norm: vec![1.0, 1.0],
+            action_norm: vec![1.0],
+            // (1, p, v, a, p²a, v²a, a², pv, pa, va, a²p, a²v): exponents of (p, v, a).
+            terms: vec![
+                vec![0, 0, 0],
+                vec![1, 0, 0],
+                vec![0, 1, 0],
+                vec![0, 0, 1],
+                vec![2, 0, 1],
+                vec![0, 2, 1],
+                vec![0, 0, 2],
+                vec![1, 1, 0],
+                vec![1, 0, 1],
+                vec![0, 1, 1],
+                vec![1, 0, 2],
+                vec![0, 1, 2],
+            ],
+            limit: 1.25,
+        },
+    })
+}
+
+/// Learn weights for `skeleton` (a model whose weights are ignored) from `data`.
+pub fn fit(
+    mut skeleton: Model,
+    data: &[Transition],
+    cfg: &TrainConfig,
+    progress: impl FnMut(usize),
+) -> Result<(Model, Learned, usize)> {
+    if data.is_empty() {
+        bail!("no transitions to learn from");
+    }
+    skeleton.search = match cfg.formulation {
+        Formulation::V => Search::BinaryV,
+        Formulation::Q => Search::BinaryQ,
+    };
+    skeleton.weights.clear();
+    let policy = skeleton.compile()?;
+    let (learned, samples) = match cfg.formulation {
+        Formulation::V => {
+            let s = tree::v_samples(&policy, data, skeleton.gamma)?;
+            let n = s.phi.nrows();
+            let l = match cfg.method {
+                Method::BasLspi => {
+                    learn::lspi_v(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
+                }
+                Method::BasFqi => {
+                    learn::fqi_v(&s, cfg.learn.unwrap_or_else(LearnOptions::fqi), progress)
+                }
+            };
+            (l, n)
+        }
+        Formulation::Q => {
+            let s = tree::q_samples(&policy, data, skeleton.gamma)?;
+            let n = s.phi.nrows();
+            let l = match cfg.method {
+                Method::BasLspi => {
+                    learn::lspi_q(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
+                }
+                Method::BasFqi => {
+                    learn::fqi_q(&s, cfg.learn.unwrap_or_else(LearnOptions::fqi), progress)
+                }
+            };
+            (l, n)
+        }
+    };
+    skeleton.weights = learned.weights.clone();
+    skeleton.compile()?;
+    Ok((skeleton, learned, samples))
+}
+
+/// A model skeleton for a plant: names, actions, γ, features; weights empty.
+pub fn skeleton(
+    state_names: Vec<String>,
+    actions: Vec<ActionVariable>,
+    gamma: f64,
+    features: FeatureSpec,
+    provenance: Provenance,
+) -> Model {
+    Model {
+        format: MODEL_FORMAT.to_string(),
+        state_names,
+        actions,
+        gamma,
+        search: Search::BinaryV,
+        features,
+        weights: Vec::new(),
+        provenance,
+    }
+}
+
+/// Collect random episodes from a built-in plant and train on them.
+pub fn train_domain(
+    domain: Domain,
+    plant: &dyn Plant,
+    episodes: usize,
+    seed: u64,
+    cfg: &TrainConfig,
+    options: Vec<String>,
+    progress: impl FnMut(usize),
+) -> Result<Model> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let data = collect_random(plant, episodes, seed);
+    let features = thesis_features(domain, &data, cfg)?;
+    let provenance = Provenance {
+        method: cfg.method.name().to_string(),
+        source: plant.name().to_string(),
+        episodes,
+        seed,
+        transitions: data.len(),
+        samples: 0,
+        iterations: 0,
+        converged: false,
+        options,
+        tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
+    };
+    let sk = skeleton(
+        plant.state_names(),
+        plant.action_variables(),
+        plant.gamma(),
+        features,
+        provenance,
+    );
+    let (mut model, learned, samples) = fit(sk, &data, cfg, progress)?;
+    model.provenance.samples = samples;
+    model.provenance.iterations = learned.iterations;
+    model.provenance.converged = learned.converged;
+    if learned.ridge_used > 0.0 {
+        model
+            .provenance
+            .options
+            .push(format!("ridge={:e}", learned.ridge_used));
+    }
+    Ok(model)
+}

@@ -1,0 +1,225 @@
+//! The tree transformation: every original transition becomes one sample per level.
+//!
+//! The search schedule visits dimension 0's levels first, then dimension 1's, … (the same
+//! order as `bas-embedded`'s search). A node is the state with the search point (in
+//! half-codes) after a choice; the root (all middles) has no stored value.
+//!
+//! - V form (chapter 5): sample k has the features of node x_k; if it is internal its "next"
+//!   candidates are its two children (reward 0, discount 1); the leaf's are the children of
+//!   the root of s' (reward r, discount γ, none when terminal).
+//! - Q form (appendix A): sample k is ((s, p_{k-1}), c_k, 0, (s, p_k)); the last one is
+//!   ((s, p_{L-1}), c_L, r, (s', p_0)), discounted by γ, terminal if the transition was.
+use anyhow::{bail, Result};
+use bas_embedded::AnyPolicyF64;
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+
+use crate::data::Transition;
+
+/// One level of the search: which dimension, and its step in half-codes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Level {
+    /// Dimension searched.
+    pub dim: usize,
+    /// Half-codes moved by this level's choice.
+    pub step: u32,
+}
+
+/// The fixed search schedule of a policy's action space.
+pub fn schedule(policy: &AnyPolicyF64) -> Vec<Level> {
+    let mut out = Vec::new();
+    for (dim, d) in policy.action.dims.iter().enumerate() {
+        for level in 1..=u32::from(d.bits) {
+            out.push(Level {
+                dim,
+                step: 1 << (u32::from(d.bits) - level),
+            });
+        }
+    }
+    out
+}
+
+/// The search point (half-codes) of every dimension's middle: the root.
+pub fn root(policy: &AnyPolicyF64) -> Vec<u32> {
+    policy.action.dims.iter().map(|d| d.middle()).collect()
+}
+
+/// The points after each choice on the path to `codes`, with the choice (true = right).
+pub fn path(policy: &AnyPolicyF64, codes: &[u16]) -> Vec<(Vec<u32>, bool)> {
+    let mut h = root(policy);
+    let mut out = Vec::new();
+    for (dim, d) in policy.action.dims.iter().enumerate() {
+        let n = u32::from(d.bits);
+        for level in 1..=n {
+            let step = 1u32 << (n - level);
+            let right = (u32::from(codes[dim]) >> (n - level)) & 1 == 1;
+            if right {
+                h[dim] += step;
+            } else {
+                h[dim] -= step;
+            }
+            out.push((h.clone(), right));
+        }
+    }
+    out
+}
+
+fn children(h: &[u32], level: Level) -> (Vec<u32>, Vec<u32>) {
+    let mut l = h.to_vec();
+    let mut r = h.to_vec();
+    l[level.dim] -= level.step;
+    r[level.dim] += level.step;
+    (l, r)
+}
+
+fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<()> {
+    policy
+        .features_at(s, h, out)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// Transformed samples of the V form, as matrices (one row per sample).
+pub struct VSamples {
+    /// Features of the sample's node.
+    pub phi: DMatrix<f64>,
+    /// Features of the left "next" candidate.
+    pub left: DMatrix<f64>,
+    /// Features of the right "next" candidate.
+    pub right: DMatrix<f64>,
+    /// Reward.
+    pub reward: DVector<f64>,
+    /// Discount of the next value (0 for a terminal leaf).
+    pub discount: DVector<f64>,
+}
+
+/// Transformed samples of the Q form.
+pub struct QSamples {
+    /// Features of (s, p_{k-1}).
+    pub phi: DMatrix<f64>,
+    /// The choice c_k (0 = decrease, 1 = increase).
+    pub choice: Vec<u8>,
+    /// Features of the next augmented state.
+    pub next: DMatrix<f64>,
+    /// Reward.
+    pub reward: DVector<f64>,
+    /// Discount (0 for a terminal last sample).
+    pub discount: DVector<f64>,
+}
+
+fn check(policy: &AnyPolicyF64, t: &Transition) -> Result<()> {
+    let s = usize::from(policy.state_len);
+    if t.state.len() != s || t.next.len() != s || t.codes.len() != policy.action.dims.len() {
+        bail!("transition does not fit the policy's state or action dimensions");
+    }
+    for (c, d) in t.codes.iter().zip(policy.action.dims.iter()) {
+        if *c > d.max_code() {
+            bail!("code {c} beyond the largest code {}", d.max_code());
+        }
+    }
+    Ok(())
+}
+
+/// The V-form samples of all transitions (L per transition).
+pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Result<VSamples> {
+    let f = policy.feature_len();
+    let sched = schedule(policy);
+    let l = sched.len();
+    for t in data {
+        check(policy, t)?;
+    }
+    let rows: Vec<(Vec<f64>, Vec<f64>, Vec<f64>, f64, f64)> = data
+        .par_iter()
+        .flat_map_iter(|t| {
+            let p = path(policy, &t.codes);
+            let root_next = root(policy);
+            (0..l)
+                .map(|k| {
+                    let mut x = vec![0.0; f];
+                    let mut lf = vec![0.0; f];
+                    let mut rf = vec![0.0; f];
+                    phi(policy, &t.state, &p[k].0, &mut x).ok();
+                    let (r, d) = if k + 1 < l {
+                        let (lc, rc) = children(&p[k].0, sched[k + 1]);
+                        phi(policy, &t.state, &lc, &mut lf).ok();
+                        phi(policy, &t.state, &rc, &mut rf).ok();
+                        (0.0, 1.0)
+                    } else if t.terminal {
+                        (t.reward, 0.0)
+                    } else {
+                        let (lc, rc) = children(&root_next, sched[0]);
+                        phi(policy, &t.next, &lc, &mut lf).ok();
+                        phi(policy, &t.next, &rc, &mut rf).ok();
+                        (t.reward, gamma)
+                    };
+                    (x, lf, rf, r, d)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let n = rows.len();
+    let mut out = VSamples {
+        phi: DMatrix::zeros(n, f),
+        left: DMatrix::zeros(n, f),
+        right: DMatrix::zeros(n, f),
+        reward: DVector::zeros(n),
+        discount: DVector::zeros(n),
+    };
+    for (i, (x, lf, rf, r, d)) in rows.into_iter().enumerate() {
+        out.phi.row_mut(i).copy_from_slice(&x);
+        out.left.row_mut(i).copy_from_slice(&lf);
+        out.right.row_mut(i).copy_from_slice(&rf);
+        out.reward[i] = r;
+        out.discount[i] = d;
+    }
+    Ok(out)
+}
+
+/// The Q-form samples of all transitions (L per transition).
+pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Result<QSamples> {
+    let f = policy.feature_len();
+    let l = schedule(policy).len();
+    for t in data {
+        check(policy, t)?;
+    }
+    let rows: Vec<(Vec<f64>, u8, Vec<f64>, f64, f64)> = data
+        .par_iter()
+        .flat_map_iter(|t| {
+            let p = path(policy, &t.codes);
+            let r0 = root(policy);
+            (0..l)
+                .map(|k| {
+                    let before = if k == 0 { &r0 } else { &p[k - 1].0 };
+                    let mut x = vec![0.0; f];
+                    let mut nx = vec![0.0; f];
+                    phi(policy, &t.state, before, &mut x).ok();
+                    let (r, d) = if k + 1 < l {
+                        phi(policy, &t.state, &p[k].0, &mut nx).ok();
+                        (0.0, 1.0)
+                    } else if t.terminal {
+                        (t.reward, 0.0)
+                    } else {
+                        phi(policy, &t.next, &r0, &mut nx).ok();
+                        (t.reward, gamma)
+                    };
+                    (x, u8::from(p[k].1), nx, r, d)
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let n = rows.len();
+    let mut out = QSamples {
+        phi: DMatrix::zeros(n, f),
+        choice: Vec::with_capacity(n),
+        next: DMatrix::zeros(n, f),
+        reward: DVector::zeros(n),
+        discount: DVector::zeros(n),
+    };
+    for (i, (x, c, nx, r, d)) in rows.into_iter().enumerate() {
+        out.phi.row_mut(i).copy_from_slice(&x);
+        out.next.row_mut(i).copy_from_slice(&nx);
+        out.choice.push(c);
+        out.reward[i] = r;
+        out.discount[i] = d;
+    }
+    Ok(out)
+}
