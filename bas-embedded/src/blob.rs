@@ -7,7 +7,7 @@
 //!  6     1    state variables
 //!  7     1    action dimensions
 //!  8     2    weights
-//! 10     2    reserved, zero
+//! 10     2    reserved, zero (version 1)
 //! 12     4    payload length n, little endian
 //! 16     n    payload: the policy, postcard
 //! 16+n   4    CRC-32 (ISO-HDLC) of bytes 0..16+n, little endian

@@ -18,6 +18,13 @@ pub enum Search {
     BinaryQ,
     /// The exhaustive baseline: Q(s, a) over every leaf, the largest wins (one block).
     Exhaustive,
+    /// An ordinary discrete-action controller (the coarse baseline): `count` actions equally
+    /// spaced over dimension 0's range (both ends included), one weight block of state-only
+    /// features per action; the largest Q wins (ties go to the later action).
+    Discrete {
+        /// Number of actions, 2 to 16.
+        count: u8,
+    },
 }
 
 impl Search {
@@ -25,6 +32,7 @@ impl Search {
     pub fn blocks(self) -> usize {
         match self {
             Search::BinaryQ => 2,
+            Search::Discrete { count } => usize::from(count),
             _ => 1,
         }
     }
@@ -92,6 +100,22 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         self.features.len()
     }
 
+    /// Physical value of `code` in action dimension `dim` (a convenience: the controller
+    /// hands out codes). For [`Search::Discrete`] the code is the action's index.
+    pub fn action_value(&self, dim: usize, code: u16) -> f64 {
+        let Some(d) = self.action.dims.get(dim) else {
+            return f64::NAN;
+        };
+        match self.search {
+            Search::Discrete { count } => {
+                let span = f64::from(d.max) - f64::from(d.min);
+                f64::from(d.min)
+                    + span * f64::from(code) / f64::from(count.saturating_sub(1).max(1))
+            }
+            _ => d.value_at(u32::from(code).wrapping_mul(2)),
+        }
+    }
+
     /// Check the policy's parts agree with each other and with the capacities.
     pub fn validate(&self) -> Result<(), Error> {
         let () = Self::CAPACITY_OK;
@@ -135,7 +159,18 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 "state_axes.row: length differs from state_len",
             ));
         }
-        let axes = self.state_axes.len().saturating_add(dims);
+        let action_feature_axes = match self.search {
+            Search::Discrete { count } => {
+                if dims != 1 || !(2..=16).contains(&count) {
+                    return Err(Error::Invalid(
+                        "search.discrete: one action dimension and 2 to 16 actions",
+                    ));
+                }
+                0
+            }
+            _ => dims,
+        };
+        let axes = self.state_axes.len().saturating_add(action_feature_axes);
         match &self.features {
             Features::Rbf { centres, .. } => {
                 if centres.len() != axes {

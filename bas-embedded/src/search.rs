@@ -87,6 +87,20 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                     }
                 }
             }
+            Search::Discrete { count } => {
+                let mut best = 0u32;
+                let mut best_value = self.node_value(&terms, &h, 0, None);
+                for k in 1..u32::from(count) {
+                    let v = self.node_value(&terms, &h, k as usize, None);
+                    let take = A::ge_mask(v, best_value);
+                    best = (k & take) | (best & !take);
+                    best_value = A::select_value(take, v, best_value);
+                }
+                // Codes are half-codes until the end: the index k is reported as h = 2k.
+                if let Some(x) = h.get_mut(0) {
+                    *x = best.wrapping_mul(2);
+                }
+            }
             Search::Exhaustive => {
                 let mut best = h.clone();
                 let mut best_value = None;

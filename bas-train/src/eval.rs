@@ -108,11 +108,14 @@ pub fn evaluate(
 }
 
 /// Physical action values of a decision's codes.
-pub fn codes_to_values(policy_dims: &[bas_embedded::Dimension], codes: &[u16]) -> Vec<f64> {
-    policy_dims
+pub fn codes_to_values<A: bas_embedded::Arith, const S: usize, const D: usize, const F: usize>(
+    policy: &bas_embedded::Policy<A, S, D, F>,
+    codes: &[u16],
+) -> Vec<f64> {
+    codes
         .iter()
-        .zip(codes)
-        .map(|(d, &k)| d.value_at(2 * u32::from(k)))
+        .enumerate()
+        .map(|(j, &k)| policy.action_value(j, k))
         .collect()
 }
 
@@ -122,7 +125,7 @@ pub fn fixed_controller(policy: &AnyPolicy) -> impl Fn(&[f64]) -> Vec<f64> + Syn
     move |s: &[f64]| {
         let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
         match policy.decide(&input) {
-            Ok(a) => codes_to_values(&policy.action.dims, &a.codes),
+            Ok(a) => codes_to_values(policy, &a.codes),
             Err(_) => vec![f64::NAN; policy.action.dims.len()],
         }
     }
@@ -131,7 +134,7 @@ pub fn fixed_controller(policy: &AnyPolicy) -> impl Fn(&[f64]) -> Vec<f64> + Syn
 /// The f64 controller of a compiled model.
 pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
     move |s: &[f64]| match policy.decide(s) {
-        Ok(a) => codes_to_values(&policy.action.dims, &a.codes),
+        Ok(a) => codes_to_values(policy, &a.codes),
         Err(_) => vec![f64::NAN; policy.action.dims.len()],
     }
 }

@@ -288,11 +288,10 @@ fn act_cmd(path: &Path) -> Result<bool> {
                 match policy.decide(&input) {
                     Ok(a) => {
                         let codes: Vec<String> = a.codes.iter().map(u16::to_string).collect();
-                        let values: Vec<String> =
-                            eval::codes_to_values(&policy.action.dims, &a.codes)
-                                .iter()
-                                .map(|v| format!("{v:.6}"))
-                                .collect();
+                        let values: Vec<String> = eval::codes_to_values(&policy, &a.codes)
+                            .iter()
+                            .map(|v| format!("{v:.6}"))
+                            .collect();
                         format!("{} {}", codes.join(" "), values.join(" "))
                     }
                     Err(e) => {
