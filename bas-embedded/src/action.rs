@@ -106,8 +106,9 @@ pub fn path_to_code(dim: &Dimension, code: u16) -> impl Iterator<Item = (u32, bo
     let n = u32::from(dim.bits);
     let mut h = dim.middle();
     (1..=n).map(move |level| {
-        let step = 1u32 << (n - level);
-        let right = (u32::from(code) >> (n - level)) & 1 == 1;
+        let shift = n.wrapping_sub(level) & 31;
+        let step = 1u32 << shift;
+        let right = (u32::from(code) >> shift) & 1 == 1;
         h = if right {
             h.wrapping_add(step)
         } else {

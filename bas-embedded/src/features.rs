@@ -36,6 +36,8 @@ pub enum Kernel {
 
 /// The feature family and its parameters (centres in kernel units).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+// One map per policy, loaded once: the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[serde(bound = "")]
 pub enum Features<A: Arith> {
     /// A constant plus an RBF grid over every axis.

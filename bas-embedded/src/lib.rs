@@ -19,6 +19,11 @@
 //! }
 //! ```
 #![cfg_attr(not(test), no_std)]
+// Tests may panic: that is how they fail.
+#![cfg_attr(
+    test,
+    allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)
+)]
 
 pub mod action;
 pub mod blob;

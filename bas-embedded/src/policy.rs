@@ -135,7 +135,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             .action
             .dims
             .iter()
-            .any(|d| !(d.min < d.max) || !d.min.is_finite() || !d.max.is_finite())
+            .any(|d| !d.min.is_finite() || !d.max.is_finite() || d.min >= d.max)
         {
             return Err(Error::Invalid(
                 "action.dims: min must be below max, both finite",

@@ -78,6 +78,11 @@ fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<(
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
+/// One V-form sample before it goes into the matrices: φ(x), φ(left), φ(right), r, d.
+type VRow = (Vec<f64>, Vec<f64>, Vec<f64>, f64, f64);
+/// One Q-form sample: φ(x), choice, φ(next), r, d.
+type QRow = (Vec<f64>, u8, Vec<f64>, f64, f64);
+
 /// Transformed samples of the V form, as matrices (one row per sample).
 pub struct VSamples {
     /// Features of the sample's node.
@@ -127,7 +132,7 @@ pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
     for t in data {
         check(policy, t)?;
     }
-    let rows: Vec<(Vec<f64>, Vec<f64>, Vec<f64>, f64, f64)> = data
+    let rows: Vec<VRow> = data
         .par_iter()
         .flat_map_iter(|t| {
             let p = path(policy, &t.codes);
@@ -181,7 +186,7 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
     for t in data {
         check(policy, t)?;
     }
-    let rows: Vec<(Vec<f64>, u8, Vec<f64>, f64, f64)> = data
+    let rows: Vec<QRow> = data
         .par_iter()
         .flat_map_iter(|t| {
             let p = path(policy, &t.codes);
