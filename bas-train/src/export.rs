@@ -21,7 +21,9 @@ pub struct ExportReport {
     pub max_weight_error: f64,
     /// Probe states where the fixed-point decision equals the f64 decision.
     pub agreement: f64,
-    /// Probe states used (uniform within mean ± 2 σ of the training states).
+    /// Probe states where every code is within one step of the f64 decision.
+    pub within_one_code: f64,
+    /// Probe states used (the model's calibration states).
     pub probes: usize,
 }
 
@@ -48,28 +50,32 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max)
         / largest;
-    let projection = match &model.features {
-        FeatureSpec::Rbf { projection, .. } | FeatureSpec::Poly { projection, .. } => projection,
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let probes = 2000;
-    let mut same = 0;
-    for _ in 0..probes {
-        let s: Vec<f64> = projection
-            .mean
-            .iter()
-            .zip(&projection.scale)
-            .map(|(m, sc)| m + sc * rng.gen_range(-2.0..2.0))
+    // Check on the model's calibration states (a sample of its training states); a model
+    // without them is checked on states drawn within ±2 spreads of the training mean.
+    let mut states = model.calibration_states.clone();
+    if states.is_empty() {
+        let projection = match &model.features {
+            FeatureSpec::Rbf { projection, .. } | FeatureSpec::Poly { projection, .. } => projection,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        states = (0..500)
+            .map(|_| projection.mean.iter().zip(&projection.scale).map(|(m, sc)| m + sc * rng.gen_range(-2.0..2.0)).collect())
             .collect();
-        let (a, b) = both_codes(&fixed, &float, &s)?;
+    }
+    let probes = states.len();
+    let (mut same, mut near) = (0, 0);
+    for s in &states {
+        let (a, b) = both_codes(&fixed, &float, s)?;
         same += usize::from(a == b);
+        near += usize::from(a.iter().zip(&b).all(|(x, y)| x.abs_diff(*y) <= 1));
     }
     let report = ExportReport {
         blob_bytes: n,
         weights: fixed.weights.len(),
         weight_exp: fixed.weight_exp,
         max_weight_error,
-        agreement: same as f64 / probes as f64,
+        agreement: same as f64 / probes.max(1) as f64,
+        within_one_code: near as f64 / probes.max(1) as f64,
         probes,
     };
     Ok((buf, report))

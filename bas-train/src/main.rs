@@ -173,14 +173,15 @@ fn export_cmd(model_path: &Path, out: &Path) -> Result<()> {
     bas_train::write_atomic(out, &blob)?;
     println!(
         "wrote {} ({} bytes, {} weights, weight exponent {}); max weight rounding {:.2e} of the largest; \
-         fixed point and f64 choose the same codes in {:.2} % of {} probe states",
+         on {} training states fixed point and f64 choose the same codes in {:.1} %, codes within one step in {:.1} %",
         out.display(),
         report.blob_bytes,
         report.weights,
         report.weight_exp,
         report.max_weight_error,
+        report.probes,
         100.0 * report.agreement,
-        report.probes
+        100.0 * report.within_one_code
     );
     Ok(())
 }

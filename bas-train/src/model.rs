@@ -184,6 +184,9 @@ pub struct Model {
     pub weights: Vec<f64>,
     /// Where it came from.
     pub provenance: Provenance,
+    /// A sample of the training states (at most 500), kept to check the export against.
+    #[serde(default)]
+    pub calibration_states: Vec<Vec<f64>>,
 }
 
 impl FeatureSpec {
@@ -233,7 +236,7 @@ impl FeatureSpec {
     }
 }
 
-/// Equally spaced centres in [-1, 1] (n ≥ 2), or {0} for n = 1.
+/// Equally spaced centres in \[-1, 1\] (n ≥ 2), or {0} for n = 1.
 pub fn grid(n: usize) -> Vec<f64> {
     if n == 1 {
         return vec![0.0];

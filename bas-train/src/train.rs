@@ -183,7 +183,14 @@ pub fn skeleton(
         features,
         weights: Vec::new(),
         provenance,
+        calibration_states: Vec::new(),
     }
+}
+
+/// Every k-th training state, at most 500 of them (deterministic).
+pub fn calibration_sample(data: &[Transition]) -> Vec<Vec<f64>> {
+    let k = data.len().div_ceil(500).max(1);
+    data.iter().step_by(k).map(|t| t.state.clone()).collect()
 }
 
 /// Collect random episodes from a built-in plant and train on them.
@@ -221,6 +228,7 @@ pub fn train_domain(
         provenance,
     );
     let (mut model, learned, samples) = fit(sk, &data, cfg, progress)?;
+    model.calibration_states = calibration_sample(&data);
     model.provenance.samples = samples;
     model.provenance.iterations = learned.iterations;
     model.provenance.converged = learned.converged;

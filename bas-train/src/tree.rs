@@ -228,3 +228,116 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
+    use crate::plant::ActionVariable;
+    use bas_embedded::Search;
+
+    /// A policy over 1 state variable and 1 action on \[1, 8\] with 3 bits, whose features are
+    /// (1, s, a): so the features of a sample read back its state and search point.
+    fn appendix_a_policy(search: Search) -> AnyPolicyF64 {
+        Model {
+            format: MODEL_FORMAT.into(),
+            state_names: vec!["s".into()],
+            actions: vec![ActionVariable {
+                name: "a".into(),
+                min: 1.0,
+                max: 8.0,
+                bits: 3,
+            }],
+            gamma: 0.9,
+            search,
+            features: FeatureSpec::Poly {
+                projection: Projection::identity(vec![0.0], vec![1.0]),
+                state_norm: vec![1.0],
+                action_norm: vec![1.0],
+                terms: vec![vec![0, 0], vec![1, 0], vec![0, 1]],
+                limit: 10.0,
+            },
+            weights: vec![],
+            provenance: Provenance {
+                method: "test".into(),
+                source: "test".into(),
+                episodes: 0,
+                seed: 0,
+                transitions: 0,
+                samples: 0,
+                iterations: 0,
+                converged: false,
+                options: vec![],
+                tool: "test".into(),
+            },
+            calibration_states: vec![],
+        }
+        .compile()
+        .unwrap()
+    }
+
+    /// Appendix A, figure A.1: choices -, -, + on \[1, 8\] give 2.0, and the three samples are
+    /// ((s, 4.5), -1, 0, (s, 2.5)), ((s, 2.5), -1, 0, (s, 1.5)), ((s, 1.5), +1, r, (s', 4.5)).
+    #[test]
+    fn appendix_a_worked_example() {
+        let p = appendix_a_policy(Search::BinaryQ);
+        let code = p.action.dims[0].nearest_code(2.0);
+        assert_eq!(code, 1);
+        let t = Transition {
+            state: vec![0.25],
+            codes: vec![code],
+            reward: 0.7,
+            next: vec![0.5],
+            terminal: false,
+        };
+        let q = q_samples(&p, &[t.clone()], 0.9).unwrap();
+        let rows: Vec<(f64, f64, u8, f64, f64, f64, f64)> = (0..3)
+            .map(|i| {
+                (
+                    q.phi[(i, 1)],
+                    q.phi[(i, 2)],
+                    q.choice[i],
+                    q.reward[i],
+                    q.next[(i, 1)],
+                    q.next[(i, 2)],
+                    q.discount[i],
+                )
+            })
+            .collect();
+        assert_eq!(
+            rows,
+            vec![
+                (0.25, 4.5, 0, 0.0, 0.25, 2.5, 1.0),
+                (0.25, 2.5, 0, 0.0, 0.25, 1.5, 1.0),
+                (0.25, 1.5, 1, 0.7, 0.5, 4.5, 0.9),
+            ]
+        );
+        // Terminal: the last sample is not discounted onward.
+        let mut term = t;
+        term.terminal = true;
+        assert_eq!(q_samples(&p, &[term], 0.9).unwrap().discount[2], 0.0);
+    }
+
+    /// The V form of the same transition: nodes x_1..x_3 = 2.5, 1.5, 2.0; internal nodes'
+    /// next candidates are their children, the leaf's are the root's children of s'.
+    #[test]
+    fn v_form_samples_follow_the_path() {
+        let p = appendix_a_policy(Search::BinaryV);
+        let t = Transition {
+            state: vec![0.25],
+            codes: vec![1],
+            reward: 0.7,
+            next: vec![0.5],
+            terminal: false,
+        };
+        let v = v_samples(&p, &[t], 0.9).unwrap();
+        let nodes: Vec<f64> = (0..3).map(|i| v.phi[(i, 2)]).collect();
+        assert_eq!(nodes, [2.5, 1.5, 2.0]);
+        let kids: Vec<(f64, f64, f64)> = (0..3)
+            .map(|i| (v.left[(i, 2)], v.right[(i, 2)], v.left[(i, 1)]))
+            .collect();
+        assert_eq!(kids, [(1.5, 3.5, 0.25), (1.0, 2.0, 0.25), (2.5, 6.5, 0.5)]);
+        assert_eq!(v.reward.as_slice(), [0.0, 0.0, 0.7]);
+        assert_eq!(v.discount.as_slice(), [1.0, 1.0, 0.9]);
+    }
+}

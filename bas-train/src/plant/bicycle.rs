@@ -12,31 +12,31 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{sgn, ActionVariable, Plant, Step};
 
-/// Control and integration step Δt [s] (one Euler step per action).
+/// Control and integration step Δt \[s\] (one Euler step per action).
 pub const DT: f64 = 0.01;
-/// Forward speed v [m/s] (10 km/h).
+/// Forward speed v \[m/s\] (10 km/h).
 pub const V: f64 = 10.0 / 3.6;
-/// Gravity g [m/s²] (Randløv uses 9.82, not 9.8).
+/// Gravity g \[m/s²\] (Randløv uses 9.82, not 9.8).
 pub const G: f64 = 9.82;
-/// Vertical distance between the centres of mass of bicycle and cyclist [m].
+/// Vertical distance between the centres of mass of bicycle and cyclist \[m\].
 pub const D_CM: f64 = 0.30;
-/// Horizontal distance between front-tyre contact and centre of mass [m].
+/// Horizontal distance between front-tyre contact and centre of mass \[m\].
 pub const C: f64 = 0.66;
-/// Height of the centre of mass [m].
+/// Height of the centre of mass \[m\].
 pub const H: f64 = 0.94;
-/// Bicycle mass [kg].
+/// Bicycle mass \[kg\].
 pub const M_C: f64 = 15.0;
-/// Tyre mass [kg].
+/// Tyre mass \[kg\].
 pub const M_D: f64 = 1.7;
-/// Cyclist mass [kg].
+/// Cyclist mass \[kg\].
 pub const M_P: f64 = 60.0;
-/// Total mass M = M_c + M_p [kg].
+/// Total mass M = M_c + M_p \[kg\].
 pub const M: f64 = M_C + M_P;
-/// Tyre radius [m].
+/// Tyre radius \[m\].
 pub const R: f64 = 0.34;
-/// Tyre angular velocity σ̇ = v/R [rad/s].
+/// Tyre angular velocity σ̇ = v/R \[rad/s\].
 pub const SIGMA_DOT: f64 = V / R;
-/// Inertia of bicycle and cyclist, (13/3) M_c h² + M_p (h + d_CM)² [kg m²].
+/// Inertia of bicycle and cyclist, (13/3) M_c h² + M_p (h + d_CM)² \[kg m²\].
 pub const I_BC: f64 = 13.0 / 3.0 * M_C * H * H + M_P * (H + D_CM) * (H + D_CM);
 /// Tyre inertia I_dc = M_d R².
 pub const I_DC: f64 = M_D * R * R;
@@ -44,17 +44,17 @@ pub const I_DC: f64 = M_D * R * R;
 pub const I_DV: f64 = 1.5 * M_D * R * R;
 /// Tyre inertia I_dl = (1/2) M_d R².
 pub const I_DL: f64 = 0.5 * M_D * R * R;
-/// Distance between the front and back tyre contact points [m].
+/// Distance between the front and back tyre contact points \[m\].
 pub const L: f64 = 1.11;
-/// Handlebar clip of the semi-implicit (Randløv / LSPI) integrator [rad].
+/// Handlebar clip of the semi-implicit (Randløv / LSPI) integrator \[rad\].
 pub const THETA_LIMIT_SEMI: f64 = 1.3963;
-/// Handlebar clip of the explicit (Ernst / rlpy) integrator: exactly 80° [rad].
+/// Handlebar clip of the explicit (Ernst / rlpy) integrator: exactly 80° \[rad\].
 pub const THETA_LIMIT_EXPLICIT: f64 = 80.0 * PI / 180.0;
-/// Fall threshold on |ω|: 12° = π/15 [rad].
+/// Fall threshold on |ω|: 12° = π/15 \[rad\].
 pub const OMEGA_LIMIT: f64 = PI / 15.0;
-/// Largest handlebar torque [N m].
+/// Largest handlebar torque \[N m\].
 pub const TAU_MAX: f64 = 2.0;
-/// Largest rider displacement [m].
+/// Largest rider displacement \[m\].
 pub const D_MAX: f64 = 0.02;
 
 /// Euler variant used for one 10 ms step (spec §3.4).
@@ -72,7 +72,7 @@ pub const D_MAX: f64 = 0.02;
 #[serde(rename_all = "kebab-case")]
 pub enum BicycleIntegrator {
     /// Randløv / LSPI: update rates first, then angles with the new rates; θ clipped to
-    /// ±1.3963 with θ̇ kept ([DEFAULT]: the LSPI code is the thesis's likely ancestor).
+    /// ±1.3963 with θ̇ kept (\[DEFAULT\]: the LSPI code is the thesis's likely ancestor).
     #[default]
     SemiImplicit,
     /// Ernst et al. 2005 / rlpy: angles advance with the old rates; if θ leaves ±80° it is
@@ -95,19 +95,19 @@ pub enum BicycleIntegrator {
 #[serde(rename_all = "kebab-case")]
 pub enum BicycleStart {
     /// LSPI-MATLAB `bicycle_initialize_state.m`: θ ~ U±π/100, θ̇ ~ U±0.1, ω ~ U±π/1200,
-    /// ω̇ ~ U±0.05 ([DEFAULT]).
+    /// ω̇ ~ U±0.05 (\[DEFAULT\]).
     #[default]
     Perturbed,
     /// All zeros (Randløv, rlpy, mips); the d-noise still makes episodes stochastic.
     Zero,
 }
 
-/// The bicycle plant. `Default` is the spec's [DEFAULT] configuration.
+/// The bicycle plant. `Default` is the spec's \[DEFAULT\] configuration.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Bicycle {
     /// Euler variant.
     pub integrator: BicycleIntegrator,
-    /// Half-width of the uniform noise added to d each step [m] (thesis: 0.02). There is
+    /// Half-width of the uniform noise added to d each step \[m\] (thesis: 0.02). There is
     /// no noise on τ (commented out in the LSPI `bicycle.c`).
     pub noise_magnitude: f64,
     /// Start-state distribution (training and test).
@@ -201,8 +201,8 @@ impl Plant for Bicycle {
         ]
     }
 
-    /// τ on [−2, 2] N m then d on [−0.02, 0.02] m, 8 bits each (65 536 joint actions,
-    /// 16 comparisons); τ first is the spec's [DEFAULT] search order.
+    /// τ on \[−2, 2\] N m then d on [−0.02, 0.02] m, 8 bits each (65 536 joint actions,
+    /// 16 comparisons); τ first is the spec's \[DEFAULT\] search order.
     fn action_variables(&self) -> Vec<ActionVariable> {
         vec![
             ActionVariable {
@@ -236,7 +236,7 @@ impl Plant for Bicycle {
         }
     }
 
-    /// Same distribution as training (spec §3.6 [DEFAULT]).
+    /// Same distribution as training (spec §3.6 \[DEFAULT\]).
     fn test_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
         self.training_start(rng)
     }
@@ -251,7 +251,7 @@ impl Plant for Bicycle {
         30_000
     }
 
-    /// `action` = (τ, d). One noise draw w ~ U[−m, m] is added to d (not clipped) each
+    /// `action` = (τ, d). One noise draw w ~ U\[−m, m\] is added to d (not clipped) each
     /// step, even when m = 0, so the random stream does not depend on m. Reward
     /// 1 − |ω′|/(π/15) while |ω′| ≤ π/15; otherwise 0 and terminal (spec §3.5).
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step {
@@ -525,7 +525,7 @@ mod tests {
         }
     }
 
-    /// Check 8 (and §3.5): reward 1 − |ω′|/(π/15) in [0, 1] while upright, 1 only at
+    /// Check 8 (and §3.5): reward 1 − |ω′|/(π/15) in \[0, 1\] while upright, 1 only at
     /// ω′ = 0, 0 and terminal past π/15; boundary |ω′| = π/15 is not a fall.
     #[test]
     fn reward_range() {

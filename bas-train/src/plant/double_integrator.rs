@@ -1,15 +1,15 @@
 //! Double integrator with constraints (thesis §6.2; spec `domains.md` §2).
 //!
-//! State (p, v), acceleration a ∈ [−1, 1], ṗ = v, v̇ = a, Δt = 0.5 s, |p| ≤ 1 and |v| ≤ 1.
+//! State (p, v), acceleration a ∈ \[−1, 1\], ṗ = v, v̇ = a, Δt = 0.5 s, |p| ≤ 1 and |v| ≤ 1.
 //! No public implementation of this variant exists, so the discretisation, reward
-//! convention and violation rule are options; `Default` is the spec's [DEFAULT]s.
+//! convention and violation rule are options; `Default` is the spec's \[DEFAULT\]s.
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::{ActionVariable, Plant, Step};
 
-/// Control interval Δt [s] (thesis: 500 ms "to make the problem more challenging").
+/// Control interval Δt \[s\] (thesis: 500 ms "to make the problem more challenging").
 pub const DT: f64 = 0.5;
 /// Bound on |p| and on |v| (thesis §6.2).
 pub const LIMIT: f64 = 1.0;
@@ -28,7 +28,7 @@ pub const LIMIT: f64 = 1.0;
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum Discretisation {
-    /// Exact zero-order hold: p′ = p + vΔt + aΔt²/2, v′ = v + aΔt ([DEFAULT]; RK4 agrees).
+    /// Exact zero-order hold: p′ = p + vΔt + aΔt²/2, v′ = v + aΔt (\[DEFAULT\]; RK4 agrees).
     #[default]
     ExactZoh,
     /// Explicit Euler: p′ = p + vΔt with the old v (not exact at Δt = 0.5).
@@ -51,7 +51,7 @@ pub enum Discretisation {
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum RewardConvention {
-    /// r_t = −(p_t² + a_t²): the position of the state the action is taken in ([DEFAULT]).
+    /// r_t = −(p_t² + a_t²): the position of the state the action is taken in (\[DEFAULT\]).
     #[default]
     CurrentPosition,
     /// r_t = −(p_{t+1}² + a_t²): the position of the next state.
@@ -64,12 +64,12 @@ pub enum RewardConvention {
 #[serde(rename_all = "kebab-case")]
 pub enum ViolationRule {
     /// The transition is terminal (absorbing) and its reward is `penalty` in place of the
-    /// step reward ([DEFAULT], penalty −50; it must be ≤ −50 so that leaving never pays).
+    /// step reward (\[DEFAULT\], penalty −50; it must be ≤ −50 so that leaving never pays).
     Terminate {
         /// Reward of the violating transition.
         penalty: f64,
     },
-    /// Clip p and v to [−1, 1]; never terminal (measured to make every method fail).
+    /// Clip p and v to \[−1, 1\]; never terminal (measured to make every method fail).
     Clip,
 }
 
@@ -119,7 +119,7 @@ impl Plant for DoubleIntegrator {
         vec!["position".into(), "velocity".into()]
     }
 
-    /// One variable, 8 bits on [−1, 1] (thesis §6.2).
+    /// One variable, 8 bits on \[−1, 1\] (thesis §6.2).
     fn action_variables(&self) -> Vec<ActionVariable> {
         vec![ActionVariable {
             name: "acceleration".into(),
@@ -134,7 +134,7 @@ impl Plant for DoubleIntegrator {
         0.98
     }
 
-    /// (p0, v0) ~ U[−1, 1]² (spec §2.5 [DEFAULT]); the thesis gives no distribution.
+    /// (p0, v0) ~ U\[−1, 1\]² (spec §2.5 \[DEFAULT\]); the thesis gives no distribution.
     fn training_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
         (0..2)
             .map(|_| LIMIT * (2.0 * rng.gen::<f64>() - 1.0))
@@ -412,7 +412,7 @@ mod tests {
     }
 
     /// Check 5: random-policy episode lengths under terminate-on-violation: mean ≈ 5.3
-    /// from U[−1, 1]² (median 4, max ≈ 70, never 200) and ≈ 4.5 from (1, 0). Fixed seeds.
+    /// from U\[−1, 1\]² (median 4, max ≈ 70, never 200) and ≈ 4.5 from (1, 0). Fixed seeds.
     #[test]
     fn random_policy_episode_lengths() {
         let (mean, median, max) = random_lengths(false, 20000, 5);

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 /// One action variable of a plant: its name, physical range and resolution.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ActionVariable {
-    /// Name with unit, e.g. `"force [N]"`.
+    /// Name with unit, e.g. `"force \[N\]"`.
     pub name: String,
     /// Smallest value (code 0).
     pub min: f64,

@@ -1,9 +1,9 @@
 //! Inverted pendulum on a cart, regulation variant (thesis §6.1; spec `domains.md` §1).
 //!
-//! State (θ, θ̇), one force action on [−50, 50] N. The dynamics are the Wang, Tanaka &
+//! State (θ, θ̇), one force action on \[−50, 50\] N. The dynamics are the Wang, Tanaka &
 //! Griffin (1996) reduced cart-pole equation with the LSPI constants (l = 0.5 m is the arm
 //! to the centre of mass, *not* MushroomRL's effective 0.25), integrated by classical RK4
-//! with 10 fixed substeps of 0.01 s per 0.1 s control interval (spec §1.4 [DEFAULT]).
+//! with 10 fixed substeps of 0.01 s per 0.1 s control interval (spec §1.4 \[DEFAULT\]).
 
 use std::f64::consts::FRAC_PI_2;
 
@@ -12,27 +12,27 @@ use rand_chacha::ChaCha8Rng;
 
 use super::{ActionVariable, Plant, Step};
 
-/// Gravity g [m/s²] (spec §1.2).
+/// Gravity g \[m/s²\] (spec §1.2).
 pub const G: f64 = 9.8;
-/// Pendulum mass m [kg] (spec §1.2).
+/// Pendulum mass m \[kg\] (spec §1.2).
 pub const MASS_PENDULUM: f64 = 2.0;
-/// Cart mass M [kg] (spec §1.2).
+/// Cart mass M \[kg\] (spec §1.2).
 pub const MASS_CART: f64 = 8.0;
-/// Distance from the pivot to the pendulum's centre of mass l [m] (half of the 1 m pole).
+/// Distance from the pivot to the pendulum's centre of mass l \[m\] (half of the 1 m pole).
 pub const L: f64 = 0.5;
-/// α = 1/(m + M) [1/kg] (spec §1.2).
+/// α = 1/(m + M) \[1/kg\] (spec §1.2).
 pub const ALPHA: f64 = 1.0 / (MASS_PENDULUM + MASS_CART);
-/// Control interval Δt [s]; the action and its noise are held over it (zero-order hold).
+/// Control interval Δt \[s\]; the action and its noise are held over it (zero-order hold).
 pub const DT: f64 = 0.1;
-/// RK4 substeps per control interval (spec §1.4 [DEFAULT]: agrees with an accurate
+/// RK4 substeps per control interval (spec §1.4 \[DEFAULT\]: agrees with an accurate
 /// solution to ~1e-8, where one single RK4 step is off by ~4e-5).
 pub const SUBSTEPS: usize = 10;
-/// Largest force the agent can choose [N].
+/// Largest force the agent can choose \[N\].
 pub const U_MAX: f64 = 50.0;
-/// Failure threshold on |θ| [rad]: the pendulum has fallen below horizontal.
+/// Failure threshold on |θ| \[rad\]: the pendulum has fallen below horizontal.
 pub const THETA_LIMIT: f64 = FRAC_PI_2;
 /// Half-width of the uniform start distribution for θ and θ̇ (LSPI-MATLAB
-/// `pendulum_initialize_state.m`, spec §1.7 [DEFAULT]).
+/// `pendulum_initialize_state.m`, spec §1.7 \[DEFAULT\]).
 pub const START_HALF_WIDTH: f64 = 0.2;
 
 /// How the force disturbance w is drawn (once per control interval) before it is added
@@ -51,7 +51,7 @@ pub const START_HALF_WIDTH: f64 = 0.2;
 )]
 #[serde(rename_all = "kebab-case")]
 pub enum PendulumNoise {
-    /// w ~ U[−m, m] with m = `noise_magnitude` (thesis, [DEFAULT], m = 10 N).
+    /// w ~ U\[−m, m\] with m = `noise_magnitude` (thesis, \[DEFAULT\], m = 10 N).
     #[default]
     Uniform,
     /// w ~ N(0, σ²) with σ = `noise_magnitude` (LSPI-MATLAB copies, Java port).
@@ -60,13 +60,13 @@ pub enum PendulumNoise {
     None,
 }
 
-/// The inverted pendulum plant. `Default` is the spec's [DEFAULT] configuration:
+/// The inverted pendulum plant. `Default` is the spec's \[DEFAULT\] configuration:
 /// uniform ±10 N force noise.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Pendulum {
     /// Distribution of the force disturbance.
     pub noise: PendulumNoise,
-    /// Half-width (uniform) or standard deviation (Gaussian) of the disturbance [N].
+    /// Half-width (uniform) or standard deviation (Gaussian) of the disturbance \[N\].
     pub noise_magnitude: f64,
 }
 
@@ -96,7 +96,7 @@ fn derivative(s: [f64; 2], u_applied: f64) -> [f64; 2] {
 }
 
 /// One noise-free control interval: classical RK4 with [`SUBSTEPS`] substeps of
-/// `DT / SUBSTEPS` seconds, `u_applied` held constant (spec §1.4 [DEFAULT]).
+/// `DT / SUBSTEPS` seconds, `u_applied` held constant (spec §1.4 \[DEFAULT\]).
 /// No clipping of θ or θ̇ (rlpy's ±2 rad/s clip is not in LSPI; spec §1.4).
 pub fn integrate(state: [f64; 2], u_applied: f64) -> [f64; 2] {
     let h = DT / SUBSTEPS as f64;
@@ -152,7 +152,7 @@ impl Plant for Pendulum {
         vec!["theta [rad]".into(), "theta_dot [rad/s]".into()]
     }
 
-    /// One variable, 8 bits on [−50, 50] N (thesis §6.1).
+    /// One variable, 8 bits on \[−50, 50\] N (thesis §6.1).
     fn action_variables(&self) -> Vec<ActionVariable> {
         vec![ActionVariable {
             name: "force [N]".into(),
@@ -167,12 +167,12 @@ impl Plant for Pendulum {
         0.98
     }
 
-    /// θ0, θ̇0 ~ U[−0.2, 0.2] independently (spec §1.7 [DEFAULT]).
+    /// θ0, θ̇0 ~ U\[−0.2, 0.2\] independently (spec §1.7 \[DEFAULT\]).
     fn training_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
         Self::start(rng)
     }
 
-    /// Same distribution as training (spec §1.7 [DEFAULT]).
+    /// Same distribution as training (spec §1.7 \[DEFAULT\]).
     fn test_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
         Self::start(rng)
     }
@@ -445,7 +445,7 @@ mod tests {
         assert!((8.0..=9.0).contains(&mean3), "3 actions: mean {mean3}");
     }
 
-    /// Check 7: the reward is in [0, 1], 1 exactly for a chosen u = 0, at most
+    /// Check 7: the reward is in \[0, 1\], 1 exactly for a chosen u = 0, at most
     /// 1 − (50/255/50)² ≈ 0.99998 on the grid, and 0 on the failure transition.
     #[test]
     fn reward_range() {

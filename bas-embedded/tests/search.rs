@@ -1,0 +1,126 @@
+//! The search lands exactly where the thesis says, in f64 and in fixed point alike.
+//!
+//! A value V(s, a) = -(a - t)² (polynomial features (1, a, a²), weights (-t², 2t, -1)) has its
+//! maximum at t; the search must end on the code nearest to t, and on code k exactly when
+//! t is code k's value.
+use bas_embedded::features::Features;
+use bas_embedded::policy::{ActionAxis, StateAxis};
+use bas_embedded::{num::input_from_f64, ActionSpace, Dimension, Fixed, Policy, Search, F64};
+use fixed::types::I16F16;
+
+type P64 = Policy<F64, 1, 1, 8>;
+type PFx = Policy<Fixed, 1, 1, 8>;
+
+/// A 1-state, 1-action policy whose V peaks at action coordinate `t` ∈ [-1, 1].
+fn peaked(bits: u8, t: f64, search: Search) -> P64 {
+    let max_code = f64::from((1u32 << bits) - 1);
+    let terms = [[0u8, 0], [0, 1], [0, 2]]
+        .iter()
+        .map(|e| e.iter().copied().collect())
+        .collect();
+    let weights = match search {
+        Search::BinaryQ => unreachable!(),
+        _ => [-t * t, 2.0 * t, -1.0].into_iter().collect(),
+    };
+    Policy {
+        action: ActionSpace {
+            dims: [Dimension {
+                min: -1.0,
+                max: 1.0,
+                bits,
+            }]
+            .into_iter()
+            .collect(),
+        },
+        search,
+        state_len: 1,
+        state_axes: [StateAxis {
+            row: [0.0].into_iter().collect(),
+            offset: 0.0,
+            limit: 1.0,
+        }]
+        .into_iter()
+        .collect(),
+        action_axes: [ActionAxis {
+            origin: -1.0,
+            step: 2.0 / (2.0 * max_code),
+        }]
+        .into_iter()
+        .collect(),
+        features: Features::Poly { terms },
+        weights,
+        weight_exp: 0,
+    }
+}
+
+#[test]
+fn every_code_is_reachable_in_f64_and_fixed_point() {
+    for bits in 1..=10u8 {
+        let max_code = (1u32 << bits) - 1;
+        for code in 0..=max_code {
+            let t = -1.0 + 2.0 * f64::from(code) / f64::from(max_code);
+            let float = peaked(bits, t, Search::BinaryV);
+            let fixed = PFx::quantise(&float).unwrap();
+            let got_f = float.decide(&[0.0]).unwrap().codes[0];
+            let got_x = fixed.decide(&[I16F16::ZERO]).unwrap().codes[0];
+            assert_eq!(u32::from(got_f), code, "f64, {bits} bits");
+            assert_eq!(u32::from(got_x), code, "fixed, {bits} bits");
+            let value = float.action_value(0, got_f);
+            assert!(
+                (value - t).abs() < 1e-12,
+                "code {code} lands on {value}, not {t}"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_search_agrees_with_exhaustive_on_a_concave_value() {
+    // A concave V has one peak, so binary search and exhaustive search must agree.
+    for (i, t) in [-0.93, -0.4, 0.0, 0.11, 0.5, 0.77, 0.999]
+        .into_iter()
+        .enumerate()
+    {
+        let bits = 6 + (i as u8 % 3);
+        let bin = peaked(bits, t, Search::BinaryV);
+        let exh = peaked(bits, t, Search::Exhaustive);
+        assert_eq!(
+            bin.decide(&[0.0]).unwrap(),
+            exh.decide(&[0.0]).unwrap(),
+            "t = {t}"
+        );
+        let fx = PFx::quantise(&exh).unwrap();
+        assert_eq!(
+            fx.decide(&[input_from_f64(0.0)]).unwrap(),
+            exh.decide(&[0.0]).unwrap()
+        );
+    }
+}
+
+#[test]
+fn ties_go_right() {
+    // A flat V: every comparison ties, so the search goes right every time: the largest code.
+    let mut p = peaked(8, 0.0, Search::BinaryV);
+    p.weights = [1.0, 0.0, 0.0].into_iter().collect();
+    assert_eq!(p.decide(&[0.0]).unwrap().codes[0], 255);
+    assert_eq!(
+        PFx::quantise(&p)
+            .unwrap()
+            .decide(&[I16F16::ZERO])
+            .unwrap()
+            .codes[0],
+        255
+    );
+}
+
+#[test]
+fn wrong_state_length_is_an_error_not_a_panic() {
+    let p = PFx::quantise(&peaked(4, 0.2, Search::BinaryV)).unwrap();
+    assert_eq!(
+        p.decide(&[]),
+        Err(bas_embedded::Error::StateLength {
+            expected: 1,
+            got: 0
+        })
+    );
+}

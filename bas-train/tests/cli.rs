@@ -1,0 +1,183 @@
+//! The command-line contract of `bas-train`, as a user types it.
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bas-train"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("bas-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ok(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn train_export(dir: &Path) -> PathBuf {
+    let model = dir.join("pendulum.model.json");
+    let blob = dir.join("pendulum.bas");
+    ok(bin()
+        .args([
+            "train",
+            "--domain",
+            "pendulum",
+            "--episodes",
+            "1000",
+            "--seed",
+            "1",
+            "--out",
+        ])
+        .arg(&model));
+    let out = ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
+    assert!(
+        out.contains("bytes") && out.contains("training states"),
+        "{out}"
+    );
+    blob
+}
+
+#[test]
+fn train_export_inspect_act() {
+    let dir = tmp("spine");
+    let blob = train_export(&dir);
+    let text = ok(bin().arg("inspect").arg(&blob));
+    for want in [
+        "CRC-32 ok",
+        "8 bits = 256 codes",
+        "8 comparisons per decision",
+        "31 features",
+        "V-value",
+    ] {
+        assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
+    }
+    let mut child = bin()
+        .args(["act", "--policy"])
+        .arg(&blob)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"0 0\n0.1, 0.3\nbanana 1\n\n0.05 0.1 9\n-0.1\t-0.3\n")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        !out.status.success(),
+        "bad lines must give a non-zero exit status at EOF"
+    );
+    let lines: Vec<String> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    assert_eq!(lines.len(), 6, "one answer per input line: {lines:?}");
+    for i in [0, 1, 5] {
+        let f: Vec<&str> = lines[i].split_whitespace().collect();
+        assert_eq!(f.len(), 2, "{}", lines[i]);
+        let code: u16 = f[0].parse().unwrap();
+        let value: f64 = f[1].parse().unwrap();
+        assert!(code <= 255);
+        assert!(
+            (value - (-50.0 + 100.0 * f64::from(code) / 255.0)).abs() < 1e-5,
+            "{}",
+            lines[i]
+        );
+    }
+    assert!(
+        lines[2].starts_with("error line 3: field 1"),
+        "{}",
+        lines[2]
+    );
+    assert!(lines[3].starts_with("error line 4"), "{}", lines[3]);
+    assert!(
+        lines[4].starts_with("error line 5: expected 2 numbers, got 3"),
+        "{}",
+        lines[4]
+    );
+    // The policy pushes back against the lean: a positive angle gets a negative force.
+    let push = |line: &str| {
+        line.split_whitespace()
+            .nth(1)
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+    };
+    assert!(push(&lines[5]) > 0.0 || push(&lines[1]) < 0.0, "{lines:?}");
+}
+
+#[test]
+fn bad_files_give_clear_errors_and_write_nothing() {
+    let dir = tmp("bad");
+    let missing = dir.join("nope.model.json");
+    let out = bin()
+        .arg("export")
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.join("x.bas"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("nope.model.json") && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!dir.join("x.bas").exists());
+
+    std::fs::write(dir.join("junk.bas"), b"BASC but not really").unwrap();
+    let out = bin()
+        .arg("inspect")
+        .arg(dir.join("junk.bas"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("junk.bas") && !err.contains("panicked"),
+        "{err}"
+    );
+
+    std::fs::write(dir.join("bad.model.json"), b"{\"format\": 3}").unwrap();
+    let out = bin()
+        .arg("export")
+        .arg(dir.join("bad.model.json"))
+        .arg("--out")
+        .arg(dir.join("y.bas"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("bad.model.json") && err.contains("line 1"),
+        "{err}"
+    );
+    assert!(!dir.join("y.bas").exists());
+}
+
+#[test]
+fn demo_runs_on_defaults() {
+    let dir = tmp("demo");
+    let out = ok(bin().arg("demo").arg("--out").arg(&dir));
+    assert!(out.contains("100 % of episodes balanced"), "{out}");
+    for f in [
+        "pendulum.model.json",
+        "pendulum.bas",
+        "pendulum-episode.svg",
+    ] {
+        assert!(dir.join(f).metadata().unwrap().len() > 100, "{f}");
+    }
+    let svg = std::fs::read_to_string(dir.join("pendulum-episode.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("force [N]"));
+}

@@ -1,0 +1,69 @@
+//! `firmware-sim run --json`: the closed loop's contract.
+use std::process::Command;
+
+#[test]
+fn run_prints_the_summary_as_json_last() {
+    let dir = std::env::temp_dir().join(format!("fs-run-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let blob = dir.join("p.bas");
+    // Trained through the library: the same code the bas-train CLI runs.
+    let domain = bas_train::plant::Domain::Pendulum;
+    let cfg = bas_train::train::TrainConfig::thesis(domain, bas_train::train::Method::BasLspi);
+    let m = bas_train::train::train_domain(
+        domain,
+        domain.plant().as_ref(),
+        300,
+        2,
+        &cfg,
+        vec![],
+        |_| {},
+    )
+    .unwrap();
+    std::fs::write(&blob, bas_train::export::export(&m).unwrap().0).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["run", "--policy"])
+        .arg(&blob)
+        .args([
+            "--domain",
+            "pendulum",
+            "--episodes",
+            "3",
+            "--seed",
+            "7",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let last = text.lines().last().unwrap();
+    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    for k in [
+        "episodes",
+        "mean_return",
+        "ci95",
+        "mean_steps",
+        "balanced_fraction",
+        "decisions_per_second",
+    ] {
+        assert!(v.get(k).is_some(), "missing {k} in {last}");
+    }
+    assert_eq!(v["episodes"], 3);
+
+    // A blob for another plant is refused with a sentence, not a panic.
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["run", "--policy"])
+        .arg(&blob)
+        .args(["--domain", "bicycle", "--episodes", "1", "--json"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("state variables") && !err.contains("panicked"),
+        "{err}"
+    );
+}

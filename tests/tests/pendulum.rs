@@ -1,0 +1,132 @@
+//! The spine end to end: train by action search, export, load the blob in bas-embedded,
+//! balance the pendulum in fixed point.
+use std::sync::OnceLock;
+
+use bas_embedded::AnyPolicy;
+use bas_train::eval::{self, both_codes, evaluate, fixed_controller};
+use bas_train::export::export;
+use bas_train::model::Model;
+use bas_train::plant::Domain;
+use bas_train::train::{train_domain, Method, TrainConfig};
+
+/// The model and blob of the README's commands (1000 episodes, seed 1), trained once.
+fn trained() -> &'static (Model, Vec<u8>) {
+    static CELL: OnceLock<(Model, Vec<u8>)> = OnceLock::new();
+    CELL.get_or_init(|| {
+        let plant = Domain::Pendulum.plant();
+        let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
+        let model = train_domain(
+            Domain::Pendulum,
+            plant.as_ref(),
+            1000,
+            1,
+            &cfg,
+            vec![],
+            |_| {},
+        )
+        .unwrap();
+        let (blob, _) = export(&model).unwrap();
+        (model, blob)
+    })
+}
+
+#[test]
+fn fixed_point_controller_balances_every_episode() {
+    let (_, blob) = trained();
+    let policy = AnyPolicy::from_blob(blob).unwrap();
+    let plant = Domain::Pendulum.plant();
+    let report = evaluate(plant.as_ref(), &fixed_controller(&policy), 20, 7);
+    // The bar: every test episode reaches 3000 steps and the mean total is ≥ 2600
+    // (a float prototype of this method earned about 2760).
+    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
+    assert!(
+        report.mean_return >= 2600.0,
+        "mean return {}",
+        report.mean_return
+    );
+}
+
+#[test]
+fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
+    let (model, blob) = trained();
+    let fixed = AnyPolicy::from_blob(blob).unwrap();
+    let float = model.compile().unwrap();
+    let plant = Domain::Pendulum.plant();
+    let ctl = fixed_controller(&fixed);
+    // 10^4 states from closed-loop trajectories (4 episodes of 2500 steps).
+    let mut states = Vec::new();
+    for i in 0..4 {
+        let mut rng = eval::episode_rng(11, i);
+        eval::episode(plant.as_ref(), &ctl, &mut rng, 2500, |s| {
+            states.push(s.to_vec())
+        });
+    }
+    assert_eq!(
+        states.len(),
+        10_000,
+        "the controller must balance to give 10^4 states"
+    );
+    let same = states.iter().filter(|s| {
+        let (a, b) = both_codes(&fixed, &float, s).unwrap();
+        a == b
+    });
+    let agreement = same.count() as f64 / states.len() as f64;
+    assert!(
+        agreement >= 0.99,
+        "fixed point and f64 agree on only {:.2} % of states",
+        100.0 * agreement
+    );
+    // The weights' rounding alone changes nothing: the disagreements come from the kernel
+    // table, whose error bound bas-embedded's own tests state.
+    let dequantised = fixed.dequantise();
+    let same_weights = states
+        .iter()
+        .filter(|s| dequantised.decide(s).unwrap() == float.decide(s).unwrap());
+    assert!(same_weights.count() as f64 / states.len() as f64 >= 0.999);
+}
+
+#[test]
+fn every_bit_flip_and_truncation_of_the_blob_is_refused() {
+    let (_, blob) = trained();
+    for i in 0..blob.len() {
+        for bit in 0..8 {
+            let mut b = blob.clone();
+            b[i] ^= 1 << bit;
+            assert!(
+                AnyPolicy::from_blob(&b).is_err(),
+                "flip of byte {i} bit {bit} accepted"
+            );
+        }
+    }
+    for n in 0..blob.len() {
+        assert!(
+            AnyPolicy::from_blob(&blob[..n]).is_err(),
+            "truncation to {n} bytes accepted"
+        );
+    }
+    let mut longer = blob.clone();
+    longer.push(0);
+    assert!(AnyPolicy::from_blob(&longer).is_err());
+}
+
+#[test]
+fn same_seed_gives_the_same_model_and_blob() {
+    let (model, blob) = trained();
+    let plant = Domain::Pendulum.plant();
+    let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
+    let again = train_domain(
+        Domain::Pendulum,
+        plant.as_ref(),
+        1000,
+        1,
+        &cfg,
+        vec![],
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(
+        serde_json::to_string(&again).unwrap(),
+        serde_json::to_string(model).unwrap()
+    );
+    assert_eq!(&export(&again).unwrap().0, blob);
+}
