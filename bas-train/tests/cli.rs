@@ -108,7 +108,8 @@ fn train_export_inspect_act() {
         "{}",
         lines[4]
     );
-    // The policy pushes back against the lean: a positive angle gets a negative force.
+    // The policy pushes the cart under the lean (θ̈ falls with u): a pendulum falling to
+    // positive angles gets a positive force, one falling the other way a negative one.
     let push = |line: &str| {
         line.split_whitespace()
             .nth(1)
@@ -116,7 +117,7 @@ fn train_export_inspect_act() {
             .parse::<f64>()
             .unwrap()
     };
-    assert!(push(&lines[5]) > 0.0 || push(&lines[1]) < 0.0, "{lines:?}");
+    assert!(push(&lines[1]) > 0.0 && push(&lines[5]) < 0.0, "{lines:?}");
 }
 
 #[test]
