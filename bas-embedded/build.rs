@@ -1,4 +1,9 @@
-#![allow(clippy::unwrap_used, clippy::arithmetic_side_effects, clippy::indexing_slicing, clippy::panic)]
+#![allow(
+    clippy::unwrap_used,
+    clippy::arithmetic_side_effects,
+    clippy::indexing_slicing,
+    clippy::panic
+)]
 //! Generates the kernel tables (the pattern of quartiq's idsp: tables computed on the host
 //! in f64, written to OUT_DIR and `include!`d, tested against f64 over a grid).
 //!

@@ -22,7 +22,13 @@
 // Tests may panic: that is how they fail.
 #![cfg_attr(
     test,
-    allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, clippy::indexing_slicing, clippy::arithmetic_side_effects)
+    allow(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects
+    )
 )]
 
 pub mod action;
@@ -31,6 +37,7 @@ mod error;
 pub mod features;
 pub mod num;
 pub mod policy;
+pub mod pwm;
 pub mod quantise;
 pub mod search;
 mod tables;
