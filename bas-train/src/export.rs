@@ -55,11 +55,20 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     let mut states = model.calibration_states.clone();
     if states.is_empty() {
         let projection = match &model.features {
-            FeatureSpec::Rbf { projection, .. } | FeatureSpec::Poly { projection, .. } => projection,
+            FeatureSpec::Rbf { projection, .. } | FeatureSpec::Poly { projection, .. } => {
+                projection
+            }
         };
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         states = (0..500)
-            .map(|_| projection.mean.iter().zip(&projection.scale).map(|(m, sc)| m + sc * rng.gen_range(-2.0..2.0)).collect())
+            .map(|_| {
+                projection
+                    .mean
+                    .iter()
+                    .zip(&projection.scale)
+                    .map(|(m, sc)| m + sc * rng.gen_range(-2.0..2.0))
+                    .collect()
+            })
             .collect();
     }
     let probes = states.len();
