@@ -65,6 +65,38 @@ pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Tran
     out
 }
 
+/// Like [`collect_random`], but the random policy picks uniformly among a few joint
+/// `actions` (the coarse baseline's); a transition's code is the action's index.
+pub fn collect_random_discrete(
+    plant: &dyn Plant,
+    actions: &[Vec<f64>],
+    episodes: usize,
+    seed: u64,
+) -> Vec<Transition> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    for _ in 0..episodes {
+        let mut s = plant.training_start(&mut rng);
+        for _ in 0..plant.training_horizon() {
+            let k = rng.gen_range(0..actions.len());
+            let step = plant.step(&s, &actions[k], &mut rng);
+            let terminal = step.terminal;
+            out.push(Transition {
+                state: s,
+                codes: vec![k as u16],
+                reward: step.reward,
+                next: step.next.clone(),
+                terminal,
+            });
+            s = step.next;
+            if terminal {
+                break;
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -181,10 +181,10 @@ pub fn fqi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
     }
 }
 
-/// Features of (x, c) in the two-block layout: φ in block c, zeros in the other.
-fn blocked(phi: &DMatrix<f64>, choice: impl Fn(usize) -> usize) -> DMatrix<f64> {
+/// Features of (x, c) in the block layout: φ in block c, zeros in the others.
+fn blocked(phi: &DMatrix<f64>, blocks: usize, choice: impl Fn(usize) -> usize) -> DMatrix<f64> {
     let (n, f) = phi.shape();
-    let mut out = DMatrix::zeros(n, 2 * f);
+    let mut out = DMatrix::zeros(n, blocks * f);
     for i in 0..n {
         let c = choice(i);
         out.view_mut((i, c * f), (1, f)).copy_from(&phi.row(i));
@@ -192,27 +192,46 @@ fn blocked(phi: &DMatrix<f64>, choice: impl Fn(usize) -> usize) -> DMatrix<f64> 
     out
 }
 
-/// The greedy choice at each next state: 1 (increase) unless Q(decrease) is strictly larger.
-fn q_greedy(next: &DMatrix<f64>, w: &DVector<f64>) -> Vec<usize> {
+/// Values of every block at every next state (n × blocks).
+fn q_values(next: &DMatrix<f64>, w: &DVector<f64>, blocks: usize) -> DMatrix<f64> {
     let f = next.ncols();
-    let q0 = next * w.rows(0, f);
-    let q1 = next * w.rows(f, f);
+    let mut q = DMatrix::zeros(next.nrows(), blocks);
+    for c in 0..blocks {
+        q.set_column(c, &(next * w.rows(c * f, f)));
+    }
+    q
+}
+
+/// The greedy choice at each next state: the largest Q, ties to the later block (with two
+/// blocks: "increase" unless "decrease" is strictly larger, as the search does).
+fn q_greedy(next: &DMatrix<f64>, w: &DVector<f64>, blocks: usize) -> Vec<usize> {
+    let q = q_values(next, w, blocks);
     (0..next.nrows())
-        .map(|i| usize::from(q0[i] <= q1[i]))
+        .map(|i| {
+            let mut best = 0;
+            for c in 1..blocks {
+                if q[(i, c)] >= q[(i, best)] {
+                    best = c;
+                }
+            }
+            best
+        })
         .collect()
 }
 
 /// LSPI in the Q form of appendix A: a two-action MDP over (s, p), one block per choice.
+/// With more blocks it is ordinary discrete-action LSPI (the coarse baseline).
 pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
     let f = s.phi.ncols();
-    let phi_sa = blocked(&s.phi, |i| usize::from(s.choice[i]));
+    let k = s.blocks;
+    let phi_sa = blocked(&s.phi, k, |i| usize::from(s.choice[i]));
     let phi_t = phi_sa.transpose();
     let b = &phi_t * &s.reward;
-    let mut w = DVector::zeros(2 * f);
+    let mut w = DVector::zeros(k * f);
     let mut ridge_used: f64 = 0.0;
     for it in 1..=opts.max_iterations {
-        let pi = q_greedy(&s.next, &w);
-        let mut next = blocked(&s.next, |i| pi[i]);
+        let pi = q_greedy(&s.next, &w, k);
+        let mut next = blocked(&s.next, k, |i| pi[i]);
         for i in 0..next.nrows() {
             next.row_mut(i).scale_mut(s.discount[i]);
         }
@@ -239,27 +258,32 @@ pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize))
     }
 }
 
-/// Fitted Q iteration in the Q form: one least-squares regressor per choice.
+/// Fitted Q iteration in the Q form: one least-squares regressor per choice (block).
 pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
     let f = s.phi.ncols();
-    let rows =
-        |c: u8| -> Vec<usize> { (0..s.choice.len()).filter(|&i| s.choice[i] == c).collect() };
-    let idx = [rows(0), rows(1)];
+    let k = s.blocks;
+    let idx: Vec<Vec<usize>> = (0..k)
+        .map(|c| {
+            (0..s.choice.len())
+                .filter(|&i| usize::from(s.choice[i]) == c)
+                .collect()
+        })
+        .collect();
     let regs: Vec<Regressor> = idx
         .iter()
         .map(|r| Regressor::new(&s.phi.select_rows(r.iter()), opts.ridge))
         .collect();
-    let mut w = DVector::zeros(2 * f);
+    let mut w = DVector::zeros(k * f);
     for it in 1..=opts.max_iterations {
-        let q0 = &s.next * w.rows(0, f);
-        let q1 = &s.next * w.rows(f, f);
-        let mut w_new = DVector::zeros(2 * f);
-        for c in 0..2 {
+        let q = q_values(&s.next, &w, k);
+        let best: Vec<f64> = (0..q.nrows()).map(|i| q.row(i).max()).collect();
+        let mut w_new = DVector::zeros(k * f);
+        for c in 0..k {
             let y = DVector::from_iterator(
                 idx[c].len(),
                 idx[c]
                     .iter()
-                    .map(|&i| s.reward[i] + s.discount[i] * q0[i].max(q1[i])),
+                    .map(|&i| s.reward[i] + s.discount[i] * best[i]),
             );
             w_new.rows_mut(c * f, f).copy_from(&regs[c].fit(&y));
         }
@@ -280,6 +304,63 @@ pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
         iterations: opts.max_iterations,
         converged: false,
         ridge_used: 0.0,
+    }
+}
+
+/// LSPI with one combined approximator Q(s, a) = w·φ(s, a), maximised over every action
+/// (the exhaustive baseline). `next_all[i]` holds φ(s'_i, a') for every action a', one row
+/// each (f32 to halve the memory of 2^N rows per sample).
+pub fn lspi_exhaustive(
+    phi: &DMatrix<f64>,
+    next_all: &[DMatrix<f32>],
+    reward: &DVector<f64>,
+    discount: &DVector<f64>,
+    opts: LearnOptions,
+    mut progress: impl FnMut(usize),
+) -> Learned {
+    let f = phi.ncols();
+    let phi_t = phi.transpose();
+    let b = &phi_t * reward;
+    let mut w = DVector::zeros(f);
+    let mut ridge_used: f64 = 0.0;
+    for it in 1..=opts.max_iterations {
+        let wf: DVector<f32> = w.map(|x: f64| x as f32);
+        let mut next = DMatrix::zeros(phi.nrows(), f);
+        for (i, all) in next_all.iter().enumerate() {
+            if discount[i] == 0.0 || all.nrows() == 0 {
+                continue;
+            }
+            let q = all * &wf;
+            let mut best = 0;
+            for a in 1..q.len() {
+                if q[a] >= q[best] {
+                    best = a;
+                }
+            }
+            for j in 0..f {
+                next[(i, j)] = f64::from(all[(best, j)]) * discount[i];
+            }
+        }
+        let a = &phi_t * (phi - next);
+        let (w_new, r) = solve(&a, &b, opts.ridge);
+        ridge_used = ridge_used.max(r);
+        let delta = (&w_new - &w).norm();
+        w = w_new;
+        progress(it);
+        if delta < opts.epsilon {
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: true,
+                ridge_used,
+            };
+        }
+    }
+    Learned {
+        weights: w.iter().copied().collect(),
+        iterations: opts.max_iterations,
+        converged: false,
+        ridge_used,
     }
 }
 

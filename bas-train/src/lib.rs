@@ -6,6 +6,7 @@
 //! The feature map and the search themselves live in `bas-embedded` and are used here
 //! with `f64`, so trainer and controller cannot drift apart.
 
+pub mod baseline;
 pub mod data;
 pub mod eval;
 pub mod export;

@@ -126,18 +126,7 @@ fn train_cmd(
         KernelArg::Gaussian => bas_embedded::Kernel::Gaussian,
     };
     cfg.zscore = !raw_pca;
-    let limit = match method {
-        Method::BasLspi => {
-            cfg.learn
-                .unwrap_or_else(bas_train::learn::LearnOptions::lspi)
-                .max_iterations
-        }
-        Method::BasFqi => {
-            cfg.learn
-                .unwrap_or_else(bas_train::learn::LearnOptions::fqi)
-                .max_iterations
-        }
-    };
+    let limit = cfg.learn_options().max_iterations;
     let pb = bar(limit as u64, method.name());
     let options = vec![
         format!("formulation={:?}", cfg.formulation),

@@ -3,7 +3,7 @@ use anyhow::{bail, Result};
 use bas_embedded::{Kernel, Search};
 use serde::{Deserialize, Serialize};
 
-use crate::data::{collect_random, Transition};
+use crate::data::{collect_random, collect_random_discrete, Transition};
 use crate::learn::{self, LearnOptions, Learned};
 use crate::model::{grid, FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
 use crate::plant::{ActionVariable, Domain, Plant};
@@ -17,6 +17,10 @@ pub enum Method {
     BasLspi,
     /// Action search with fitted (V or Q) iteration, linear least squares.
     BasFqi,
+    /// Baseline: one combined Q(s, a) approximator, LSPI, maximised over every action.
+    ExhaustiveLspi,
+    /// Baseline: a 3-action LSPI controller (−50, 0, +50 N on the pendulum).
+    CoarseLspi,
 }
 
 impl Method {
@@ -25,6 +29,8 @@ impl Method {
         match self {
             Method::BasLspi => "bas-lspi",
             Method::BasFqi => "bas-fqi",
+            Method::ExhaustiveLspi => "exhaustive-lspi",
+            Method::CoarseLspi => "coarse-lspi",
         }
     }
 }
@@ -54,6 +60,14 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The stopping rule in force: the configured one or the learner's default.
+    pub fn learn_options(&self) -> LearnOptions {
+        self.learn.unwrap_or_else(|| match self.method {
+            Method::BasFqi => LearnOptions::fqi(),
+            _ => LearnOptions::lspi(),
+        })
+    }
+
     /// The thesis's choices for a domain.
     pub fn thesis(domain: Domain, method: Method) -> TrainConfig {
         TrainConfig {
@@ -138,7 +152,7 @@ pub fn fit(
             let s = tree::v_samples(&policy, data, skeleton.gamma)?;
             let n = s.phi.nrows();
             let l = match cfg.method {
-                Method::BasLspi => {
+                Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
                     learn::lspi_v(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
                 }
                 Method::BasFqi => {
@@ -151,7 +165,7 @@ pub fn fit(
             let s = tree::q_samples(&policy, data, skeleton.gamma)?;
             let n = s.phi.nrows();
             let l = match cfg.method {
-                Method::BasLspi => {
+                Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
                     learn::lspi_q(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
                 }
                 Method::BasFqi => {
@@ -206,8 +220,19 @@ pub fn train_domain(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let data = collect_random(plant, episodes, seed);
-    let features = thesis_features(domain, &data, cfg)?;
+    let coarse = if cfg.method == Method::CoarseLspi {
+        Some(crate::baseline::coarse_actions(domain)?)
+    } else {
+        None
+    };
+    let data = match &coarse {
+        Some(actions) => collect_random_discrete(plant, actions, episodes, seed),
+        None => collect_random(plant, episodes, seed),
+    };
+    let features = match cfg.method {
+        Method::CoarseLspi => crate::baseline::coarse_features(domain)?,
+        _ => thesis_features(domain, &data, cfg)?,
+    };
     let provenance = Provenance {
         method: cfg.method.name().to_string(),
         source: plant.name().to_string(),
@@ -220,14 +245,28 @@ pub fn train_domain(
         options,
         tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
     };
+    let mut actions = plant.action_variables();
+    if let Some(c) = &coarse {
+        actions = actions
+            .iter()
+            .map(|v| crate::baseline::coarse_action_variable(v, c.len()))
+            .collect();
+    }
     let sk = skeleton(
         plant.state_names(),
-        plant.action_variables(),
+        actions,
         plant.gamma(),
         features,
         provenance,
     );
-    let (mut model, learned, samples) = fit(sk, &data, cfg, progress)?;
+    let lspi = cfg.learn.unwrap_or_else(LearnOptions::lspi);
+    let (mut model, learned, samples) = match (cfg.method, &coarse) {
+        (Method::ExhaustiveLspi, _) => crate::baseline::fit_exhaustive(sk, &data, lspi, progress)?,
+        (Method::CoarseLspi, Some(c)) => {
+            crate::baseline::fit_coarse(sk, &data, c.len(), lspi, progress)?
+        }
+        _ => fit(sk, &data, cfg, progress)?,
+    };
     model.calibration_states = calibration_sample(&data);
     model.provenance.samples = samples;
     model.provenance.iterations = learned.iterations;

@@ -109,6 +109,8 @@ pub struct QSamples {
     pub reward: DVector<f64>,
     /// Discount (0 for a terminal last sample).
     pub discount: DVector<f64>,
+    /// Number of choices (weight blocks): 2 for the binary tree.
+    pub blocks: usize,
 }
 
 fn check(policy: &AnyPolicyF64, t: &Transition) -> Result<()> {
@@ -218,6 +220,7 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
         next: DMatrix::zeros(n, f),
         reward: DVector::zeros(n),
         discount: DVector::zeros(n),
+        blocks: 2,
     };
     for (i, (x, c, nx, r, d)) in rows.into_iter().enumerate() {
         out.phi.row_mut(i).copy_from_slice(&x);

@@ -37,6 +37,22 @@ pub struct RunSummary {
     pub returns: Vec<f64>,
 }
 
+/// Value comparisons one decision makes: one per resolution bit for action search, one
+/// fewer than the number of actions for the exhaustive and discrete controllers.
+pub fn comparisons(policy: &bas_embedded::AnyPolicy) -> u32 {
+    match policy.search {
+        bas_embedded::Search::Exhaustive => policy
+            .action
+            .dims
+            .iter()
+            .map(|d| d.codes())
+            .product::<u32>()
+            .saturating_sub(1),
+        bas_embedded::Search::Discrete { count } => u32::from(count).saturating_sub(1),
+        _ => policy.action.levels(),
+    }
+}
+
 /// Run `episodes` test episodes of `domain` with the blob's fixed-point controller.
 pub fn run(
     policy_path: &Path,
@@ -95,7 +111,7 @@ pub fn run(
         mean_steps: report.mean_steps,
         balanced_fraction: report.balanced_fraction,
         decisions_per_second: (reps * probe.len()) as f64 / secs,
-        comparisons_per_decision: policy.action.levels(),
+        comparisons_per_decision: comparisons(&policy),
         returns: report.returns.clone(),
     };
     Ok((summary, report))
