@@ -7,13 +7,17 @@
 //! with `f64`, so trainer and controller cannot drift apart.
 
 pub mod baseline;
+pub mod bench;
 pub mod data;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod learn;
+pub mod logged;
 pub mod model;
 pub mod plant;
 pub mod plot;
+pub mod reference;
 pub mod train;
 pub mod tree;
 

@@ -38,9 +38,15 @@ enum KernelArg {
 enum Command {
     /// Collect random episodes from a plant and learn a controller.
     Train {
-        /// The plant.
-        #[arg(long, value_enum)]
-        domain: Domain,
+        /// The plant (or --data and --spec for your own).
+        #[arg(long, value_enum, required_unless_present = "data")]
+        domain: Option<Domain>,
+        /// Logged transitions (CSV) to learn from instead of a built-in plant; needs --spec.
+        #[arg(long, requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed"])]
+        data: Option<PathBuf>,
+        /// The plant spec (TOML): the columns of --data, the action grid, γ, features, learner.
+        #[arg(long, requires = "data")]
+        spec: Option<PathBuf>,
         /// The learner.
         #[arg(long, value_enum, default_value = "bas-lspi")]
         method: Method,
@@ -62,6 +68,24 @@ enum Command {
         /// Where to write the model file (JSON).
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Log random episodes of a built-in plant to a CSV, with a plant spec to train from it.
+    Sample {
+        /// The plant.
+        #[arg(long, value_enum)]
+        domain: Domain,
+        /// Random episodes (the same ones `train --domain` collects for this seed).
+        #[arg(long, default_value_t = 1000)]
+        episodes: usize,
+        /// Seed of sample collection.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Where to write the transitions (CSV).
+        #[arg(long)]
+        out: PathBuf,
+        /// Where to write the plant spec (default: --out with the extension .toml).
+        #[arg(long)]
+        spec_out: Option<PathBuf>,
     },
     /// Quantise a model file to the blob the microcontroller loads.
     Export {
@@ -94,6 +118,86 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Reproduce a chapter-6 experiment: learning curves of every method, CSV and plots.
+    Experiment {
+        /// The plant (its figure's methods and x-axis are the thesis's).
+        #[arg(value_enum)]
+        domain: Domain,
+        /// Independent sample sets per point.
+        #[arg(long, default_value_t = 100)]
+        reps: usize,
+        /// Output directory.
+        #[arg(long, default_value = "experiments")]
+        out: PathBuf,
+        /// Training-episode counts (comma-separated) instead of the default x-axis.
+        #[arg(long, value_delimiter = ',')]
+        points: Option<Vec<usize>>,
+        /// Methods (comma-separated) instead of the figure's.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        methods: Option<Vec<Method>>,
+        /// Test episodes per learned controller.
+        #[arg(long, default_value_t = 1)]
+        eval_episodes: usize,
+    },
+    /// Benchmarks that print a table.
+    Bench {
+        /// Which benchmark.
+        #[arg(value_enum)]
+        what: BenchKind,
+        /// Training episodes per controller.
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum BenchKind {
+    /// Training and decision time against the number of actions, 2^4 to 2^16.
+    Scaling,
+}
+
+fn experiment_cmd(
+    domain: Domain,
+    reps: usize,
+    out: PathBuf,
+    points: Option<Vec<usize>>,
+    methods: Option<Vec<Method>>,
+    eval_episodes: usize,
+) -> Result<()> {
+    use bas_train::experiment::{self, ExperimentConfig};
+    if reps == 0 || eval_episodes == 0 {
+        bail!("--reps and --eval-episodes must be at least 1");
+    }
+    let mut cfg = ExperimentConfig::thesis(domain, reps, out);
+    if let Some(p) = points {
+        if p.is_empty() || p.contains(&0) {
+            bail!("--points: training-episode counts must be at least 1");
+        }
+        cfg.points = p;
+    }
+    if let Some(m) = methods {
+        cfg.methods = m.into_iter().map(|m| TrainConfig::thesis(domain, m)).collect();
+    }
+    cfg.eval_episodes = eval_episodes;
+    println!(
+        "{} controllers ({} methods x {} points x {} repetitions) on {} threads",
+        cfg.methods.len() * cfg.points.len() * reps,
+        cfg.methods.len(),
+        cfg.points.len(),
+        reps,
+        rayon::current_num_threads()
+    );
+    let o = experiment::run(&cfg)?;
+    print!("{}", experiment::table(&o.points));
+    println!("reference: {}: mean total reward {:.2}", o.reference.0, o.reference.1);
+    for f in &o.files {
+        println!("wrote {}", f.display());
+    }
+    println!("took {:.1} s", o.seconds);
+    Ok(())
 }
 
 fn bar(len: u64, what: &str) -> ProgressBar {
@@ -154,6 +258,43 @@ fn print_train(model: &Model, out: &Path) {
         model.weights.len(),
         out.display()
     );
+}
+
+fn train_logged_cmd(data: &Path, spec: &Path, out: &Path) -> Result<()> {
+    let (model, report) = bas_train::logged::train_from_files(data, spec, |_| {})?;
+    model.save(out)?;
+    println!("{}: {report}", data.display());
+    let p = &model.provenance;
+    println!(
+        "trained {} on {}: {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
+        p.method,
+        p.source,
+        p.transitions,
+        p.samples,
+        p.iterations,
+        if p.converged { "converged" } else { "iteration limit" },
+        model.weights.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn sample_cmd(
+    domain: Domain,
+    episodes: usize,
+    seed: u64,
+    out: &Path,
+    spec_out: Option<&Path>,
+) -> Result<()> {
+    let r = bas_train::logged::sample_to_csv(domain, episodes, seed, out, spec_out)?;
+    println!(
+        "wrote {} ({episodes} random episodes of the {} plant, seed {seed}, {} transitions) and its plant spec {}",
+        out.display(),
+        domain.plant().name(),
+        r.transitions,
+        r.spec.display()
+    );
+    Ok(())
 }
 
 fn export_cmd(model_path: &Path, out: &Path) -> Result<()> {
@@ -338,14 +479,14 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
         angles.push(s[0]);
         forces.push(ctl(s)[0]);
     });
-    bas_train::plot::episode_svg(
+    bas_train::plot::episode(
         &plot_path,
         "Inverted pendulum, fixed-point action search (first 30 s of a test episode)",
         0.1,
         ("angle [rad]", &angles),
         ("force [N]", &forces),
     )?;
-    println!("    wrote {}", plot_path.display());
+    println!("    wrote {} and {}", plot_path.display(), plot_path.with_extension("png").display());
     if report.balanced_fraction < 1.0 {
         bail!(
             "not every test episode balanced ({:.0} %)",
@@ -359,7 +500,13 @@ fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
         Command::Train {
-            domain,
+            data: Some(data),
+            spec: Some(spec),
+            out,
+            ..
+        } => train_logged_cmd(&data, &spec, &out)?,
+        Command::Train {
+            domain: Some(domain),
             method,
             formulation,
             kernel,
@@ -367,17 +514,32 @@ fn run() -> Result<ExitCode> {
             episodes,
             seed,
             out,
+            ..
         } => {
             let model = train_cmd(domain, method, formulation, kernel, raw_pca, episodes, seed)?;
             model.save(&out)?;
             print_train(&model, &out);
         }
+        Command::Train { .. } => bail!("train: give --domain, or --data with --spec"),
+        Command::Sample {
+            domain,
+            episodes,
+            seed,
+            out,
+            spec_out,
+        } => sample_cmd(domain, episodes, seed, &out, spec_out.as_deref())?,
         Command::Export { model, out } => export_cmd(&model, &out)?,
         Command::Inspect { blob } => inspect_cmd(&blob)?,
         Command::Act { policy } => {
             if !act_cmd(&policy)? {
                 return Ok(ExitCode::from(1));
             }
+        }
+        Command::Experiment { domain, reps, out, points, methods, eval_episodes } => {
+            experiment_cmd(domain, reps, out, points, methods, eval_episodes)?
+        }
+        Command::Bench { what: BenchKind::Scaling, episodes, seed } => {
+            print!("{}", bas_train::bench::scaling(episodes, seed)?)
         }
         Command::Demo {
             out,

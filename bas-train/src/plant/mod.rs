@@ -54,6 +54,8 @@ pub trait Plant: Send + Sync {
     /// Advance one control interval under the chosen physical `action` (noise, if the plant
     /// has any, is drawn from `rng` and added inside).
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step;
+    /// The next state without noise (for linearisation and model-based references).
+    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64>;
 }
 
 /// The sign function with `sgn(0) = 0` (Rust's `f64::signum(0.0)` is `1.0`).

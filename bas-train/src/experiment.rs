@@ -1,0 +1,371 @@
+//! The experiments of the thesis's chapter 6: learning curves of every method against the
+//! number of training episodes, independent sample sets per point, 95 % intervals, each
+//! learned controller evaluated as the microcontroller runs it (bas-embedded's fixed point)
+//! and in f64.
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{anyhow, Context, Result};
+use bas_embedded::AnyPolicy;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::eval::{evaluate, f64_controller, fixed_controller, mean_ci95};
+use crate::plant::Domain;
+use crate::plot::{learning_curves, Curve};
+use crate::reference::{evaluate_reference, reference};
+use crate::train::{train_domain, Method, TrainConfig};
+
+/// What to run.
+#[derive(Clone, Debug)]
+pub struct ExperimentConfig {
+    /// The plant.
+    pub domain: Domain,
+    /// Independent sample sets per point.
+    pub reps: usize,
+    /// Training-episode counts on the x-axis.
+    pub points: Vec<usize>,
+    /// The methods (each with its training configuration).
+    pub methods: Vec<TrainConfig>,
+    /// Test episodes per learned controller.
+    pub eval_episodes: usize,
+    /// Output directory.
+    pub out: PathBuf,
+}
+
+impl ExperimentConfig {
+    /// The thesis's figure for a domain: its methods, and training-episode counts.
+    pub fn thesis(domain: Domain, reps: usize, out: PathBuf) -> ExperimentConfig {
+        let (methods, points): (Vec<Method>, Vec<usize>) = match domain {
+            Domain::Pendulum => (
+                vec![
+                    Method::BasFqi,
+                    Method::BasLspi,
+                    Method::CoarseLspi,
+                    Method::ExhaustiveLspi,
+                ],
+                vec![50, 100, 200, 400, 700, 1000],
+            ),
+            Domain::DoubleIntegrator => (
+                vec![
+                    Method::BasLspi,
+                    Method::BasFqi,
+                    Method::ExhaustiveLspi,
+                    Method::CoarseLspi,
+                ],
+                vec![50, 100, 200, 500, 1000],
+            ),
+            Domain::Bicycle => (
+                vec![Method::BasFqi, Method::BasLspi],
+                vec![5, 10, 20, 30, 50, 100],
+            ),
+        };
+        ExperimentConfig {
+            domain,
+            reps,
+            points,
+            methods: methods
+                .into_iter()
+                .map(|m| TrainConfig::thesis(domain, m))
+                .collect(),
+            eval_episodes: 1,
+            out,
+        }
+    }
+}
+
+/// One trained-and-tested controller.
+#[derive(Clone, Debug, Serialize)]
+pub struct Run {
+    /// Method name.
+    pub method: String,
+    /// Training episodes.
+    pub episodes: usize,
+    /// Repetition index (its seed is derived from it).
+    pub rep: usize,
+    /// Sample-collection seed.
+    pub seed: u64,
+    /// Mean total reward of the fixed-point controller.
+    pub return_fixed: f64,
+    /// Mean total reward of the same controller in f64.
+    pub return_f64: f64,
+    /// Fraction of test episodes that reached the step limit (fixed point).
+    pub balanced_fixed: f64,
+    /// Training time in seconds.
+    pub train_seconds: f64,
+}
+
+/// Mean and interval of one method at one point.
+#[derive(Clone, Debug, Serialize)]
+pub struct Point {
+    /// Method name.
+    pub method: String,
+    /// Training episodes.
+    pub episodes: usize,
+    /// Repetitions.
+    pub reps: usize,
+    /// Mean total reward, fixed point.
+    pub mean_fixed: f64,
+    /// 95 % half-width, fixed point.
+    pub ci95_fixed: f64,
+    /// Mean total reward, f64.
+    pub mean_f64: f64,
+    /// 95 % half-width, f64.
+    pub ci95_f64: f64,
+    /// Mean fraction of test episodes at the step limit (fixed point).
+    pub balanced_fixed: f64,
+    /// Mean training time.
+    pub train_seconds: f64,
+}
+
+/// Everything an experiment produced.
+pub struct Outcome {
+    /// Per-controller results.
+    pub runs: Vec<Run>,
+    /// Per-point summaries.
+    pub points: Vec<Point>,
+    /// The reference controller's label and mean total reward.
+    pub reference: (String, f64),
+    /// Files written.
+    pub files: Vec<PathBuf>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+fn seed_of(points_index: usize, rep: usize) -> u64 {
+    // Independent sample sets: one seed per (point, repetition), shared by all methods so
+    // they learn from the same episodes where they sample the same way.
+    1 + (points_index as u64) * 100_003 + rep as u64
+}
+
+/// Run the experiment (in parallel over all controllers; deterministic in its seeds).
+pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
+    let t0 = Instant::now();
+    let plant = cfg.domain.plant();
+    let jobs: Vec<(usize, usize, usize)> = (0..cfg.methods.len())
+        .flat_map(|m| {
+            (0..cfg.points.len()).flat_map(move |p| (0..cfg.reps).map(move |r| (m, p, r)))
+        })
+        .collect();
+    let pb = ProgressBar::new(jobs.len() as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:30}] {pos}/{len} controllers, {elapsed} (eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_message(format!("experiment {}", plant.name()));
+    let done = AtomicUsize::new(0);
+    let runs: Vec<Result<Run>> = jobs
+        .par_iter()
+        .map(|&(m, p, rep)| {
+            let tc = &cfg.methods[m];
+            let episodes = cfg.points[p];
+            let seed = seed_of(p, rep);
+            let t = Instant::now();
+            let model = train_domain(
+                cfg.domain,
+                plant.as_ref(),
+                episodes,
+                seed,
+                tc,
+                vec![],
+                |_| {},
+            )
+            .with_context(|| format!("{} at {episodes} episodes, seed {seed}", tc.method.name()))?;
+            let train_seconds = t.elapsed().as_secs_f64();
+            let float = model.compile()?;
+            let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
+            let test_seed = 7_000_000 + rep as u64;
+            let rf = evaluate(
+                plant.as_ref(),
+                &fixed_controller(&fixed),
+                cfg.eval_episodes,
+                test_seed,
+            );
+            let rd = evaluate(
+                plant.as_ref(),
+                &f64_controller(&float),
+                cfg.eval_episodes,
+                test_seed,
+            );
+            done.fetch_add(1, Ordering::Relaxed);
+            pb.inc(1);
+            Ok(Run {
+                method: tc.method.name().to_string(),
+                episodes,
+                rep,
+                seed,
+                return_fixed: rf.mean_return,
+                return_f64: rd.mean_return,
+                balanced_fixed: rf.balanced_fraction,
+                train_seconds,
+            })
+        })
+        .collect();
+    pb.finish_and_clear();
+    let runs: Vec<Run> = runs.into_iter().collect::<Result<_>>()?;
+    let mut points = Vec::new();
+    for tc in &cfg.methods {
+        for &episodes in &cfg.points {
+            let sel: Vec<&Run> = runs
+                .iter()
+                .filter(|r| r.method == tc.method.name() && r.episodes == episodes)
+                .collect();
+            let (mean_fixed, ci95_fixed) =
+                mean_ci95(&sel.iter().map(|r| r.return_fixed).collect::<Vec<_>>());
+            let (mean_f64, ci95_f64) =
+                mean_ci95(&sel.iter().map(|r| r.return_f64).collect::<Vec<_>>());
+            points.push(Point {
+                method: tc.method.name().to_string(),
+                episodes,
+                reps: sel.len(),
+                mean_fixed,
+                ci95_fixed,
+                mean_f64,
+                ci95_f64,
+                balanced_fixed: sel.iter().map(|r| r.balanced_fixed).sum::<f64>()
+                    / sel.len().max(1) as f64,
+                train_seconds: sel.iter().map(|r| r.train_seconds).sum::<f64>()
+                    / sel.len().max(1) as f64,
+            });
+        }
+    }
+    let r = reference(cfg.domain, plant.as_ref());
+    let re = evaluate_reference(plant.as_ref(), &r, cfg.reps.max(10), 7_000_000);
+    let reference = (r.label.clone(), re.mean_return);
+    let files = write(cfg, &runs, &points, &reference)?;
+    Ok(Outcome {
+        runs,
+        points,
+        reference,
+        files,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+fn write(
+    cfg: &ExperimentConfig,
+    runs: &[Run],
+    points: &[Point],
+    reference: &(String, f64),
+) -> Result<Vec<PathBuf>> {
+    let name = cfg.domain.plant().name().to_string();
+    let dir = &cfg.out;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut runs_csv = String::from(
+        "method,episodes,rep,seed,return_fixed,return_f64,balanced_fixed,train_seconds\n",
+    );
+    for r in runs {
+        writeln!(
+            runs_csv,
+            "{},{},{},{},{},{},{},{:.4}",
+            r.method,
+            r.episodes,
+            r.rep,
+            r.seed,
+            r.return_fixed,
+            r.return_f64,
+            r.balanced_fixed,
+            r.train_seconds
+        )?;
+    }
+    let mut sum_csv =
+        String::from("method,episodes,reps,mean_fixed,ci95_fixed,mean_f64,ci95_f64,balanced_fixed,train_seconds\n");
+    for p in points {
+        writeln!(
+            sum_csv,
+            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            p.method,
+            p.episodes,
+            p.reps,
+            p.mean_fixed,
+            p.ci95_fixed,
+            p.mean_f64,
+            p.ci95_f64,
+            p.balanced_fixed,
+            p.train_seconds
+        )?;
+    }
+    writeln!(sum_csv, "reference,,,{:.4},,,,,", reference.1)?;
+    let runs_path = dir.join(format!("{name}-runs.csv"));
+    let sum_path = dir.join(format!("{name}-summary.csv"));
+    crate::write_atomic(&runs_path, runs_csv.as_bytes())?;
+    crate::write_atomic(&sum_path, sum_csv.as_bytes())?;
+    let mut curves = Vec::new();
+    for tc in &cfg.methods {
+        let label = match tc.method {
+            Method::BasLspi => "action search + LSPI",
+            Method::BasFqi => "action search + FQI",
+            Method::ExhaustiveLspi => "combined approximator, all actions (LSPI)",
+            Method::CoarseLspi => "3-action LSPI",
+        };
+        curves.push(Curve {
+            label: label.to_string(),
+            points: points
+                .iter()
+                .filter(|p| p.method == tc.method.name())
+                .map(|p| (p.episodes as f64, p.mean_fixed, p.ci95_fixed))
+                .collect(),
+        });
+    }
+    let plot_path = dir.join(format!("{name}.svg"));
+    let title = format!(
+        "{name}: total accumulated reward (fixed point, {} repetitions, 95 % CI)",
+        cfg.reps
+    );
+    learning_curves(
+        &plot_path,
+        &title,
+        "total reward per test episode",
+        &curves,
+        Some((&reference.0, reference.1)),
+    )?;
+    Ok(vec![
+        runs_path,
+        sum_path,
+        plot_path.clone(),
+        plot_path.with_extension("png"),
+    ])
+}
+
+/// The summary as a text table.
+pub fn table(points: &[Point]) -> String {
+    let mut s = format!(
+        "{:<16} {:>8} {:>5} {:>12} {:>9} {:>12} {:>9} {:>9} {:>8}\n",
+        "method",
+        "episodes",
+        "reps",
+        "fixed mean",
+        "± 95 %",
+        "f64 mean",
+        "± 95 %",
+        "balanced",
+        "train s"
+    );
+    for p in points {
+        let _ = writeln!(
+            s,
+            "{:<16} {:>8} {:>5} {:>12.2} {:>9.2} {:>12.2} {:>9.2} {:>8.0}% {:>8.2}",
+            p.method,
+            p.episodes,
+            p.reps,
+            p.mean_fixed,
+            p.ci95_fixed,
+            p.mean_f64,
+            p.ci95_f64,
+            100.0 * p.balanced_fixed,
+            p.train_seconds
+        );
+    }
+    s
+}
+
+/// Where an experiment writes by default.
+pub fn default_out() -> &'static Path {
+    Path::new("experiments")
+}
