@@ -77,31 +77,42 @@ pub(crate) fn cells<C>(axes: &[Vec<C, MAX_CENTRES>]) -> usize {
         .fold(1usize, |acc, c| acc.saturating_mul(c.len()))
 }
 
-/// Sum of per-axis terms for every cell of the grid over `terms`, last axis fastest.
+/// Squared-distance sums of every cell of the grid over `coords`, last axis fastest.
 ///
-/// `terms[a][c]` is the squared distance of axis a's coordinate to its centre c. Fixed trip
-/// counts (set by the blob), no data-dependent branches.
-pub(crate) fn cell_sums<A: Arith>(
-    terms: &[Vec<A::Sq, MAX_CENTRES>],
-    out: &mut Vec<A::Sq, MAX_CELLS>,
-) {
-    out.clear();
-    let _ = out.push(A::sq_zero());
-    for axis in terms {
-        // Replace every partial sum by its extensions along this axis (in place, from the end).
-        let prev = out.len();
-        let n = axis.len();
-        let total = prev.saturating_mul(n).min(MAX_CELLS);
-        while out.len() < total {
-            let _ = out.push(A::sq_zero());
+/// Cell (c_0, c_1, …) gets `add_sq(…add_sq(add_sq(0, d_0), d_1)…)` with
+/// `d_a = sq_dist(coords[a], centres[a][c_a])`. Writes `out` from the start and returns the
+/// number of cells (at most [`MAX_CELLS`]; a valid policy never needs more). Fixed trip
+/// counts set by the blob, no data-dependent branches, no allocation.
+#[inline(always)]
+pub(crate) fn grid_sums<A: Arith>(
+    coords: &[A::Coord],
+    centres: &[Vec<A::Coord, MAX_CENTRES>],
+    out: &mut [A::Sq; MAX_CELLS],
+) -> usize {
+    out[0] = A::sq_zero();
+    let mut len = 1usize;
+    for (x, cs) in coords.iter().zip(centres) {
+        let mut d = [A::sq_zero(); MAX_CENTRES];
+        for (slot, c) in d.iter_mut().zip(cs) {
+            *slot = A::sq_dist(*x, *c);
         }
-        for i in (0..prev).rev() {
-            let base = out.get(i).copied().unwrap_or_default();
-            for (c, t) in axis.iter().enumerate() {
-                if let Some(slot) = out.get_mut(i.saturating_mul(n).saturating_add(c)) {
+        let n = cs.len();
+        if n == 0 || len.saturating_mul(n) > MAX_CELLS {
+            return 0;
+        }
+        let d = d.get(..n).unwrap_or(&[]);
+        // Replace every partial sum by its n extensions along this axis, in place from the end
+        // (cell i's extensions land at i·n.., at or after every partial sum not yet read).
+        for i in (0..len).rev() {
+            let base = out.get(i).copied().unwrap_or_else(A::sq_zero);
+            let at = i.wrapping_mul(n);
+            if let Some(dst) = out.get_mut(at..at.wrapping_add(n)) {
+                for (slot, t) in dst.iter_mut().zip(d) {
                     *slot = A::add_sq(base, *t);
                 }
             }
         }
+        len = len.wrapping_mul(n);
     }
+    len
 }

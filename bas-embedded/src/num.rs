@@ -203,6 +203,7 @@ fn min_i64(x: i64, ceiling: i64) -> i64 {
 }
 
 /// Index of the highest set bit of `x` (x ≥ 1), branch-free.
+#[cfg_attr(has_clz, allow(dead_code))]
 #[inline(always)]
 fn top_bit(x: u32) -> u32 {
     #[cfg(has_clz)]
@@ -230,22 +231,79 @@ fn top_bit(x: u32) -> u32 {
     }
 }
 
+/// Leading zeros of `x` for x < 2^31, branch-free (0 counts as 31 or 32: both give the same
+/// table position below).
+#[inline(always)]
+fn leading_zeros(x: u32) -> u32 {
+    #[cfg(has_clz)]
+    {
+        x.leading_zeros()
+    }
+    #[cfg(not(has_clz))]
+    {
+        31u32.wrapping_sub(top_bit(x | 1))
+    }
+}
+
+/// Segment bits per octave of the kernel tables.
+const SEG: u32 = tables::SEG_BITS;
+/// Fraction bits of the normalised mantissa: `t` shifted so its top bit sits at bit 30.
+const MANT: u32 = 30 - SEG;
+/// Leading zeros of a table position's top bit at the first segmented octave, plus one.
+const EXP_BIAS: i32 = 31 - SEG as i32;
+/// Kernel tables padded so that every index the lookup can form is in range: the lookup's
+/// exponent is at most 31 - SEG (leading zeros ≥ 0) and its mantissa index below 2^(SEG+1),
+/// so the compiler sees the bound and needs no check. The padding repeats the last node (it
+/// is never read for t < 2^31).
+const PADDED: usize = ((31 - SEG as usize) << SEG) + (2 << SEG) + 1;
+
+// Evaluated at compile time only: an out-of-range index would be a build error, not a panic.
+#[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
+const fn pad<const N: usize>(t: &[i32; N]) -> [i32; PADDED] {
+    let mut out = [0i32; PADDED];
+    let mut i = 0;
+    while i < PADDED {
+        out[i] = if i < N { t[i] } else { t[N - 1] };
+        i += 1;
+    }
+    out
+}
+
+/// The thesis kernel's table, padded (see [`PADDED`]).
+static THESIS: [i32; PADDED] = pad(&tables::THESIS);
+/// The Gaussian's table, padded.
+static GAUSSIAN: [i32; PADDED] = pad(&tables::GAUSSIAN);
+
 /// Interpolate a kernel table at the raw squared distance `t` (Q8.24, 0 ≤ t < 2^31).
 ///
 /// Below 2^(SEG_BITS+1) LSB each raw value has its node; above, octave e is cut into
-/// 2^SEG_BITS segments. Fixed instruction count for every `t`.
+/// 2^SEG_BITS segments of 2^s LSB (s = e - SEG_BITS). The value is
+/// `a + ⌊(b - a) · frac / 2^s⌋` between the segment's nodes a and b; it is computed as
+/// `⌊(b - a) · (frac · 2^(MANT - s)) / 2^MANT⌋`, the same rational number, so that the shift is
+/// a constant (the mantissa `t · 2^(MANT - s)` gives index and fraction at once). Fixed
+/// instruction count for every `t`.
 #[inline(always)]
-pub(crate) fn kernel_lookup(table: &[i32], t: i32) -> i32 {
+pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
     let t = (t & i32::MAX) as u32;
-    let top = top_bit(t | 1);
-    let d = top.wrapping_sub(tables::SEG_BITS) as i32;
-    let s = (d & !(d >> 31)) as u32; // max(top - SEG_BITS, 0)
-    let idx = ((s << tables::SEG_BITS).wrapping_add(t >> s)) as usize;
-    let frac = t & ((1u32 << s).wrapping_sub(1));
+    let z = leading_zeros(t);
+    let d = EXP_BIAS.wrapping_sub(z as i32);
+    let s = (d & !(d >> 31)) as u32; // max(top bit - SEG, 0)
+    let u = t.wrapping_shl(MANT.wrapping_sub(s)); // top bit at 30 (or t < 2^(SEG+1))
+    let idx = ((s << SEG) as usize).wrapping_add(((u >> MANT) & ((2 << SEG) - 1)) as usize);
+    let frac = u & ((1u32 << MANT) - 1);
     let a = table.get(idx).copied().unwrap_or(0);
     let b = table.get(idx.wrapping_add(1)).copied().unwrap_or(0);
     let slope = i64::from(b.wrapping_sub(a));
-    a.wrapping_add((slope.wrapping_mul(i64::from(frac)) >> s) as i32)
+    a.wrapping_add((slope.wrapping_mul(i64::from(frac)) >> MANT) as i32)
+}
+
+/// The padded table of a kernel.
+#[inline(always)]
+fn table_of(kernel: Kernel) -> &'static [i32; PADDED] {
+    match kernel {
+        Kernel::Thesis => &THESIS,
+        Kernel::Gaussian => &GAUSSIAN,
+    }
 }
 
 impl Arith for Fixed {
@@ -285,16 +343,15 @@ impl Arith for Fixed {
     }
     #[inline(always)]
     fn add_sq(a: I8F24, b: I8F24) -> I8F24 {
-        let t = i64::from(a.to_bits()).wrapping_add(i64::from(b.to_bits()));
-        I8F24::from_bits(min_i64(t, i64::from(T_MAX_RAW)) as i32)
+        // Squared distances are never negative: a, b ∈ [0, 2^31 - 1], so the u32 sum does not
+        // wrap, and a sum ≥ 2^31 saturates to 2^31 - 1 (its sign bit spread, then cleared).
+        let t = (a.to_bits() as u32).wrapping_add(b.to_bits() as u32);
+        let m = ((t as i32) >> 31) as u32;
+        I8F24::from_bits(((t | m) & (T_MAX_RAW as u32)) as i32)
     }
     #[inline(always)]
     fn kernel(kernel: Kernel, t: I8F24) -> I2F30 {
-        let table: &[i32] = match kernel {
-            Kernel::Thesis => &tables::THESIS,
-            Kernel::Gaussian => &tables::GAUSSIAN,
-        };
-        I2F30::from_bits(kernel_lookup(table, t.to_bits()))
+        I2F30::from_bits(kernel_lookup(table_of(kernel), t.to_bits()))
     }
     #[inline(always)]
     fn one() -> I2F30 {
@@ -374,13 +431,7 @@ mod tests {
             let mut raw = 0u32;
             while raw < (1u32 << 31) - 1 {
                 let t = f64::from(raw) / f64::from(1u32 << 24);
-                let fx = f64::from(kernel_lookup(
-                    match k {
-                        Kernel::Thesis => &tables::THESIS,
-                        Kernel::Gaussian => &tables::GAUSSIAN,
-                    },
-                    raw as i32,
-                )) / f64::from(1u32 << 30);
+                let fx = f64::from(kernel_lookup(table_of(k), raw as i32)) / f64::from(1u32 << 30);
                 worst = worst.max((fx - kernel_f64(k, t)).abs());
                 // Geometric-ish walk: every small value, then ~20k points per octave.
                 raw = raw.saturating_add(1 + raw / 20_000);

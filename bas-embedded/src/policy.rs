@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::action::ActionSpace;
 use crate::error::Error;
-use crate::features::{cell_sums, cells, Features, MAX_AXES, MAX_CELLS, MAX_CENTRES};
+use crate::features::{cells, grid_sums, Features, Kernel, MAX_AXES, MAX_CELLS, MAX_CENTRES};
 use crate::num::{Arith, MAX_WEIGHTS};
 
 /// How values steer the search (thesis chapter 5, appendix A, and the baselines).
@@ -87,9 +87,55 @@ pub struct Policy<A: Arith, const S: usize, const D: usize, const F: usize> {
 }
 
 /// What a decision computes once from the state, before walking the tree.
-pub(crate) enum StateTerms<A: Arith> {
-    Rbf(Vec<A::Sq, MAX_CELLS>),
-    Poly(Vec<A::Coord, MAX_AXES>),
+pub(crate) struct StateTerms<A: Arith> {
+    /// The state coordinates.
+    pub(crate) coords: [A::Coord; MAX_AXES],
+    /// How many coordinates.
+    pub(crate) n_coords: usize,
+    /// RBF features: the squared-distance sum of every cell of the state grid.
+    pub(crate) sums: [A::Sq; MAX_CELLS],
+    /// How many state cells (0 for polynomial features).
+    pub(crate) n_sums: usize,
+    /// Scratch for the action cells' sums of one node (kept here so that a node does not
+    /// clear a fresh buffer).
+    pub(crate) scratch: [A::Sq; MAX_CELLS],
+}
+
+impl<A: Arith> StateTerms<A> {
+    /// The state coordinates in use.
+    #[inline(always)]
+    pub(crate) fn coords(&self) -> &[A::Coord] {
+        self.coords.get(..self.n_coords).unwrap_or(&[])
+    }
+    /// The state cells' sums in use.
+    #[inline(always)]
+    pub(crate) fn sums(&self) -> &[A::Sq] {
+        self.sums.get(..self.n_sums).unwrap_or(&[])
+    }
+}
+
+/// `w_0 + Σ_i Σ_j w_ij · k(add_sq(s_i, a_j))` in feature order (state cells outer, action cells
+/// inner), the order the f64 trainer sums in too.
+#[inline(always)]
+fn rbf_sum<A: Arith>(
+    w: &[A::Weight],
+    state: &[A::Sq],
+    action: &[A::Sq],
+    k: impl Fn(A::Sq) -> A::Feat,
+) -> A::Value {
+    let Some((w0, rest)) = w.split_first() else {
+        return A::zero();
+    };
+    let mut acc = A::mac(A::zero(), *w0, A::one());
+    if action.is_empty() {
+        return acc;
+    }
+    for (s, row) in state.iter().zip(rest.chunks_exact(action.len())) {
+        for (a, wi) in action.iter().zip(row) {
+            acc = A::mac(acc, *wi, k(A::add_sq(*s, *a)));
+        }
+    }
+    acc
 }
 
 impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
@@ -207,36 +253,101 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     }
 
     /// The state part of every feature, computed once per decision.
+    #[inline(always)]
     pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A> {
-        let mut coords: Vec<A::Coord, MAX_AXES> = Vec::new();
-        for axis in &self.state_axes {
-            let _ = coords.push(A::project(&axis.row, state, axis.offset, axis.limit));
+        let mut t = StateTerms {
+            coords: [A::Coord::default(); MAX_AXES],
+            n_coords: self.state_axes.len().min(MAX_AXES),
+            sums: [A::sq_zero(); MAX_CELLS],
+            n_sums: 0,
+            scratch: [A::sq_zero(); MAX_CELLS],
+        };
+        for (slot, axis) in t.coords.iter_mut().zip(&self.state_axes) {
+            *slot = A::project(&axis.row, state, axis.offset, axis.limit);
         }
-        match &self.features {
-            Features::Rbf { centres, .. } => {
-                let mut terms: Vec<Vec<A::Sq, MAX_CENTRES>, MAX_AXES> = Vec::new();
-                for (x, cs) in coords.iter().zip(centres.iter()) {
-                    let _ = terms.push(cs.iter().map(|c| A::sq_dist(*x, *c)).collect());
-                }
-                let mut sums = Vec::new();
-                cell_sums::<A>(&terms, &mut sums);
-                StateTerms::Rbf(sums)
-            }
-            Features::Poly { .. } => StateTerms::Poly(coords),
+        if let Features::Rbf { centres, .. } = &self.features {
+            let n = t.n_coords;
+            t.n_sums = grid_sums::<A>(
+                t.coords.get(..n).unwrap_or(&[]),
+                centres.get(..n).unwrap_or(&[]),
+                &mut t.sums,
+            );
         }
+        t
     }
 
     /// Value of the search point `h` (half-codes per dimension) under weight block `block`.
     /// With `out`, also writes the feature vector there (the trainer's use).
+    #[inline(always)]
     pub(crate) fn node_value(
         &self,
-        terms: &StateTerms<A>,
+        terms: &mut StateTerms<A>,
         h: &[u32],
         block: usize,
-        mut out: Option<&mut [A::Feat]>,
+        out: Option<&mut [A::Feat]>,
     ) -> A::Value {
         let n = self.feature_len();
-        let w = self.weights.get(block.saturating_mul(n)..).unwrap_or(&[]);
+        let start = block.saturating_mul(n);
+        let w = self
+            .weights
+            .get(start..start.saturating_add(n))
+            .unwrap_or(&[]);
+        match (&self.features, out) {
+            (Features::Rbf { kernel, centres }, None) => {
+                self.rbf_value(*kernel, centres, terms, h, w)
+            }
+            (features, out) => {
+                let mut ys = [A::Coord::default(); D];
+                let nd = self.action_coords(h, &mut ys);
+                self.node_features(features, terms, ys.get(..nd).unwrap_or(&[]), w, out)
+            }
+        }
+    }
+
+    /// The action coordinates of search point `h`; returns how many.
+    #[inline(always)]
+    fn action_coords(&self, h: &[u32], ys: &mut [A::Coord; D]) -> usize {
+        for ((y, axis), hj) in ys.iter_mut().zip(&self.action_axes).zip(h) {
+            *y = A::point(axis.origin, axis.step, *hj);
+        }
+        self.action_axes.len().min(D)
+    }
+
+    /// The RBF value of a node: the hot path of a decision (one copy per kernel).
+    #[inline(never)]
+    fn rbf_value(
+        &self,
+        kernel: Kernel,
+        centres: &[Vec<A::Coord, MAX_CENTRES>],
+        terms: &mut StateTerms<A>,
+        h: &[u32],
+        w: &[A::Weight],
+    ) -> A::Value {
+        let mut ys = [A::Coord::default(); D];
+        let nd = self.action_coords(h, &mut ys);
+        let action_centres = centres.get(terms.n_coords..).unwrap_or(&[]);
+        let na = grid_sums::<A>(
+            ys.get(..nd).unwrap_or(&[]),
+            action_centres,
+            &mut terms.scratch,
+        );
+        let action = terms.scratch.get(..na).unwrap_or(&[]);
+        let state = terms.sums.get(..terms.n_sums).unwrap_or(&[]);
+        match kernel {
+            Kernel::Thesis => rbf_sum::<A>(w, state, action, |t| A::kernel(Kernel::Thesis, t)),
+            Kernel::Gaussian => rbf_sum::<A>(w, state, action, |t| A::kernel(Kernel::Gaussian, t)),
+        }
+    }
+
+    /// The general feature walk: value and, with `out`, the feature vector.
+    fn node_features(
+        &self,
+        features: &Features<A>,
+        terms: &StateTerms<A>,
+        ys: &[A::Coord],
+        w: &[A::Weight],
+        mut out: Option<&mut [A::Feat]>,
+    ) -> A::Value {
         let mut w = w.iter();
         let mut acc = A::zero();
         let mut k = 0usize;
@@ -251,29 +362,26 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 *acc = A::mac(*acc, *wi, f);
             }
         };
-        match (&self.features, terms) {
-            (Features::Rbf { kernel, centres }, StateTerms::Rbf(state_sums)) => {
+        match features {
+            Features::Rbf { kernel, centres } => {
                 emit(A::one(), &mut acc);
-                let action_centres = centres.get(self.state_axes.len()..).unwrap_or(&[]);
-                let mut aterms: Vec<Vec<A::Sq, MAX_CENTRES>, MAX_AXES> = Vec::new();
-                for ((axis, cs), hj) in self.action_axes.iter().zip(action_centres).zip(h) {
-                    let y = A::point(axis.origin, axis.step, *hj);
-                    let _ = aterms.push(cs.iter().map(|c| A::sq_dist(y, *c)).collect());
-                }
-                let mut action_sums = Vec::new();
-                cell_sums::<A>(&aterms, &mut action_sums);
-                for s in state_sums {
-                    for a in &action_sums {
+                let action_centres = centres.get(terms.n_coords..).unwrap_or(&[]);
+                let mut sums = [A::sq_zero(); MAX_CELLS];
+                let na = grid_sums::<A>(ys, action_centres, &mut sums);
+                for s in terms.sums() {
+                    for a in sums.get(..na).unwrap_or(&[]) {
                         emit(A::kernel(*kernel, A::add_sq(*s, *a)), &mut acc);
                     }
                 }
             }
-            (Features::Poly { terms: monomials }, StateTerms::Poly(coords)) => {
-                let mut all: Vec<A::Feat, MAX_AXES> =
-                    coords.iter().map(|c| A::coord_feat(*c)).collect();
-                for (axis, hj) in self.action_axes.iter().zip(h) {
-                    let _ = all.push(A::coord_feat(A::point(axis.origin, axis.step, *hj)));
+            Features::Poly { terms: monomials } => {
+                let mut all = [A::one(); MAX_AXES];
+                let mut n = 0usize;
+                for (slot, c) in all.iter_mut().zip(terms.coords().iter().chain(ys)) {
+                    *slot = A::coord_feat(*c);
+                    n = n.wrapping_add(1);
                 }
+                let all = all.get(..n).unwrap_or(&[]);
                 for term in monomials {
                     let mut f = A::one();
                     for (e, x) in term.iter().zip(all.iter()) {
@@ -284,8 +392,6 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                     emit(f, &mut acc);
                 }
             }
-            // A policy's terms always come from its own feature family.
-            _ => {}
         }
         acc
     }

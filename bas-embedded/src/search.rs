@@ -48,30 +48,42 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 got: state.len(),
             });
         }
-        let terms = self.state_terms(state);
-        let mut h: Vec<u32, D> = self.action.dims.iter().map(|d| d.middle()).collect();
+        let mut terms = self.state_terms(state);
+        let nd = self.action.dims.len().min(D);
+        // Search points in half-codes; every dimension starts at its middle.
+        let mut h = [0u32; D];
+        for (x, dim) in h.iter_mut().zip(&self.action.dims) {
+            *x = dim.middle();
+        }
         match self.search {
             Search::BinaryV | Search::BinaryQ => {
-                for (j, dim) in self.action.dims.iter().enumerate() {
-                    let n = u32::from(dim.bits);
+                // V: compare V(p - Δ) with V(p + Δ); Q: Q(p, decrease) with Q(p, increase).
+                let q = self.search == Search::BinaryQ;
+                let (block_r, probe_sign) = if q { (1usize, 0u32) } else { (0, 1) };
+                for j in 0..nd {
+                    let n = self.action.dims.get(j).map_or(0, |d| u32::from(d.bits));
                     for level in 1..=n {
                         let step = 1u32 << (n.wrapping_sub(level) & 31);
                         let here = h.get(j).copied().unwrap_or(0);
-                        let (left, right) = if self.search == Search::BinaryV {
+                        let off = step.wrapping_mul(probe_sign);
+                        let mut v = [A::zero(); 2];
+                        for (side, slot) in v.iter_mut().enumerate() {
                             if let Some(x) = h.get_mut(j) {
-                                *x = here.wrapping_sub(step);
+                                *x = if side == 0 {
+                                    here.wrapping_sub(off)
+                                } else {
+                                    here.wrapping_add(off)
+                                };
                             }
-                            let l = self.node_value(&terms, &h, 0, None);
-                            if let Some(x) = h.get_mut(j) {
-                                *x = here.wrapping_add(step);
-                            }
-                            let r = self.node_value(&terms, &h, 0, None);
-                            (l, r)
-                        } else {
-                            let l = self.node_value(&terms, &h, 0, None);
-                            let r = self.node_value(&terms, &h, 1, None);
-                            (l, r)
-                        };
+                            let block = if side == 0 { 0 } else { block_r };
+                            *slot = self.node_value(
+                                &mut terms,
+                                h.get(..nd).unwrap_or(&[]),
+                                block,
+                                None,
+                            );
+                        }
+                        let [left, right] = v;
                         probe(Probe {
                             dim: j,
                             level,
@@ -88,11 +100,13 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 }
             }
             Search::Discrete { count } => {
+                let pts = h.get(..nd).unwrap_or(&[]);
                 let mut best = 0u32;
-                let mut best_value = self.node_value(&terms, &h, 0, None);
-                for k in 1..u32::from(count) {
-                    let v = self.node_value(&terms, &h, k as usize, None);
-                    let take = A::ge_mask(v, best_value);
+                let mut best_value = A::zero();
+                for k in 0..u32::from(count) {
+                    let v = self.node_value(&mut terms, pts, k as usize, None);
+                    // The first action is taken unconditionally (an index test, not data).
+                    let take = A::ge_mask(v, best_value) | if k == 0 { u32::MAX } else { 0 };
                     best = (k & take) | (best & !take);
                     best_value = A::select_value(take, v, best_value);
                 }
@@ -102,23 +116,21 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 }
             }
             Search::Exhaustive => {
-                let mut best = h.clone();
-                let mut best_value = None;
-                let mut leaf: Vec<u32, D> = self.action.dims.iter().map(|_| 0).collect();
+                // Every leaf (h = 2k per dimension), last dimension fastest; the later of equal
+                // maxima wins. The choice is a mask, so every state costs the same.
+                let mut leaf = [0u32; D];
+                let mut best = [0u32; D];
+                let mut best_value = A::zero();
+                let mut first = u32::MAX;
                 loop {
-                    let v = self.node_value(&terms, &leaf, 0, None);
-                    let take = match best_value {
-                        None => u32::MAX,
-                        Some(b) => A::ge_mask(v, b),
-                    };
-                    if take != 0 {
-                        best.clone_from(&leaf);
+                    let v = self.node_value(&mut terms, leaf.get(..nd).unwrap_or(&[]), 0, None);
+                    let take = A::ge_mask(v, best_value) | first;
+                    first = 0;
+                    for (b, x) in best.iter_mut().zip(leaf.iter()) {
+                        *b = (*x & take) | (*b & !take);
                     }
-                    best_value = Some(match best_value {
-                        None => v,
-                        Some(b) => A::select_value(take, v, b),
-                    });
-                    // Odometer over leaves (h = 2k), last dimension fastest.
+                    best_value = A::select_value(take, v, best_value);
+                    // Odometer step (trip count depends on the leaf index only).
                     let mut carry = true;
                     for (x, dim) in leaf.iter_mut().zip(self.action.dims.iter()).rev() {
                         if !carry {
@@ -139,9 +151,11 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 h = best;
             }
         }
-        Ok(Action {
-            codes: h.iter().map(|x| ((x >> 1) & 0xFFFF) as u16).collect(),
-        })
+        let mut codes = Vec::new();
+        for x in h.iter().take(nd) {
+            let _ = codes.push(((x >> 1) & 0xFFFF) as u16);
+        }
+        Ok(Action { codes })
     }
 
     /// The feature vector φ(s, p) at search point `h` (half-codes), for the trainer.
@@ -164,8 +178,8 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 "features_at: buffer or search point of the wrong size",
             ));
         }
-        let terms = self.state_terms(state);
-        let _ = self.node_value(&terms, h, 0, Some(out));
+        let mut terms = self.state_terms(state);
+        let _ = self.node_value(&mut terms, h, 0, Some(out));
         Ok(())
     }
 
@@ -177,7 +191,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 got: state.len(),
             });
         }
-        let terms = self.state_terms(state);
-        Ok(self.node_value(&terms, h, block, None))
+        let mut terms = self.state_terms(state);
+        Ok(self.node_value(&mut terms, h, block, None))
     }
 }

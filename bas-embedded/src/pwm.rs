@@ -1,0 +1,175 @@
+//! Codes to PWM duty cycles through embedded-hal 1.0's [`SetDutyCycle`].
+//!
+//! A code k of an N-bit dimension becomes the duty `⌊k · max / (2^N - 1)⌋` of a timer whose
+//! full scale is `max = max_duty_cycle()`: code 0 is 0 % and the largest code is exactly
+//! 100 %. The ratio is turned into one 48-bit multiplier when the channel is set up, so the
+//! hot path is a multiply and a shift, no division (`SetDutyCycle::set_duty_cycle_fraction`
+//! divides, and a division by a runtime value is a panic path).
+//!
+//! ```
+//! use bas_embedded::{action::Dimension, pwm::DutyScale};
+//! let force = Dimension { min: -50.0, max: 50.0, bits: 8 };
+//! let scale = DutyScale::new(1000, &force);
+//! assert_eq!((scale.duty(0), scale.duty(128), scale.duty(255)), (0, 501, 1000));
+//! ```
+use embedded_hal::pwm::SetDutyCycle;
+
+use crate::action::Dimension;
+
+/// `code ↦ ⌊code · max / (2^N - 1)⌋` as `(code · m) >> 32` with `m = ⌈max · 2^32 / (2^N - 1)⌉`.
+///
+/// Exact for every code: the multiplier's excess over the true ratio adds less than
+/// `code / 2^32 < 1 / (2^N - 1)` to the quotient, and the quotient's fractional part is a
+/// multiple of `1 / (2^N - 1)`, so the floor never moves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DutyScale {
+    m: u64,
+    max_code: u16,
+    max_duty: u16,
+}
+
+impl DutyScale {
+    /// The scale from codes of `dim` to duty cycles of full scale `max_duty` (set-up time:
+    /// this divides once).
+    pub fn new(max_duty: u16, dim: &Dimension) -> Self {
+        let max_code = dim.max_code().max(1);
+        let num = u64::from(max_duty) << 32;
+        let d = u64::from(max_code);
+        // ⌈num / d⌉ without overflow (num < 2^48); d ≥ 1.
+        let m = num
+            .checked_div(d)
+            .unwrap_or(0)
+            .wrapping_add(u64::from(num.checked_rem(d).unwrap_or(0) != 0));
+        DutyScale {
+            m,
+            max_code,
+            max_duty,
+        }
+    }
+
+    /// The duty cycle of `code` (codes above the largest saturate to full scale).
+    #[inline]
+    pub fn duty(&self, code: u16) -> u16 {
+        let k = code.min(self.max_code);
+        // k < 2^16, m < 2^48: the product fits u64.
+        ((u64::from(k).wrapping_mul(self.m) >> 32) as u16).min(self.max_duty)
+    }
+
+    /// The full-scale duty cycle this scale was made for.
+    pub fn max_duty(&self) -> u16 {
+        self.max_duty
+    }
+}
+
+/// A PWM channel driven by the codes of one action dimension.
+#[derive(Debug)]
+pub struct PwmChannel<P> {
+    pwm: P,
+    scale: DutyScale,
+}
+
+impl<P: SetDutyCycle> PwmChannel<P> {
+    /// Wrap `pwm` for codes of `dim`; reads `max_duty_cycle()` once.
+    pub fn new(pwm: P, dim: &Dimension) -> Self {
+        let scale = DutyScale::new(pwm.max_duty_cycle(), dim);
+        PwmChannel { pwm, scale }
+    }
+
+    /// Set the duty cycle for `code`; returns the duty written.
+    #[inline]
+    pub fn set(&mut self, code: u16) -> Result<u16, P::Error> {
+        let duty = self.scale.duty(code);
+        self.pwm.set_duty_cycle(duty)?;
+        Ok(duty)
+    }
+
+    /// The scale in use.
+    pub fn scale(&self) -> DutyScale {
+        self.scale
+    }
+
+    /// The wrapped channel back.
+    pub fn release(self) -> P {
+        self.pwm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::convert::Infallible;
+    use embedded_hal::pwm::ErrorType;
+
+    /// A host mock of a timer channel: records every duty written.
+    struct MockPwm {
+        max: u16,
+        written: std::vec::Vec<u16>,
+    }
+
+    impl ErrorType for MockPwm {
+        type Error = Infallible;
+    }
+
+    impl SetDutyCycle for MockPwm {
+        fn max_duty_cycle(&self) -> u16 {
+            self.max
+        }
+        fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Infallible> {
+            assert!(
+                duty <= self.max,
+                "duty {duty} above full scale {}",
+                self.max
+            );
+            self.written.push(duty);
+            Ok(())
+        }
+    }
+
+    fn dim(bits: u8) -> Dimension {
+        Dimension {
+            min: -50.0,
+            max: 50.0,
+            bits,
+        }
+    }
+
+    #[test]
+    fn duty_is_the_exact_floor_for_every_code() {
+        // Every code of 1 to 12 bits against many timer full scales, and 16 bits sampled.
+        let maxes = [
+            1u16, 2, 3, 7, 99, 255, 256, 999, 1000, 4000, 4095, 32768, 65534, 65535,
+        ];
+        for bits in 1..=12u8 {
+            let d = dim(bits);
+            for &max in &maxes {
+                let s = DutyScale::new(max, &d);
+                for k in 0..=d.max_code() {
+                    let want = (u64::from(k) * u64::from(max) / u64::from(d.max_code())) as u16;
+                    assert_eq!(s.duty(k), want, "bits {bits} max {max} code {k}");
+                }
+            }
+        }
+        for max in (1u16..=65535).step_by(97).chain([65535]) {
+            let d = dim(16);
+            let s = DutyScale::new(max, &d);
+            for k in (0..=65535u16).step_by(13).chain([65534, 65535]) {
+                let want = (u64::from(k) * u64::from(max) / 65535) as u16;
+                assert_eq!(s.duty(k), want, "16 bits max {max} code {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn channel_writes_scaled_codes_to_the_timer() {
+        let mock = MockPwm {
+            max: 4000,
+            written: vec![],
+        };
+        let mut ch = PwmChannel::new(mock, &dim(8));
+        for code in [0u16, 1, 127, 128, 254, 255, 300] {
+            ch.set(code).unwrap();
+        }
+        let mock = ch.release();
+        assert_eq!(mock.written, [0, 15, 1992, 2007, 3984, 4000, 4000]);
+    }
+}
