@@ -33,18 +33,18 @@ pub const CRC_LEN: usize = 4;
 const CRC32: Crc<u32, NoTable> = Crc::<u32, NoTable>::new(&CRC_32_ISO_HDLC);
 
 fn le16(b: &[u8], at: usize) -> u16 {
-    let mut x = [0u8; 2];
-    if let Some(s) = b.get(at..at.saturating_add(2)) {
-        x.copy_from_slice(s);
-    }
+    let x = b
+        .get(at..at.saturating_add(2))
+        .and_then(|s| <[u8; 2]>::try_from(s).ok())
+        .unwrap_or_default();
     u16::from_le_bytes(x)
 }
 
 fn le32(b: &[u8], at: usize) -> u32 {
-    let mut x = [0u8; 4];
-    if let Some(s) = b.get(at..at.saturating_add(4)) {
-        x.copy_from_slice(s);
-    }
+    let x = b
+        .get(at..at.saturating_add(4))
+        .and_then(|s| <[u8; 4]>::try_from(s).ok())
+        .unwrap_or_default();
     u32::from_le_bytes(x)
 }
 

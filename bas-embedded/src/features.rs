@@ -81,15 +81,19 @@ pub(crate) fn cells<C>(axes: &[Vec<C, MAX_CENTRES>]) -> usize {
 ///
 /// Cell (c_0, c_1, …) gets `add_sq(…add_sq(add_sq(0, d_0), d_1)…)` with
 /// `d_a = sq_dist(coords[a], centres[a][c_a])`. Writes `out` from the start and returns the
-/// number of cells (at most [`MAX_CELLS`]; a valid policy never needs more). Fixed trip
+/// number of cells (0 if they would not fit `out` or [`MAX_CELLS`]; a valid policy never
+/// needs more). Fixed trip
 /// counts set by the blob, no data-dependent branches, no allocation.
 #[inline(always)]
 pub(crate) fn grid_sums<A: Arith>(
     coords: &[A::Coord],
     centres: &[Vec<A::Coord, MAX_CENTRES>],
-    out: &mut [A::Sq; MAX_CELLS],
+    out: &mut [A::Sq],
 ) -> usize {
-    out[0] = A::sq_zero();
+    let Some(first) = out.first_mut() else {
+        return 0;
+    };
+    *first = A::sq_zero();
     let mut len = 1usize;
     for (x, cs) in coords.iter().zip(centres) {
         let mut d = [A::sq_zero(); MAX_CENTRES];
@@ -97,7 +101,7 @@ pub(crate) fn grid_sums<A: Arith>(
             *slot = A::sq_dist(*x, *c);
         }
         let n = cs.len();
-        if n == 0 || len.saturating_mul(n) > MAX_CELLS {
+        if n == 0 || len.saturating_mul(n) > out.len().min(MAX_CELLS) {
             return 0;
         }
         let d = d.get(..n).unwrap_or(&[]);

@@ -40,6 +40,10 @@ pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
+#[cfg_attr(
+    not(all(feature = "kernel-thesis", feature = "kernel-gaussian")),
+    allow(dead_code)
+)]
 mod tables;
 
 pub use action::{Action, ActionSpace, Dimension};

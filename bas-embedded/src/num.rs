@@ -269,10 +269,24 @@ const fn pad<const N: usize>(t: &[i32; N]) -> [i32; PADDED] {
     out
 }
 
+#[cfg(not(any(feature = "kernel-thesis", feature = "kernel-gaussian")))]
+compile_error!("bas-embedded needs at least one of the features kernel-thesis, kernel-gaussian");
+
 /// The thesis kernel's table, padded (see [`PADDED`]).
+#[cfg(feature = "kernel-thesis")]
 static THESIS: [i32; PADDED] = pad(&tables::THESIS);
 /// The Gaussian's table, padded.
+#[cfg(feature = "kernel-gaussian")]
 static GAUSSIAN: [i32; PADDED] = pad(&tables::GAUSSIAN);
+
+/// Whether this build links the table of `kernel` (cargo features `kernel-thesis`,
+/// `kernel-gaussian`; both by default). A policy with a kernel left out does not validate.
+pub const fn kernel_available(kernel: Kernel) -> bool {
+    match kernel {
+        Kernel::Thesis => cfg!(feature = "kernel-thesis"),
+        Kernel::Gaussian => cfg!(feature = "kernel-gaussian"),
+    }
+}
 
 /// Interpolate a kernel table at the raw squared distance `t` (Q8.24, 0 ≤ t < 2^31).
 ///
@@ -300,9 +314,21 @@ pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
 /// The padded table of a kernel.
 #[inline(always)]
 fn table_of(kernel: Kernel) -> &'static [i32; PADDED] {
+    // A kernel left out of the build never gets here: its policies do not validate.
+    #[cfg(all(feature = "kernel-thesis", feature = "kernel-gaussian"))]
     match kernel {
         Kernel::Thesis => &THESIS,
         Kernel::Gaussian => &GAUSSIAN,
+    }
+    #[cfg(all(feature = "kernel-thesis", not(feature = "kernel-gaussian")))]
+    {
+        let _ = kernel;
+        &THESIS
+    }
+    #[cfg(all(feature = "kernel-gaussian", not(feature = "kernel-thesis")))]
+    {
+        let _ = kernel;
+        &GAUSSIAN
     }
 }
 

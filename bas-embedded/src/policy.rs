@@ -87,21 +87,24 @@ pub struct Policy<A: Arith, const S: usize, const D: usize, const F: usize> {
 }
 
 /// What a decision computes once from the state, before walking the tree.
-pub(crate) struct StateTerms<A: Arith> {
+///
+/// The cell buffers hold F entries: a grid's state (or action) cells never outnumber the
+/// weights, so a policy sized for its blob keeps its stack small.
+pub(crate) struct StateTerms<A: Arith, const F: usize> {
     /// The state coordinates.
     pub(crate) coords: [A::Coord; MAX_AXES],
     /// How many coordinates.
     pub(crate) n_coords: usize,
     /// RBF features: the squared-distance sum of every cell of the state grid.
-    pub(crate) sums: [A::Sq; MAX_CELLS],
+    pub(crate) sums: [A::Sq; F],
     /// How many state cells (0 for polynomial features).
     pub(crate) n_sums: usize,
     /// Scratch for the action cells' sums of one node (kept here so that a node does not
     /// clear a fresh buffer).
-    pub(crate) scratch: [A::Sq; MAX_CELLS],
+    pub(crate) scratch: [A::Sq; F],
 }
 
-impl<A: Arith> StateTerms<A> {
+impl<A: Arith, const F: usize> StateTerms<A, F> {
     /// The state coordinates in use.
     #[inline(always)]
     pub(crate) fn coords(&self) -> &[A::Coord] {
@@ -218,7 +221,13 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         };
         let axes = self.state_axes.len().saturating_add(action_feature_axes);
         match &self.features {
-            Features::Rbf { centres, .. } => {
+            Features::Rbf { centres, kernel } => {
+                if !crate::num::kernel_available(*kernel) {
+                    return Err(Error::Invalid(
+                        "features.kernel: this build leaves the kernel's table out \
+                         (bas-embedded features kernel-thesis, kernel-gaussian)",
+                    ));
+                }
                 if centres.len() != axes {
                     return Err(Error::Invalid("features.centres: one list per axis"));
                 }
@@ -254,13 +263,13 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
 
     /// The state part of every feature, computed once per decision.
     #[inline(always)]
-    pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A> {
+    pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A, F> {
         let mut t = StateTerms {
             coords: [A::Coord::default(); MAX_AXES],
             n_coords: self.state_axes.len().min(MAX_AXES),
-            sums: [A::sq_zero(); MAX_CELLS],
+            sums: [A::sq_zero(); F],
             n_sums: 0,
-            scratch: [A::sq_zero(); MAX_CELLS],
+            scratch: [A::sq_zero(); F],
         };
         for (slot, axis) in t.coords.iter_mut().zip(&self.state_axes) {
             *slot = A::project(&axis.row, state, axis.offset, axis.limit);
@@ -281,7 +290,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     #[inline(always)]
     pub(crate) fn node_value(
         &self,
-        terms: &mut StateTerms<A>,
+        terms: &mut StateTerms<A, F>,
         h: &[u32],
         block: usize,
         out: Option<&mut [A::Feat]>,
@@ -319,7 +328,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         &self,
         kernel: Kernel,
         centres: &[Vec<A::Coord, MAX_CENTRES>],
-        terms: &mut StateTerms<A>,
+        terms: &mut StateTerms<A, F>,
         h: &[u32],
         w: &[A::Weight],
     ) -> A::Value {
@@ -343,7 +352,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     fn node_features(
         &self,
         features: &Features<A>,
-        terms: &StateTerms<A>,
+        terms: &StateTerms<A, F>,
         ys: &[A::Coord],
         w: &[A::Weight],
         mut out: Option<&mut [A::Feat]>,
@@ -366,7 +375,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             Features::Rbf { kernel, centres } => {
                 emit(A::one(), &mut acc);
                 let action_centres = centres.get(terms.n_coords..).unwrap_or(&[]);
-                let mut sums = [A::sq_zero(); MAX_CELLS];
+                let mut sums = [A::sq_zero(); F];
                 let na = grid_sums::<A>(ys, action_centres, &mut sums);
                 for s in terms.sums() {
                     for a in sums.get(..na).unwrap_or(&[]) {

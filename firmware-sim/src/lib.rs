@@ -4,6 +4,8 @@
 //! The host loop is exactly what a microcontroller would do each control interval: read
 //! the plant's state, saturate it into the fixed-point input format, run bas-embedded's
 //! search, and apply the codes' physical values to the plant.
+pub mod qemu;
+
 use std::path::Path;
 use std::time::Instant;
 

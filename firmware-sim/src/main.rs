@@ -37,6 +37,32 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Build the Cortex-M firmware with a blob, run it on QEMU over a golden trace and
+    /// compare every decision with the host's (instructions, not cycles).
+    Qemu {
+        /// The policy blob (from `bas-train export`).
+        #[arg(long)]
+        policy: PathBuf,
+        /// The target: thumbv7m-none-eabi (Cortex-M3, lm3s6965evb) or thumbv6m-none-eabi
+        /// (Cortex-M0, microbit).
+        #[arg(long, value_enum)]
+        target: firmware_sim::qemu::Target,
+        /// The plant of the golden trace (default: from the blob's shape).
+        #[arg(long, value_enum)]
+        domain: Option<Domain>,
+        /// States in the golden trace.
+        #[arg(long, default_value_t = 1200)]
+        states: usize,
+        /// Seed of the closed-loop runs that make the trace.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// The search the firmware runs: the blob's, or exhaustive over every action.
+        #[arg(long, value_enum, default_value = "blob")]
+        search: firmware_sim::qemu::SearchArg,
+        /// Print the report as one JSON object on the last line.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn run() -> Result<()> {
@@ -63,6 +89,45 @@ fn run() -> Result<()> {
             );
             if json {
                 println!("{}", serde_json::to_string(&summary)?);
+            }
+        }
+        Command::Qemu {
+            policy,
+            target,
+            domain,
+            states,
+            seed,
+            search,
+            json,
+        } => {
+            let mut opts = firmware_sim::qemu::QemuOptions::new(policy, target);
+            opts.domain = domain;
+            opts.states = states;
+            opts.seed = seed;
+            opts.search = search;
+            let r = firmware_sim::qemu::run(&opts)?;
+            println!(
+                "{} on {} ({}), {} kernel, {} search: {} decisions, {} differ from the host; \
+                 {}..{} instructions per decision (mean {:.1}; QEMU instructions, not cycles); \
+                 flash {} B, static RAM {} B, stack {} B (decisions alone {} B); blob {} B",
+                r.domain,
+                r.target.triple(),
+                r.machine,
+                r.kernel,
+                r.search,
+                r.decisions,
+                r.mismatches,
+                r.instructions_min,
+                r.instructions_max,
+                r.instructions_mean,
+                r.flash_bytes,
+                r.static_ram_bytes,
+                r.stack_bytes,
+                r.stack_decide_bytes,
+                r.blob_bytes
+            );
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
             }
         }
     }

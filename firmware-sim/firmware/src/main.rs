@@ -60,6 +60,16 @@ extern "C" {
 /// The decoded policy lives in static RAM (its size is part of `static_ram_bytes`).
 static mut POLICY: MaybeUninit<FwPolicy> = MaybeUninit::uninit();
 
+/// Decode the embedded blob into [`POLICY`] (once, at start-up).
+#[inline(never)]
+fn load() -> Option<&'static FwPolicy> {
+    match FwPolicy::from_blob(black_box(&BLOB.0[..])) {
+        // SAFETY: called once, before any reference to POLICY exists.
+        Ok(p) => Some(unsafe { (*core::ptr::addr_of_mut!(POLICY)).write(p) }),
+        Err(_) => None,
+    }
+}
+
 /// `n` iterations of a two-instruction loop (`subs`, `bne`); n ≥ 1.
 #[inline(never)]
 fn spin(n: u32) {
@@ -230,12 +240,10 @@ fn main() -> ! {
 
     // Load the blob (CRC, capacities, decode, validation) into static RAM.
     let t0 = ticks();
-    let loaded = FwPolicy::from_blob(black_box(&BLOB.0[..]));
+    let loaded = load();
     let t1 = ticks();
-    let policy: &FwPolicy = match loaded {
-        // SAFETY: POLICY is written once, here, before any reference to it exists.
-        Ok(p) => unsafe { (*core::ptr::addr_of_mut!(POLICY)).write(p) },
-        Err(_) => fail(&mut out, b"blob does not load"),
+    let Some(policy) = loaded else {
+        fail(&mut out, b"blob does not load")
     };
     Line::new(b"load").num(elapsed(t0, t1)).send(&mut out);
 
