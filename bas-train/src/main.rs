@@ -11,7 +11,7 @@ use bas_train::eval::{self, evaluate, fixed_controller};
 use bas_train::export::{export, load_blob};
 use bas_train::model::Model;
 use bas_train::plant::Domain;
-use bas_train::train::{train_domain, Formulation, Method, TrainConfig};
+use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -53,12 +53,15 @@ enum Command {
         /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
         #[arg(long, value_enum)]
         formulation: Option<Formulation>,
-        /// The RBF kernel.
-        #[arg(long, value_enum, default_value = "thesis")]
-        kernel: KernelArg,
+        /// The RBF kernel (default: the thesis's for `--features thesis`, Gaussian for `full`).
+        #[arg(long, value_enum)]
+        kernel: Option<KernelArg>,
         /// PCA on raw units instead of z-scored states (the spec explains why the default is z-scored).
         #[arg(long)]
         raw_pca: bool,
+        /// The feature set: the thesis's, or the project's richer map.
+        #[arg(long, value_enum, default_value = "thesis")]
+        features: FeatureSet,
         /// Random training episodes.
         #[arg(long, default_value_t = 1000)]
         episodes: usize,
@@ -179,7 +182,10 @@ fn experiment_cmd(
         cfg.points = p;
     }
     if let Some(m) = methods {
-        cfg.methods = m.into_iter().map(|m| TrainConfig::thesis(domain, m)).collect();
+        cfg.methods = m
+            .into_iter()
+            .map(|m| TrainConfig::thesis(domain, m))
+            .collect();
     }
     cfg.eval_episodes = eval_episodes;
     println!(
@@ -192,7 +198,10 @@ fn experiment_cmd(
     );
     let o = experiment::run(&cfg)?;
     print!("{}", experiment::table(&o.points));
-    println!("reference: {}: mean total reward {:.2}", o.reference.0, o.reference.1);
+    println!(
+        "reference: {}: mean total reward {:.2}",
+        o.reference.0, o.reference.1
+    );
     for f in &o.files {
         println!("wrote {}", f.display());
     }
@@ -215,8 +224,9 @@ fn train_cmd(
     domain: Domain,
     method: Method,
     formulation: Option<Formulation>,
-    kernel: KernelArg,
+    kernel: Option<KernelArg>,
     raw_pca: bool,
+    features: FeatureSet,
     episodes: usize,
     seed: u64,
 ) -> Result<Model> {
@@ -225,17 +235,19 @@ fn train_cmd(
     if let Some(f) = formulation {
         cfg.formulation = f;
     }
-    cfg.kernel = match kernel {
-        KernelArg::Thesis => bas_embedded::Kernel::Thesis,
-        KernelArg::Gaussian => bas_embedded::Kernel::Gaussian,
+    cfg.kernel = match (kernel, features) {
+        (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => bas_embedded::Kernel::Thesis,
+        (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => bas_embedded::Kernel::Gaussian,
     };
     cfg.zscore = !raw_pca;
+    cfg.features = features;
     let limit = cfg.learn_options().max_iterations;
     let pb = bar(limit as u64, method.name());
     let options = vec![
         format!("formulation={:?}", cfg.formulation),
         format!("kernel={:?}", cfg.kernel),
         format!("pca={}", if cfg.zscore { "z-scored" } else { "raw" }),
+        format!("features={:?}", cfg.features),
     ];
     let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, options, |i| {
         pb.set_position(i as u64)
@@ -272,7 +284,11 @@ fn train_logged_cmd(data: &Path, spec: &Path, out: &Path) -> Result<()> {
         p.transitions,
         p.samples,
         p.iterations,
-        if p.converged { "converged" } else { "iteration limit" },
+        if p.converged {
+            "converged"
+        } else {
+            "iteration limit"
+        },
         model.weights.len(),
         out.display()
     );
@@ -451,8 +467,9 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
         Domain::Pendulum,
         Method::BasLspi,
         None,
-        KernelArg::Thesis,
+        Some(KernelArg::Thesis),
         false,
+        FeatureSet::Thesis,
         episodes,
         seed,
     )?;
@@ -486,7 +503,11 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
         ("angle [rad]", &angles),
         ("force [N]", &forces),
     )?;
-    println!("    wrote {} and {}", plot_path.display(), plot_path.with_extension("png").display());
+    println!(
+        "    wrote {} and {}",
+        plot_path.display(),
+        plot_path.with_extension("png").display()
+    );
     if report.balanced_fraction < 1.0 {
         bail!(
             "not every test episode balanced ({:.0} %)",
@@ -511,12 +532,22 @@ fn run() -> Result<ExitCode> {
             formulation,
             kernel,
             raw_pca,
+            features,
             episodes,
             seed,
             out,
             ..
         } => {
-            let model = train_cmd(domain, method, formulation, kernel, raw_pca, episodes, seed)?;
+            let model = train_cmd(
+                domain,
+                method,
+                formulation,
+                kernel,
+                raw_pca,
+                features,
+                episodes,
+                seed,
+            )?;
             model.save(&out)?;
             print_train(&model, &out);
         }
@@ -535,10 +566,19 @@ fn run() -> Result<ExitCode> {
                 return Ok(ExitCode::from(1));
             }
         }
-        Command::Experiment { domain, reps, out, points, methods, eval_episodes } => {
-            experiment_cmd(domain, reps, out, points, methods, eval_episodes)?
-        }
-        Command::Bench { what: BenchKind::Scaling, episodes, seed } => {
+        Command::Experiment {
+            domain,
+            reps,
+            out,
+            points,
+            methods,
+            eval_episodes,
+        } => experiment_cmd(domain, reps, out, points, methods, eval_episodes)?,
+        Command::Bench {
+            what: BenchKind::Scaling,
+            episodes,
+            seed,
+        } => {
             print!("{}", bas_train::bench::scaling(episodes, seed)?)
         }
         Command::Demo {

@@ -417,3 +417,90 @@ impl Model {
         crate::write_atomic(path, text.as_bytes())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The compiled feature map computes exactly the thesis-level formula, also with several
+    /// state coordinates: φ_0 = 1, then k(Σ_a ((x_a - c_a)/n_a)²) over the grid, last axis fastest.
+    #[test]
+    fn compiled_rbf_features_match_the_formula() {
+        let projection = Projection {
+            mean: vec![0.1, -0.2],
+            scale: vec![0.5, 2.0],
+            components: vec![vec![0.8, 0.6], vec![-0.6, 0.8]],
+        };
+        for kernel in [Kernel::Thesis, Kernel::Gaussian] {
+            let sigma = 0.8;
+            let model = Model {
+                format: MODEL_FORMAT.into(),
+                state_names: vec!["a".into(), "b".into()],
+                actions: vec![ActionVariable {
+                    name: "u".into(),
+                    min: -50.0,
+                    max: 50.0,
+                    bits: 8,
+                }],
+                gamma: 0.9,
+                search: Search::BinaryV,
+                features: FeatureSpec::Rbf {
+                    projection: projection.clone(),
+                    state_norm: vec![1.5, 0.7],
+                    action_norm: vec![50.0],
+                    state_centres: vec![grid(3), grid(2)],
+                    action_centres: vec![grid(4)],
+                    sigma,
+                    kernel,
+                    limit: 8.0,
+                },
+                weights: vec![],
+                provenance: Provenance {
+                    method: String::new(),
+                    source: String::new(),
+                    episodes: 0,
+                    seed: 0,
+                    transitions: 0,
+                    samples: 0,
+                    iterations: 0,
+                    converged: false,
+                    options: vec![],
+                    tool: String::new(),
+                },
+                calibration_states: vec![],
+            };
+            let p = model.compile().unwrap();
+            let s = [0.3, -1.1];
+            let h = 2 * 77; // code 77
+            let u = -50.0 + 100.0 * 77.0 / 255.0;
+            let mut got = vec![0.0; p.feature_len()];
+            p.features_at(&s, &[h], &mut got).unwrap();
+            let z: Vec<f64> = (0..2)
+                .map(|k| (s[k] - projection.mean[k]) / projection.scale[k])
+                .collect();
+            let pc: Vec<f64> = projection
+                .components
+                .iter()
+                .map(|c| c[0] * z[0] + c[1] * z[1])
+                .collect();
+            let mut want = vec![1.0];
+            for c0 in grid(3) {
+                for c1 in grid(2) {
+                    for cu in grid(4) {
+                        let r2 = (pc[0] / 1.5 - c0).powi(2)
+                            + (pc[1] / 0.7 - c1).powi(2)
+                            + (u / 50.0 - cu).powi(2);
+                        want.push(match kernel {
+                            Kernel::Thesis => (-r2.sqrt() / (2.0 * sigma * sigma)).exp(),
+                            Kernel::Gaussian => (-r2 / (2.0 * sigma * sigma)).exp(),
+                        });
+                    }
+                }
+            }
+            assert_eq!(got.len(), want.len());
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() < 1e-12, "{kernel:?} feature {i}: {g} vs {w}");
+            }
+        }
+    }
+}

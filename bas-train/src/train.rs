@@ -57,6 +57,20 @@ pub struct TrainConfig {
     pub zscore: bool,
     /// Stopping rule; `None` takes the learner's defaults.
     pub learn: Option<LearnOptions>,
+    /// The feature set.
+    pub features: FeatureSet,
+}
+
+/// Which representation to learn with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FeatureSet {
+    /// The thesis's feature set per domain.
+    Thesis,
+    /// The project's richer map for the pendulum: a 7 × 8 grid of narrow Gaussians (σ = 0.35)
+    /// over (pc/n_pc, u/n_u), 57 features (see [`full_features`]). The bicycle and the double
+    /// integrator keep the thesis's maps.
+    Full,
 }
 
 impl TrainConfig {
@@ -79,8 +93,42 @@ impl TrainConfig {
             kernel: Kernel::Thesis,
             zscore: true,
             learn: None,
+            features: FeatureSet::Thesis,
         }
     }
+}
+
+/// The richer map of [`FeatureSet::Full`] (pendulum), fitted to the training states: the thesis's
+/// first principal component, but a finer grid of narrower Gaussians (σ = 0.35 in units of
+/// n_pc and n_u, where the thesis has σ = 1 with a coarse grid).
+///
+/// Measured while choosing it (pendulum, 1,000 episodes, seeds 1–5, fixed point): this map
+/// earns 2,877–2,946 (mean ≈ 2,906); grids over *both* principal components (5 × 5 × 6,
+/// either kernel, several widths) never balanced (≤ 100 steps), and σ = 0.45 or 0.3 instead
+/// of 0.35 lose 100–300.
+pub fn full_features(
+    domain: Domain,
+    data: &[Transition],
+    cfg: &TrainConfig,
+) -> Result<FeatureSpec> {
+    let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
+    let (n_pc, pc_centres, action_norm, action_centres, sigma) = match domain {
+        Domain::Pendulum => (1.5, 7, vec![50.0], vec![grid(8)], 0.35),
+        // The thesis's map already balances every test episode; a 5 × 4 × 4 Gaussian grid
+        // (σ = 0.5) lost one seed in three, so the bicycle and the double integrator keep theirs.
+        Domain::Bicycle | Domain::DoubleIntegrator => return thesis_features(domain, data, cfg),
+    };
+    let projection = Projection::pca(&states, 1, cfg.zscore)?;
+    Ok(FeatureSpec::Rbf {
+        state_norm: vec![n_pc],
+        state_centres: vec![grid(pc_centres)],
+        projection,
+        action_norm,
+        action_centres,
+        sigma,
+        kernel: cfg.kernel,
+        limit: 8.0,
+    })
 }
 
 /// The thesis's feature map for a built-in domain, fitted to the training states.
@@ -231,6 +279,7 @@ pub fn train_domain(
     };
     let features = match cfg.method {
         Method::CoarseLspi => crate::baseline::coarse_features(domain)?,
+        _ if cfg.features == FeatureSet::Full => full_features(domain, &data, cfg)?,
         _ => thesis_features(domain, &data, cfg)?,
     };
     let provenance = Provenance {
