@@ -18,6 +18,31 @@
 //!     Err(e) => { let _ = e; /* refuse to run on a corrupted blob */ }
 //! }
 //! ```
+//!
+//! # Readings the controller was not trained on
+//!
+//! Every reading gives a defined action — never a panic, never a code outside
+//! `0..=max_code` of its dimension. The rule is *saturate to the nearest representable
+//! state*, in two steps:
+//!
+//! 1. **The reading.** [`num::input_from_f32`] and [`num::input_from_f64`] convert a reading
+//!    to the I16F16 input format by saturation: a value beyond the format (|x| ≥ 32768)
+//!    and ±∞ become `I16F16::MAX` / `I16F16::MIN`. NaN, which has no nearest value, reads
+//!    as 0 (in the plant's units; a sensor should flag its own failures). Every I16F16 bit
+//!    pattern, the integer extremes included, is a valid input.
+//! 2. **The state coordinate.** Each coordinate `row · s + offset` (computed in 64-bit
+//!    integers, no overflow for any input) is clamped to the blob's `limit` (the trainer
+//!    uses ±8 in normalised units for the RBF maps, ±1.25 for the polynomial ones). A state
+//!    far outside the trained range therefore acts like the state at the edge of it, on
+//!    the same side.
+//!
+//! So a far-out reading gets the same action as its saturated reading, and a state beyond
+//! the trained range the same action as the edge of the range. The action search then runs
+//! unchanged. `tests/readings.rs` checks all of this with property tests over the input
+//! space (NaN, ±∞, huge values, the I16F16 extremes, arbitrary bit patterns).
+//!
+//! (The trainer's `f64` twin, [`F64`], reads a NaN *coordinate* as 0; only the fixed-point
+//! path above runs on the microcontroller.)
 #![cfg_attr(not(test), no_std)]
 // Tests may panic: that is how they fail.
 #![cfg_attr(
