@@ -90,12 +90,25 @@ pub(crate) fn grid_sums<A: Arith>(
     centres: &[Vec<A::Coord, MAX_CENTRES>],
     out: &mut [A::Sq],
 ) -> usize {
-    let Some(first) = out.first_mut() else {
-        return 0;
+    let mut axes = coords.iter().zip(centres);
+    // The first axis: add_sq(0, d) = d, so its distances are the sums.
+    let Some((x, cs)) = axes.next() else {
+        return match out.first_mut() {
+            Some(first) => {
+                *first = A::sq_zero();
+                1
+            }
+            None => 0,
+        };
     };
-    *first = A::sq_zero();
-    let mut len = 1usize;
-    for (x, cs) in coords.iter().zip(centres) {
+    let mut len = cs.len();
+    if len == 0 || len > out.len().min(MAX_CELLS) {
+        return 0;
+    }
+    for (slot, c) in out.iter_mut().zip(cs) {
+        *slot = A::sq_dist(*x, *c);
+    }
+    for (x, cs) in axes {
         let mut d = [A::sq_zero(); MAX_CENTRES];
         for (slot, c) in d.iter_mut().zip(cs) {
             *slot = A::sq_dist(*x, *c);

@@ -86,6 +86,32 @@ pub trait Arith {
     fn ge_mask(candidate: Self::Value, best: Self::Value) -> u32;
     /// `if mask != 0 { a } else { b }` for values.
     fn select_value(mask: u32, a: Self::Value, b: Self::Value) -> Self::Value;
+
+    /// The RBF value of a node: `w_0 + Σ_i Σ_j w_ij · kernel(add_sq(s_i, a_j))` over the state
+    /// cells' sums `s_i` (outer) and the action cells' sums `a_j` (inner), the feature order.
+    /// The weights are read in order; missing ones end the sum. An instance may specialise
+    /// this hot loop but must compute the same value as this definition.
+    #[inline(always)]
+    fn rbf_sum(
+        kernel: Kernel,
+        w: &[Self::Weight],
+        state: &[Self::Sq],
+        action: &[Self::Sq],
+    ) -> Self::Value {
+        let mut w = w.iter();
+        let Some(w0) = w.next() else {
+            return Self::zero();
+        };
+        let mut acc = Self::mac(Self::zero(), *w0, Self::one());
+        for s in state {
+            for a in action {
+                if let Some(wi) = w.next() {
+                    acc = Self::mac(acc, *wi, Self::kernel(kernel, Self::add_sq(*s, *a)));
+                }
+            }
+        }
+        acc
+    }
 }
 
 /// Reference arithmetic in `f64`: what the trainer optimises.
@@ -186,6 +212,41 @@ fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
 #[inline(always)]
 fn neg_mask_i64(x: i64) -> u32 {
     (x >> 63) as u32
+}
+
+/// `a · b` as u64. ARMv6-M (Cortex-M0, no `has_clz`) has no long multiply and would call a
+/// library routine: there, four 16-bit products, a fixed instruction sequence.
+#[inline(always)]
+fn mul_u32(a: u32, b: u32) -> u64 {
+    #[cfg(has_clz)]
+    {
+        u64::from(a).wrapping_mul(u64::from(b))
+    }
+    #[cfg(not(has_clz))]
+    {
+        let (al, ah) = (a & 0xFFFF, a >> 16);
+        let (bl, bh) = (b & 0xFFFF, b >> 16);
+        let mid = u64::from(al.wrapping_mul(bh)).wrapping_add(u64::from(ah.wrapping_mul(bl)));
+        (u64::from(ah.wrapping_mul(bh)) << 32)
+            .wrapping_add(mid << 16)
+            .wrapping_add(u64::from(al.wrapping_mul(bl)))
+    }
+}
+
+/// `a · b` as i64 (exact), through [`mul_u32`] on ARMv6-M:
+/// `a·b ≡ ua·ub - 2^32 (ua·[b<0] + ub·[a<0])  (mod 2^64)`.
+#[inline(always)]
+fn mul_i32(a: i32, b: i32) -> i64 {
+    #[cfg(has_clz)]
+    {
+        i64::from(a).wrapping_mul(i64::from(b))
+    }
+    #[cfg(not(has_clz))]
+    {
+        let p = mul_u32(a as u32, b as u32);
+        let corr = (((a >> 31) as u32) & (b as u32)).wrapping_add(((b >> 31) as u32) & (a as u32));
+        p.wrapping_sub(u64::from(corr) << 32) as i64
+    }
 }
 
 /// Branch-free clamp of `x` to `[-lim, lim]` (lim ≥ 0, |x| < 2^62).
@@ -307,8 +368,29 @@ pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
     let frac = u & ((1u32 << MANT) - 1);
     let a = table.get(idx).copied().unwrap_or(0);
     let b = table.get(idx.wrapping_add(1)).copied().unwrap_or(0);
-    let slope = i64::from(b.wrapping_sub(a));
-    a.wrapping_add((slope.wrapping_mul(i64::from(frac)) >> MANT) as i32)
+    let slope = b.wrapping_sub(a);
+    a.wrapping_add(interpolate(slope, frac))
+}
+
+/// `⌊slope · frac / 2^MANT⌋` for |slope| ≤ 2^30 (nodes lie in [0, 2^30]), frac < 2^MANT.
+#[inline(always)]
+fn interpolate(slope: i32, frac: u32) -> i32 {
+    #[cfg(has_clz)]
+    {
+        (mul_i32(slope, frac as i32) >> MANT) as i32
+    }
+    #[cfg(not(has_clz))]
+    {
+        // 16-bit halves, all in i32: slope = sh 2^16 + sl, frac = fh 2^16 + fl (fh < 2^9),
+        // P = sh·fh 2^32 + mid 2^16 + sl·fl with mid = sh·fl + sl·fh, |mid| < 2^31, and
+        // ⌊P / 2^25⌋ = sh·fh 2^7 + ⌊(mid + ⌊sl·fl / 2^16⌋) / 2^9⌋ (MANT = 25).
+        const _: () = assert!(MANT == 25);
+        let (sh, sl) = (slope >> 16, slope & 0xFFFF);
+        let (fh, fl) = ((frac >> 16) as i32, (frac & 0xFFFF) as i32);
+        let mid = sh.wrapping_mul(fl).wrapping_add(sl.wrapping_mul(fh));
+        let low = ((sl as u32).wrapping_mul(fl as u32) >> 16) as i32;
+        (sh.wrapping_mul(fh) << 7).wrapping_add(mid.wrapping_add(low) >> 9)
+    }
 }
 
 /// The padded table of a kernel.
@@ -346,7 +428,7 @@ impl Arith for Fixed {
     fn project(row: &[I12F20], s: &[I16F16], offset: I8F24, limit: I8F24) -> I8F24 {
         // Q12.20 × Q16.16 = Q28.36; >> 12 gives Q8.24 (each term < 2^51, a sum of ≤ 8 fits).
         let sum = row.iter().zip(s).fold(0i64, |acc, (c, v)| {
-            acc.wrapping_add(i64::from(c.to_bits()).wrapping_mul(i64::from(v.to_bits())) >> 12)
+            acc.wrapping_add(mul_i32(c.to_bits(), v.to_bits()) >> 12)
         });
         let x = sum.wrapping_add(i64::from(offset.to_bits()));
         I8F24::from_bits(clamp_i64(x, i64::from(limit.to_bits())) as i32)
@@ -354,14 +436,21 @@ impl Arith for Fixed {
     #[inline(always)]
     fn point(origin: I8F24, step: I24F40, h: u32) -> I8F24 {
         // Q24.40 × h >> 16 = Q8.24; |h·step| stays below 2^58 for h < 2^17, |step| < 2^1.
-        let y = i64::from(h).wrapping_mul(step.to_bits()) >> 16;
+        // h · step = (h · hi) 2^32 + h · lo with step = hi 2^32 + lo (|hi| < 2^10, h < 2^17).
+        let bits = step.to_bits();
+        let (hi, lo) = ((bits >> 32) as i32, bits as u32);
+        let hs = (i64::from((h as i32).wrapping_mul(hi)) << 32).wrapping_add(mul_u32(h, lo) as i64);
+        let y = hs >> 16;
         I8F24::from_bits(i64::from(origin.to_bits()).wrapping_add(y) as i32)
     }
     #[inline(always)]
     fn sq_dist(a: I8F24, c: I8F24) -> I8F24 {
+        // |a - c| < 2^32: its square is exact in u64.
         let d = i64::from(a.to_bits()).wrapping_sub(i64::from(c.to_bits()));
-        let t = d.wrapping_mul(d) >> 24;
-        I8F24::from_bits(min_i64(t, i64::from(T_MAX_RAW)) as i32)
+        let m = d >> 63;
+        let mag = (d ^ m).wrapping_sub(m) as u32;
+        let t = mul_u32(mag, mag) >> 24;
+        I8F24::from_bits(min_i64(t as i64, i64::from(T_MAX_RAW)) as i32)
     }
     #[inline(always)]
     fn sq_zero() -> I8F24 {
@@ -371,9 +460,7 @@ impl Arith for Fixed {
     fn add_sq(a: I8F24, b: I8F24) -> I8F24 {
         // Squared distances are never negative: a, b ∈ [0, 2^31 - 1], so the u32 sum does not
         // wrap, and a sum ≥ 2^31 saturates to 2^31 - 1 (its sign bit spread, then cleared).
-        let t = (a.to_bits() as u32).wrapping_add(b.to_bits() as u32);
-        let m = ((t as i32) >> 31) as u32;
-        I8F24::from_bits(((t | m) & (T_MAX_RAW as u32)) as i32)
+        I8F24::from_bits(sat_sum(a.to_bits() as u32, b.to_bits() as u32))
     }
     #[inline(always)]
     fn kernel(kernel: Kernel, t: I8F24) -> I2F30 {
@@ -391,7 +478,7 @@ impl Arith for Fixed {
     }
     #[inline(always)]
     fn mul_feat(a: I2F30, b: I2F30) -> I2F30 {
-        let p = i64::from(a.to_bits()).wrapping_mul(i64::from(b.to_bits())) >> 30;
+        let p = mul_i32(a.to_bits(), b.to_bits()) >> 30;
         I2F30::from_bits(clamp_i64(p, i64::from(i32::MAX)) as i32)
     }
     #[inline(always)]
@@ -400,7 +487,7 @@ impl Arith for Fixed {
     }
     #[inline(always)]
     fn mac(acc: i64, w: i32, f: I2F30) -> i64 {
-        acc.wrapping_add(i64::from(w).wrapping_mul(i64::from(f.to_bits())))
+        acc.wrapping_add(mul_i32(w, f.to_bits()))
     }
     #[inline(always)]
     fn left_mask(left: i64, right: i64) -> u32 {
@@ -415,6 +502,71 @@ impl Arith for Fixed {
     fn select_value(mask: u32, a: i64, b: i64) -> i64 {
         select_i64(mask, a, b)
     }
+
+    #[inline(always)]
+    fn rbf_sum(kernel: Kernel, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
+        let table = table_of(kernel);
+        let mut w = w.iter();
+        let Some(w0) = w.next() else {
+            return 0;
+        };
+        #[cfg(has_clz)]
+        {
+            let rest = w.as_slice();
+            let na = action.len();
+            let mut acc = mul_i32(*w0, 1 << 30);
+            for (i, s) in state.iter().enumerate() {
+                let s = s.to_bits() as u32;
+                let at = i.wrapping_mul(na);
+                let row = rest.get(at..at.wrapping_add(na)).unwrap_or(&[]);
+                for (a, wi) in action.iter().zip(row) {
+                    let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
+                    acc = acc.wrapping_add(mul_i32(*wi, f));
+                }
+            }
+            acc
+        }
+        #[cfg(not(has_clz))]
+        {
+            // ARMv6-M: Σ w·f by 16-bit halves, w = wh 2^16 + wl, f = fh 2^16 + fl:
+            // w·f = wh·fh 2^32 + (wh·fl + wl·fh) 2^16 + wl·fl, each part summed on its own
+            // (hh mod 2^32, mid mod 2^48, ll mod 2^64 are all the final sum needs).
+            let mut hh = 0i32;
+            let mut mid = 0i64;
+            let mut ll = 0u64;
+            let rest = w.as_slice();
+            let na = action.len();
+            for (i, s) in state.iter().enumerate() {
+                let s = s.to_bits() as u32;
+                let at = i.wrapping_mul(na);
+                let row = rest.get(at..at.wrapping_add(na)).unwrap_or(&[]);
+                for (a, wi) in action.iter().zip(row) {
+                    {
+                        let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
+                        let (wh, wl) = (*wi >> 16, *wi & 0xFFFF);
+                        let (fh, fl) = (f >> 16, f & 0xFFFF);
+                        hh = hh.wrapping_add(wh.wrapping_mul(fh));
+                        mid = mid
+                            .wrapping_add(i64::from(wh.wrapping_mul(fl)))
+                            .wrapping_add(i64::from(wl.wrapping_mul(fh)));
+                        ll = ll.wrapping_add(u64::from((wl as u32).wrapping_mul(fl as u32)));
+                    }
+                }
+            }
+            mul_i32(*w0, 1 << 30)
+                .wrapping_add(i64::from(hh) << 32)
+                .wrapping_add(mid << 16)
+                .wrapping_add(ll as i64)
+        }
+    }
+}
+
+/// `min(a + b, 2^31 - 1)` for squared distances a, b ∈ [0, 2^31 - 1] (raw), branch-free.
+#[inline(always)]
+fn sat_sum(a: u32, b: u32) -> i32 {
+    let t = a.wrapping_add(b);
+    let m = ((t as i32) >> 31) as u32;
+    ((t | m) & (T_MAX_RAW as u32)) as i32
 }
 
 /// Convert a reading to the fixed-point input format, saturating.

@@ -117,30 +117,6 @@ impl<A: Arith, const F: usize> StateTerms<A, F> {
     }
 }
 
-/// `w_0 + Σ_i Σ_j w_ij · k(add_sq(s_i, a_j))` in feature order (state cells outer, action cells
-/// inner), the order the f64 trainer sums in too.
-#[inline(always)]
-fn rbf_sum<A: Arith>(
-    w: &[A::Weight],
-    state: &[A::Sq],
-    action: &[A::Sq],
-    k: impl Fn(A::Sq) -> A::Feat,
-) -> A::Value {
-    let Some((w0, rest)) = w.split_first() else {
-        return A::zero();
-    };
-    let mut acc = A::mac(A::zero(), *w0, A::one());
-    if action.is_empty() {
-        return acc;
-    }
-    for (s, row) in state.iter().zip(rest.chunks_exact(action.len())) {
-        for (a, wi) in action.iter().zip(row) {
-            acc = A::mac(acc, *wi, k(A::add_sq(*s, *a)));
-        }
-    }
-    acc
-}
-
 impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
     const CAPACITY_OK: () = assert!(F <= MAX_WEIGHTS && D >= 1 && S >= 1);
 
@@ -342,10 +318,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         );
         let action = terms.scratch.get(..na).unwrap_or(&[]);
         let state = terms.sums.get(..terms.n_sums).unwrap_or(&[]);
-        match kernel {
-            Kernel::Thesis => rbf_sum::<A>(w, state, action, |t| A::kernel(Kernel::Thesis, t)),
-            Kernel::Gaussian => rbf_sum::<A>(w, state, action, |t| A::kernel(Kernel::Gaussian, t)),
-        }
+        A::rbf_sum(kernel, w, state, action)
     }
 
     /// The general feature walk: value and, with `out`, the feature vector.

@@ -13,7 +13,7 @@ use anyhow::{bail, Result};
 use bas_embedded::num::input_from_f64;
 use bas_train::eval::{evaluate, fixed_controller, EvalReport};
 use bas_train::export::load_blob;
-use bas_train::plant::Domain;
+use bas_train::plant::{Domain, Plant};
 use serde::Serialize;
 
 /// The JSON summary `firmware-sim run --json` prints as its last line.
@@ -62,11 +62,20 @@ pub fn run(
     episodes: usize,
     seed: u64,
 ) -> Result<(RunSummary, EvalReport)> {
+    run_on(policy_path, domain.plant().as_ref(), episodes, seed)
+}
+
+/// Run `episodes` test episodes of `plant` with the blob's fixed-point controller.
+pub fn run_on(
+    policy_path: &Path,
+    plant: &dyn Plant,
+    episodes: usize,
+    seed: u64,
+) -> Result<(RunSummary, EvalReport)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let (policy, _) = load_blob(policy_path)?;
-    let plant = domain.plant();
     if usize::from(policy.state_len) != plant.state_names().len()
         || policy.action.dims.len() != plant.action_variables().len()
     {
@@ -81,7 +90,7 @@ pub fn run(
         );
     }
     let ctl = fixed_controller(&policy);
-    let report = evaluate(plant.as_ref(), &ctl, episodes, seed);
+    let report = evaluate(plant, &ctl, episodes, seed);
     // Decision throughput, measured on the start states of the episodes.
     let mut rng = bas_train::eval::episode_rng(seed, 0);
     let probe: Vec<Vec<_>> = (0..256)

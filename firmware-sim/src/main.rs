@@ -36,6 +36,8 @@ enum Command {
         /// Print the summary as one JSON object on the last line.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        plant: bas_train::plant::options::PlantOptions,
     },
     /// Build the Cortex-M firmware with a blob, run it on QEMU over a golden trace and
     /// compare every decision with the host's (instructions, not cycles).
@@ -73,8 +75,10 @@ fn run() -> Result<()> {
             episodes,
             seed,
             json,
+            plant,
         } => {
-            let (summary, _) = firmware_sim::run(&policy, domain, episodes, seed)?;
+            let (summary, _) =
+                firmware_sim::run_on(&policy, plant.build(domain).as_ref(), episodes, seed)?;
             println!(
                 "{}: {} episodes, mean total reward {:.1} ± {:.1} (95 %), {:.0} % reached the step limit, mean {:.1} steps; \
                  {} comparisons per decision, {:.0} decisions/s on this host",
