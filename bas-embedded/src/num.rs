@@ -204,6 +204,10 @@ const T_MAX_RAW: i32 = i32::MAX;
 /// `a` where `mask` is all ones, `b` where it is zero (for i64).
 #[inline(always)]
 fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
+    // On ARMv6-M (no conditional execution) a compiler that sees through the mask makes a
+    // branch of it, and the instruction count would depend on the data: hide the mask.
+    #[cfg(not(has_clz))]
+    let mask = core::hint::black_box(mask);
     let m = i64::from(mask as i32); // 0 or -1
     (a & m) | (b & !m)
 }
@@ -288,10 +292,12 @@ fn top_bit(x: u32) -> u32 {
         let b = (0x3u32.wrapping_sub(x) >> 31) << 1;
         x >>= b;
         r |= b;
-        r | (0x1u32.wrapping_sub(x) >> 31)
+        // x ∈ [0, 3]: its top bit is x >> 1 (a shift, which no compiler turns into a branch).
+        r | (x >> 1)
     }
 }
 
+#[cfg(has_clz)]
 /// Leading zeros of `x` for x < 2^31, branch-free (0 counts as 31 or 32: both give the same
 /// table position below).
 #[inline(always)]
@@ -311,6 +317,7 @@ const SEG: u32 = tables::SEG_BITS;
 /// Fraction bits of the normalised mantissa: `t` shifted so its top bit sits at bit 30.
 const MANT: u32 = 30 - SEG;
 /// Leading zeros of a table position's top bit at the first segmented octave, plus one.
+#[cfg(has_clz)]
 const EXP_BIAS: i32 = 31 - SEG as i32;
 /// Kernel tables padded so that every index the lookup can form is in range: the lookup's
 /// exponent is at most 31 - SEG (leading zeros ≥ 0) and its mantissa index below 2^(SEG+1),
@@ -349,6 +356,38 @@ pub const fn kernel_available(kernel: Kernel) -> bool {
     }
 }
 
+/// `max(top bit of t - SEG, 0)` (0 for t = 0), branch-free.
+#[inline(always)]
+fn segment_shift(t: u32) -> u32 {
+    #[cfg(has_clz)]
+    {
+        let d = EXP_BIAS.wrapping_sub(leading_zeros(t) as i32);
+        (d & !(d >> 31)) as u32
+    }
+    #[cfg(not(has_clz))]
+    {
+        // A table, not a max: on ARMv6-M a compiler turns the max into a branch.
+        // Evaluated at compile time only (a bad index would be a build error).
+        #[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
+        const fn shifts() -> [u8; 32] {
+            let mut out = [0u8; 32];
+            let mut top = 0;
+            while top < 32 {
+                out[top] = if top > SEG as usize {
+                    (top - SEG as usize) as u8
+                } else {
+                    0
+                };
+                top += 1;
+            }
+            out
+        }
+        static SHIFT_OF_TOP: [u8; 32] = shifts();
+        let top = top_bit(t | 1) & 31;
+        u32::from(SHIFT_OF_TOP.get(top as usize).copied().unwrap_or(0))
+    }
+}
+
 /// Interpolate a kernel table at the raw squared distance `t` (Q8.24, 0 ≤ t < 2^31).
 ///
 /// Below 2^(SEG_BITS+1) LSB each raw value has its node; above, octave e is cut into
@@ -360,9 +399,7 @@ pub const fn kernel_available(kernel: Kernel) -> bool {
 #[inline(always)]
 pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
     let t = (t & i32::MAX) as u32;
-    let z = leading_zeros(t);
-    let d = EXP_BIAS.wrapping_sub(z as i32);
-    let s = (d & !(d >> 31)) as u32; // max(top bit - SEG, 0)
+    let s = segment_shift(t); // max(top bit - SEG, 0)
     let u = t.wrapping_shl(MANT.wrapping_sub(s)); // top bit at 30 (or t < 2^(SEG+1))
     let idx = ((s << SEG) as usize).wrapping_add(((u >> MANT) & ((2 << SEG) - 1)) as usize);
     let frac = u & ((1u32 << MANT) - 1);
@@ -446,10 +483,13 @@ impl Arith for Fixed {
     #[inline(always)]
     fn sq_dist(a: I8F24, c: I8F24) -> I8F24 {
         // |a - c| < 2^32: its square is exact in u64.
+        // d = a - c has 33 bits: d = dh 2^32 + dl with dh ∈ {-1, 0}, and
+        // d² ≡ dl² - [dh = -1] dl 2^33 (mod 2^64), exact as d² < 2^64. No abs: compilers turn
+        // an abs into a branch on Cortex-M0.
         let d = i64::from(a.to_bits()).wrapping_sub(i64::from(c.to_bits()));
-        let m = d >> 63;
-        let mag = (d ^ m).wrapping_sub(m) as u32;
-        let t = mul_u32(mag, mag) >> 24;
+        let (dh, dl) = ((d >> 32) as u32, d as u32);
+        let sq = mul_u32(dl, dl).wrapping_sub(u64::from(dl & dh) << 33);
+        let t = sq >> 24;
         I8F24::from_bits(min_i64(t as i64, i64::from(T_MAX_RAW)) as i32)
     }
     #[inline(always)]
