@@ -40,6 +40,10 @@ fn main() {
         }
     };
     fs::write(out.join("memory.x"), memory).unwrap_or_else(|e| fail(&format!("memory.x: {e}")));
+    // cortex-m-rt's `device` feature: the device's interrupt handlers come from `device.x`;
+    // the firmware enables no interrupt, so its vector table stops after the 16 core entries.
+    fs::write(out.join("device.x"), "/* no device interrupts */\n")
+        .unwrap_or_else(|e| fail(&format!("device.x: {e}")));
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rustc-link-arg-bins=-Tlink.x");
 

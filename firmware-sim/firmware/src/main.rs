@@ -46,6 +46,20 @@ mod policy {
 }
 use policy::{FwPolicy, BLOB, DIMS, STATE_LEN};
 
+/// The device part of the vector table: one entry (cortex-m-rt wants at least one; no
+/// interrupt is enabled), instead of the 240 default entries (saves 956 bytes of flash).
+#[link_section = ".vector_table.interrupts"]
+#[no_mangle]
+#[used]
+pub static __INTERRUPTS: [unsafe extern "C" fn(); 1] = [unused_interrupt];
+
+/// The handler of the one device vector: never enabled.
+unsafe extern "C" fn unused_interrupt() {
+    loop {
+        cortex_m::asm::nop();
+    }
+}
+
 /// Spin-loop lengths of the calibration (2 instructions per iteration).
 const CAL_SHORT: u32 = 1_000;
 const CAL_LONG: u32 = 51_000;
