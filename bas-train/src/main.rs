@@ -10,6 +10,7 @@ use bas_embedded::{Features, Search};
 use bas_train::eval::{self, evaluate, fixed_controller};
 use bas_train::export::{export, load_blob};
 use bas_train::model::Model;
+use bas_train::plant::options::PlantOptions;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
 use clap::{Parser, Subcommand};
@@ -71,6 +72,8 @@ enum Command {
         /// Where to write the model file (JSON).
         #[arg(long)]
         out: PathBuf,
+        #[command(flatten)]
+        plant: PlantOptions,
     },
     /// Log random episodes of a built-in plant to a CSV, with a plant spec to train from it.
     Sample {
@@ -220,6 +223,7 @@ fn bar(len: u64, what: &str) -> ProgressBar {
     pb
 }
 
+#[allow(clippy::too_many_arguments)] // one per command-line option
 fn train_cmd(
     domain: Domain,
     method: Method,
@@ -229,8 +233,9 @@ fn train_cmd(
     features: FeatureSet,
     episodes: usize,
     seed: u64,
+    plant_options: &PlantOptions,
 ) -> Result<Model> {
-    let plant = domain.plant();
+    let plant = plant_options.build(domain);
     let mut cfg = TrainConfig::thesis(domain, method);
     if let Some(f) = formulation {
         cfg.formulation = f;
@@ -243,12 +248,13 @@ fn train_cmd(
     cfg.features = features;
     let limit = cfg.learn_options().max_iterations;
     let pb = bar(limit as u64, method.name());
-    let options = vec![
+    let mut options = plant_options.describe(domain);
+    options.extend([
         format!("formulation={:?}", cfg.formulation),
         format!("kernel={:?}", cfg.kernel),
         format!("pca={}", if cfg.zscore { "z-scored" } else { "raw" }),
         format!("features={:?}", cfg.features),
-    ];
+    ]);
     let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, options, |i| {
         pb.set_position(i as u64)
     })?;
@@ -472,6 +478,7 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
         FeatureSet::Thesis,
         episodes,
         seed,
+        &PlantOptions::default(),
     )?;
     model.save(&model_path)?;
     print_train(&model, &model_path);
@@ -536,6 +543,7 @@ fn run() -> Result<ExitCode> {
             episodes,
             seed,
             out,
+            plant,
             ..
         } => {
             let model = train_cmd(
@@ -547,6 +555,7 @@ fn run() -> Result<ExitCode> {
                 features,
                 episodes,
                 seed,
+                &plant,
             )?;
             model.save(&out)?;
             print_train(&model, &out);

@@ -250,14 +250,20 @@ impl Plant for Bicycle {
     fn test_horizon(&self) -> usize {
         30_000
     }
-
+    /// The next state without noise (linearisation for the references).
+    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
+        let s = [
+            component(state, 0),
+            component(state, 1),
+            component(state, 2),
+            component(state, 3),
+        ];
+        self.integrate(s, component(action, 0), component(action, 1))
+            .to_vec()
+    }
     /// `action` = (τ, d). One noise draw w ~ U\[−m, m\] is added to d (not clipped) each
     /// step, even when m = 0, so the random stream does not depend on m. Reward
     /// 1 − |ω′|/(π/15) while |ω′| ≤ π/15; otherwise 0 and terminal (spec §3.5).
-    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
-        let s = [component(state, 0), component(state, 1), component(state, 2), component(state, 3)];
-        self.integrate(s, component(action, 0), component(action, 1)).to_vec()
-    }
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step {
         let tau = component(action, 0);
         let d = component(action, 1);

@@ -155,13 +155,17 @@ impl Plant for DoubleIntegrator {
     fn test_horizon(&self) -> usize {
         200
     }
-
+    /// The next state without noise (linearisation for the references).
+    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
+        self.integrate(
+            [component(state, 0), component(state, 1)],
+            component(action, 0),
+        )
+        .to_vec()
+    }
     /// Deterministic transition; `rng` is not used. A next state on the boundary
     /// (|p′| = 1 or |v′| = 1) is allowed. Under `Terminate` the violating next state is
     /// returned unclipped; under `Clip` the `NextPosition` reward uses the clipped p′.
-    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
-        self.integrate([component(state, 0), component(state, 1)], component(action, 0)).to_vec()
-    }
     fn step(&self, state: &[f64], action: &[f64], _rng: &mut ChaCha8Rng) -> Step {
         let p = component(state, 0);
         let a = component(action, 0);

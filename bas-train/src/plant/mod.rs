@@ -3,6 +3,7 @@
 
 pub mod bicycle;
 pub mod double_integrator;
+pub mod options;
 pub mod pendulum;
 
 use rand_chacha::ChaCha8Rng;

@@ -186,13 +186,17 @@ impl Plant for Pendulum {
     fn test_horizon(&self) -> usize {
         3000
     }
-
+    /// The next state without noise (linearisation for the references).
+    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
+        integrate(
+            [component(state, 0), component(state, 1)],
+            component(action, 0),
+        )
+        .to_vec()
+    }
     /// Applies u + w (not clipped, so up to ±60 N), integrates 0.1 s, and rewards the
     /// *chosen* u with 1 − (u/50)²; a next state with |θ′| > π/2 is terminal with reward 0
     /// (spec §1.6).
-    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
-        integrate([component(state, 0), component(state, 1)], component(action, 0)).to_vec()
-    }
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step {
         let u = component(action, 0);
         let w = self.draw_noise(rng);

@@ -1,0 +1,135 @@
+//! Every [DEFAULT] choice of the plant specification as a named command-line option, with
+//! the specification's default; the chosen values are recorded in the model's provenance.
+use super::bicycle::{Bicycle, BicycleIntegrator, BicycleStart};
+use super::double_integrator::{Discretisation, DoubleIntegrator, RewardConvention, ViolationRule};
+use super::pendulum::{Pendulum, PendulumNoise};
+use super::{Domain, Plant};
+
+/// How the double integrator treats a next state outside |p| ≤ 1, |v| ≤ 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Violation {
+    /// Terminal, with the `--di-penalty` reward (default).
+    Terminate,
+    /// Clip p and v to [-1, 1], no termination.
+    Clip,
+}
+
+/// Plant options shared by `bas-train train` and `firmware-sim run`.
+#[derive(Clone, Debug, PartialEq, clap::Args)]
+pub struct PlantOptions {
+    /// Pendulum: force noise distribution.
+    #[arg(long, value_enum, default_value = "uniform")]
+    pub pendulum_noise: PendulumNoise,
+    /// Pendulum: noise magnitude in N (half-width if uniform, σ if Gaussian).
+    #[arg(long, default_value_t = 10.0)]
+    pub pendulum_noise_magnitude: f64,
+    /// Double integrator: discretisation of the dynamics.
+    #[arg(long, value_enum, default_value = "exact-zoh")]
+    pub di_discretisation: Discretisation,
+    /// Double integrator: which position the reward −(p² + a²) uses.
+    #[arg(long, value_enum, default_value = "current-position")]
+    pub di_reward: RewardConvention,
+    /// Double integrator: what leaving |p| ≤ 1, |v| ≤ 1 does.
+    #[arg(long, value_enum, default_value = "terminate")]
+    pub di_violation: Violation,
+    /// Double integrator: the reward of a violating (terminal) transition.
+    #[arg(long, default_value_t = -50.0, allow_negative_numbers = true)]
+    pub di_penalty: f64,
+    /// Bicycle: integrator (semi-implicit as Randløv and LSPI, or explicit as Ernst).
+    #[arg(long, value_enum, default_value = "semi-implicit")]
+    pub bicycle_integrator: BicycleIntegrator,
+    /// Bicycle: half-width of the uniform noise on the rider's displacement, in m.
+    #[arg(long, default_value_t = 0.02)]
+    pub bicycle_noise: f64,
+    /// Bicycle: start distribution.
+    #[arg(long, value_enum, default_value = "perturbed")]
+    pub bicycle_start: BicycleStart,
+}
+
+impl Default for PlantOptions {
+    fn default() -> Self {
+        PlantOptions {
+            pendulum_noise: PendulumNoise::Uniform,
+            pendulum_noise_magnitude: 10.0,
+            di_discretisation: Discretisation::ExactZoh,
+            di_reward: RewardConvention::CurrentPosition,
+            di_violation: Violation::Terminate,
+            di_penalty: -50.0,
+            bicycle_integrator: BicycleIntegrator::SemiImplicit,
+            bicycle_noise: 0.02,
+            bicycle_start: BicycleStart::Perturbed,
+        }
+    }
+}
+
+impl PlantOptions {
+    /// The plant with these options.
+    pub fn build(&self, domain: Domain) -> Box<dyn Plant> {
+        match domain {
+            Domain::Pendulum => Box::new(Pendulum {
+                noise: self.pendulum_noise,
+                noise_magnitude: self.pendulum_noise_magnitude,
+            }),
+            Domain::DoubleIntegrator => Box::new(DoubleIntegrator {
+                discretisation: self.di_discretisation,
+                reward: self.di_reward,
+                violation: match self.di_violation {
+                    Violation::Terminate => ViolationRule::Terminate {
+                        penalty: self.di_penalty,
+                    },
+                    Violation::Clip => ViolationRule::Clip,
+                },
+            }),
+            Domain::Bicycle => Box::new(Bicycle {
+                integrator: self.bicycle_integrator,
+                noise_magnitude: self.bicycle_noise,
+                start: self.bicycle_start,
+            }),
+        }
+    }
+
+    /// The options that apply to `domain`, as `name=value` for the model's provenance.
+    pub fn describe(&self, domain: Domain) -> Vec<String> {
+        match domain {
+            Domain::Pendulum => vec![
+                format!("pendulum-noise={:?}", self.pendulum_noise),
+                format!("pendulum-noise-magnitude={}", self.pendulum_noise_magnitude),
+            ],
+            Domain::DoubleIntegrator => vec![
+                format!("di-discretisation={:?}", self.di_discretisation),
+                format!("di-reward={:?}", self.di_reward),
+                format!("di-violation={:?}", self.di_violation),
+                format!("di-penalty={}", self.di_penalty),
+            ],
+            Domain::Bicycle => vec![
+                format!("bicycle-integrator={:?}", self.bicycle_integrator),
+                format!("bicycle-noise={}", self.bicycle_noise),
+                format!("bicycle-start={:?}", self.bicycle_start),
+            ],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_specs() {
+        let o = PlantOptions::default();
+        for d in [Domain::Pendulum, Domain::DoubleIntegrator, Domain::Bicycle] {
+            let a = o.build(d);
+            let b = d.plant();
+            let mut r1 = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+            let mut r2 = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(3);
+            let s = a.training_start(&mut r1);
+            assert_eq!(s, b.training_start(&mut r2));
+            let act: Vec<f64> = a.action_variables().iter().map(|v| v.max * 0.3).collect();
+            assert_eq!(
+                a.step(&s, &act, &mut r1),
+                b.step(&s, &act, &mut r2),
+                "{d:?}"
+            );
+        }
+    }
+}

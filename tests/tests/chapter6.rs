@@ -1,0 +1,87 @@
+//! The bars of chapter 6, on the fixed-point controller (bas-embedded), with the thesis's
+//! protocol per domain. Each test trains a handful of controllers; the full curves with 100
+//! repetitions come from `bas-train experiment`.
+use bas_embedded::AnyPolicy;
+use bas_train::eval::{evaluate, fixed_controller, EvalReport};
+use bas_train::plant::Domain;
+use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
+
+fn fixed_eval(
+    domain: Domain,
+    cfg: &TrainConfig,
+    episodes: usize,
+    seed: u64,
+    tests: usize,
+) -> EvalReport {
+    let plant = domain.plant();
+    let model = train_domain(domain, plant.as_ref(), episodes, seed, cfg, vec![], |_| {}).unwrap();
+    let policy = AnyPolicy::quantise(&model.compile().unwrap()).unwrap();
+    let ctl = fixed_controller(&policy);
+    evaluate(plant.as_ref(), &ctl, tests, 7)
+}
+
+fn mean(xs: &[f64]) -> f64 {
+    xs.iter().sum::<f64>() / xs.len() as f64
+}
+
+#[test]
+fn pendulum_action_search_beats_both_baselines() {
+    let seeds = 1..=3;
+    let score = |m: Method| -> f64 {
+        let cfg = TrainConfig::thesis(Domain::Pendulum, m);
+        mean(
+            &seeds
+                .clone()
+                .map(|s| fixed_eval(Domain::Pendulum, &cfg, 1000, s, 5).mean_return)
+                .collect::<Vec<_>>(),
+        )
+    };
+    let (bas, fqi, exh, coarse) = (
+        score(Method::BasLspi),
+        score(Method::BasFqi),
+        score(Method::ExhaustiveLspi),
+        score(Method::CoarseLspi),
+    );
+    // Bars of the issue: BAS-LSPI ≥ 2,700 and BAS-FQI ≥ 2,600, BAS-LSPI above both baselines.
+    assert!(bas >= 2700.0, "BAS-LSPI {bas}");
+    assert!(fqi >= 2600.0, "BAS-FQI {fqi}");
+    assert!(
+        bas > exh && bas > coarse,
+        "BAS-LSPI {bas}, exhaustive {exh}, coarse {coarse}"
+    );
+}
+
+#[test]
+fn pendulum_full_features_beat_2900() {
+    let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
+    cfg.features = FeatureSet::Full;
+    cfg.kernel = bas_embedded::Kernel::Gaussian;
+    let r: Vec<f64> = (1..=5)
+        .map(|s| fixed_eval(Domain::Pendulum, &cfg, 1000, s, 10).mean_return)
+        .collect();
+    assert!(mean(&r) >= 2900.0, "{r:?}");
+}
+
+#[test]
+fn double_integrator_reaches_the_bar_from_one_zero() {
+    let cfg = TrainConfig::thesis(Domain::DoubleIntegrator, Method::BasLspi);
+    // Deterministic plant, test from (1, 0) for 200 steps: one test episode per controller.
+    let r: Vec<f64> = (1..=10)
+        .map(|s| fixed_eval(Domain::DoubleIntegrator, &cfg, 1000, s, 1).mean_return)
+        .collect();
+    assert!(mean(&r) >= -4.5, "BAS-LSPI mean {} over {r:?}", mean(&r));
+    // The coarse baseline's features (1, p, v, pv) cannot represent the cost-to-go: it does
+    // nothing (-200), as the spec predicts.
+    let coarse = TrainConfig::thesis(Domain::DoubleIntegrator, Method::CoarseLspi);
+    let c = fixed_eval(Domain::DoubleIntegrator, &coarse, 1000, 1, 1).mean_return;
+    assert!(c <= -150.0, "coarse {c}");
+}
+
+#[test]
+fn bicycle_balances_after_50_episodes() {
+    let cfg = TrainConfig::thesis(Domain::Bicycle, Method::BasLspi);
+    let balanced: Vec<f64> = (1..=6)
+        .map(|s| fixed_eval(Domain::Bicycle, &cfg, 50, s, 2).balanced_fraction)
+        .collect();
+    assert!(mean(&balanced) >= 0.97, "balanced fractions {balanced:?}");
+}
