@@ -228,13 +228,20 @@ fn mul_u32(a: u32, b: u32) -> u64 {
     }
     #[cfg(not(has_clz))]
     {
-        let (al, ah) = (a & 0xFFFF, a >> 16);
-        let (bl, bh) = (b & 0xFFFF, b >> 16);
-        let mid = u64::from(al.wrapping_mul(bh)).wrapping_add(u64::from(ah.wrapping_mul(bl)));
-        (u64::from(ah.wrapping_mul(bh)) << 32)
-            .wrapping_add(mid << 16)
-            .wrapping_add(u64::from(al.wrapping_mul(bl)))
+        mul_u32_halves(a, b)
     }
+}
+
+/// [`mul_u32`] by 16-bit halves (what ARMv6-M runs; tested against u64 on the host).
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn mul_u32_halves(a: u32, b: u32) -> u64 {
+    let (al, ah) = (a & 0xFFFF, a >> 16);
+    let (bl, bh) = (b & 0xFFFF, b >> 16);
+    let mid = u64::from(al.wrapping_mul(bh)).wrapping_add(u64::from(ah.wrapping_mul(bl)));
+    (u64::from(ah.wrapping_mul(bh)) << 32)
+        .wrapping_add(mid << 16)
+        .wrapping_add(u64::from(al.wrapping_mul(bl)))
 }
 
 /// `a · b` as i64 (exact), through [`mul_u32`] on ARMv6-M:
@@ -247,10 +254,17 @@ fn mul_i32(a: i32, b: i32) -> i64 {
     }
     #[cfg(not(has_clz))]
     {
-        let p = mul_u32(a as u32, b as u32);
-        let corr = (((a >> 31) as u32) & (b as u32)).wrapping_add(((b >> 31) as u32) & (a as u32));
-        p.wrapping_sub(u64::from(corr) << 32) as i64
+        mul_i32_halves(a, b)
     }
+}
+
+/// [`mul_i32`] from the unsigned halves product (ARMv6-M; tested against i64 on the host).
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn mul_i32_halves(a: i32, b: i32) -> i64 {
+    let p = mul_u32_halves(a as u32, b as u32);
+    let corr = (((a >> 31) as u32) & (b as u32)).wrapping_add(((b >> 31) as u32) & (a as u32));
+    p.wrapping_sub(u64::from(corr) << 32) as i64
 }
 
 /// Branch-free clamp of `x` to `[-lim, lim]` (lim ≥ 0, |x| < 2^62).
@@ -403,8 +417,10 @@ pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
     let u = t.wrapping_shl(MANT.wrapping_sub(s)); // top bit at 30 (or t < 2^(SEG+1))
     let idx = ((s << SEG) as usize).wrapping_add(((u >> MANT) & ((2 << SEG) - 1)) as usize);
     let frac = u & ((1u32 << MANT) - 1);
-    let a = table.get(idx).copied().unwrap_or(0);
-    let b = table.get(idx.wrapping_add(1)).copied().unwrap_or(0);
+    let (a, b) = match table.get(idx..idx.wrapping_add(2)) {
+        Some(&[a, b]) => (a, b),
+        _ => (0, 0),
+    };
     let slope = b.wrapping_sub(a);
     a.wrapping_add(interpolate(slope, frac))
 }
@@ -417,6 +433,15 @@ fn interpolate(slope: i32, frac: u32) -> i32 {
         (mul_i32(slope, frac as i32) >> MANT) as i32
     }
     #[cfg(not(has_clz))]
+    {
+        interpolate_halves(slope, frac)
+    }
+}
+
+/// [`interpolate`] in 32-bit arithmetic (ARMv6-M; tested against i64 on the host).
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn interpolate_halves(slope: i32, frac: u32) -> i32 {
     {
         // 16-bit halves, all in i32: slope = sh 2^16 + sl, frac = fh 2^16 + fl (fh < 2^9),
         // P = sh·fh 2^32 + mid 2^16 + sl·fl with mid = sh·fl + sl·fh, |mid| < 2^31, and
@@ -552,13 +577,15 @@ impl Arith for Fixed {
         };
         #[cfg(has_clz)]
         {
-            let rest = w.as_slice();
+            let mut rest = w.as_slice();
             let na = action.len();
             let mut acc = mul_i32(*w0, 1 << 30);
-            for (i, s) in state.iter().enumerate() {
+            for s in state {
                 let s = s.to_bits() as u32;
-                let at = i.wrapping_mul(na);
-                let row = rest.get(at..at.wrapping_add(na)).unwrap_or(&[]);
+                let Some((row, tail)) = rest.split_at_checked(na) else {
+                    break;
+                };
+                rest = tail;
                 for (a, wi) in action.iter().zip(row) {
                     let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
                     acc = acc.wrapping_add(mul_i32(*wi, f));
@@ -574,12 +601,14 @@ impl Arith for Fixed {
             let mut hh = 0i32;
             let mut mid = 0i64;
             let mut ll = 0u64;
-            let rest = w.as_slice();
+            let mut rest = w.as_slice();
             let na = action.len();
-            for (i, s) in state.iter().enumerate() {
+            for s in state {
                 let s = s.to_bits() as u32;
-                let at = i.wrapping_mul(na);
-                let row = rest.get(at..at.wrapping_add(na)).unwrap_or(&[]);
+                let Some((row, tail)) = rest.split_at_checked(na) else {
+                    break;
+                };
+                rest = tail;
                 for (a, wi) in action.iter().zip(row) {
                     {
                         let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
@@ -655,6 +684,89 @@ mod tests {
                 raw = raw.saturating_add(1 + raw / 20_000);
             }
             assert!(worst <= bound, "{k:?}: worst error {worst:e} > {bound:e}");
+        }
+    }
+
+    /// The Cortex-M0 arithmetic (16-bit halves) equals the wide arithmetic, on edge values
+    /// and a pseudo-random sweep; and the kernel tables only ever decrease (so the
+    /// interpolation's |slope| ≤ 2^30 bound holds).
+    #[test]
+    fn cortex_m0_arithmetic_is_exact() {
+        let edges = [
+            0u32,
+            1,
+            2,
+            0xFFFF,
+            0x1_0000,
+            0x7FFF_FFFF,
+            0x8000_0000,
+            0xFFFF_FFFF,
+        ];
+        let mut x = 0x1234_5678u64;
+        let mut next = || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 32) as u32
+        };
+        let mut pairs: std::vec::Vec<(u32, u32)> = vec![];
+        for &a in &edges {
+            for &b in &edges {
+                pairs.push((a, b));
+            }
+        }
+        for _ in 0..200_000 {
+            pairs.push((next(), next()));
+        }
+        for &(a, b) in &pairs {
+            assert_eq!(mul_u32_halves(a, b), u64::from(a) * u64::from(b));
+            let (ia, ib) = (a as i32, b as i32);
+            assert_eq!(mul_i32_halves(ia, ib), i64::from(ia) * i64::from(ib));
+            let slope = (ia >> 1) % (1 << 30);
+            let frac = b & ((1 << MANT) - 1);
+            assert_eq!(
+                interpolate_halves(slope, frac),
+                ((i64::from(slope) * i64::from(frac)) >> MANT) as i32,
+                "slope {slope} frac {frac}"
+            );
+        }
+        for t in [&tables::THESIS[..], &tables::GAUSSIAN[..]] {
+            assert!(t
+                .windows(2)
+                .all(|w| w[1] <= w[0] && w[0] <= 1 << 30 && w[1] >= 0));
+        }
+    }
+
+    /// The lookup with the constant-shift interpolation equals the original form
+    /// `a + ⌊(b - a) · frac / 2^s⌋` for every t on a dense sweep.
+    #[test]
+    fn kernel_lookup_equals_the_direct_form() {
+        fn direct(table: &[i32], t: i32) -> i32 {
+            let t = (t & i32::MAX) as u32;
+            let top = 31 - (t | 1).leading_zeros();
+            let d = top as i32 - tables::SEG_BITS as i32;
+            let s = d.max(0) as u32;
+            let idx = ((s << tables::SEG_BITS) + (t >> s)) as usize;
+            let frac = t & ((1u32 << s) - 1);
+            let (a, b) = (table[idx], table[idx + 1]);
+            a + ((i64::from(b - a) * i64::from(frac)) >> s) as i32
+        }
+        for k in [Kernel::Thesis, Kernel::Gaussian] {
+            let raw_table: &[i32] = match k {
+                Kernel::Thesis => &tables::THESIS,
+                Kernel::Gaussian => &tables::GAUSSIAN,
+            };
+            let mut raw = 0u32;
+            while raw < (1u32 << 31) - 1 {
+                assert_eq!(
+                    kernel_lookup(table_of(k), raw as i32),
+                    direct(raw_table, raw as i32),
+                    "{k:?} t = {raw}"
+                );
+                raw = raw.saturating_add(1 + raw / 5_000);
+            }
+            let last = i32::MAX;
+            assert_eq!(kernel_lookup(table_of(k), last), direct(raw_table, last));
         }
     }
 
