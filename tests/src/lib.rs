@@ -1,1 +1,6 @@
-//! End-to-end tests live in `tests/`.
+//! End-to-end tests live in `tests/`; [`fuzz`] is the blob loader's fuzz harness, shared
+//! by the libFuzzer target in `fuzz/` and the short run in `cargo test`.
+// The harness panics on purpose: a broken invariant is how a fuzzer reports.
+#![allow(clippy::panic, clippy::unwrap_used, clippy::expect_used)]
+
+pub mod fuzz;
