@@ -412,11 +412,11 @@ pub enum FeaturesSpec {
 #[serde(deny_unknown_fields)]
 pub struct LearnSpec {
     /// Stop when the weights change by less than this.
-    pub epsilon: Option<f64>,
+    pub epsilon: Option<Spanned<f64>>,
     /// Iteration limit.
     pub max_iterations: Option<usize>,
     /// Ridge of the least-squares problems.
-    pub ridge: Option<f64>,
+    pub ridge: Option<Spanned<f64>>,
 }
 
 /// A plant spec as written in the TOML file.
@@ -679,20 +679,22 @@ impl PlantSpec {
                 }
             }
         }
-        if let Some(e) = self.learn.epsilon {
-            if !(e.is_finite() && e > 0.0) {
-                bail!(
-                    "{}: [learn] epsilon: expected a positive number, found {e}",
-                    path.display()
-                );
+        if let Some(e) = &self.learn.epsilon {
+            let v = *e.get_ref();
+            if !(v.is_finite() && v > 0.0) {
+                return Err(at(
+                    e.span(),
+                    format!("[learn] epsilon: expected a positive number, found {v}"),
+                ));
             }
         }
-        if let Some(r) = self.learn.ridge {
-            if !(r.is_finite() && r >= 0.0) {
-                bail!(
-                    "{}: [learn] ridge: expected a non-negative number, found {r}",
-                    path.display()
-                );
+        if let Some(r) = &self.learn.ridge {
+            let v = *r.get_ref();
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(at(
+                    r.span(),
+                    format!("[learn] ridge: expected a non-negative number, found {v}"),
+                ));
             }
         }
         Ok(())
@@ -734,9 +736,9 @@ impl PlantSpec {
                 _ => LearnOptions::lspi(),
             };
             cfg.learn = Some(LearnOptions {
-                epsilon: l.epsilon.unwrap_or(base.epsilon),
+                epsilon: l.epsilon.as_ref().map_or(base.epsilon, |e| *e.get_ref()),
                 max_iterations: l.max_iterations.unwrap_or(base.max_iterations),
-                ridge: l.ridge.unwrap_or(base.ridge),
+                ridge: l.ridge.as_ref().map_or(base.ridge, |r| *r.get_ref()),
             });
         }
         cfg
@@ -1184,6 +1186,8 @@ pub fn read_transitions(
     path: &Path,
     spec: &PlantSpec,
 ) -> Result<(Vec<Transition>, Report)> {
+    // A byte-order mark (spreadsheets write one) is not part of the first column's name.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.split('\n').enumerate().map(|(i, l)| {
         let l = l.strip_suffix('\r').unwrap_or(l);
         (i + 1, l)
@@ -1842,6 +1846,14 @@ mod tests {
             e.starts_with("p.toml:") && e.contains("missing field `column`"),
             "{e}"
         );
+        let e = err(&format!("{good}\n[learn]\nepsilon = -1.0\n"));
+        let line = good.lines().count() + 3;
+        assert!(
+            e.starts_with(&format!(
+                "p.toml:{line}:11: [learn] epsilon: expected a positive"
+            )),
+            "{e}"
+        );
         let e = err(&good.replace("column = \"force\"", "column = \"theta\""));
         assert!(e.contains("column \"theta\" is named twice"), "{e}");
     }
@@ -1959,7 +1971,8 @@ mod tests {
         let spec =
             PlantSpec::parse(&spec_for_domain(d, &data).unwrap(), Path::new("b.toml")).unwrap();
         let csv = transitions_csv(d, &data);
-        let (back, report) = read_transitions(&csv, Path::new("b.csv"), &spec).unwrap();
+        let (back, report) =
+            read_transitions(&format!("\u{feff}{csv}"), Path::new("b.csv"), &spec).unwrap();
         assert_eq!(back, data);
         assert_eq!(report.episodes, 30);
         assert!(report.snapped.iter().all(|s| s.off_grid == 0));
