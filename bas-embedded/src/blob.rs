@@ -120,6 +120,35 @@ impl Header {
     }
 }
 
+/// The checks every load starts with: header, CRC, then the capacities S, D and F.
+pub(crate) fn check_blob<const S: usize, const D: usize, const F: usize>(
+    blob: &[u8],
+) -> Result<Header, Error> {
+    let header = Header::read(blob)?;
+    if usize::from(header.state_len) > S {
+        return Err(Error::Capacity {
+            what: "state variables",
+            needed: header.state_len.into(),
+            capacity: S,
+        });
+    }
+    if usize::from(header.action_dims) > D {
+        return Err(Error::Capacity {
+            what: "action dimensions",
+            needed: header.action_dims.into(),
+            capacity: D,
+        });
+    }
+    if usize::from(header.weights) > F {
+        return Err(Error::Capacity {
+            what: "weights",
+            needed: header.weights.into(),
+            capacity: F,
+        });
+    }
+    Ok(header)
+}
+
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// Load a policy from a blob made by `bas-train export`.
     ///
@@ -138,28 +167,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// assert_eq!(PendulumPolicy::from_blob(&blob), Err(Error::BadMagic));
     /// ```
     pub fn from_blob(blob: &[u8]) -> Result<Self, Error> {
-        let header = Header::read(blob)?;
-        if usize::from(header.state_len) > S {
-            return Err(Error::Capacity {
-                what: "state variables",
-                needed: header.state_len.into(),
-                capacity: S,
-            });
-        }
-        if usize::from(header.action_dims) > D {
-            return Err(Error::Capacity {
-                what: "action dimensions",
-                needed: header.action_dims.into(),
-                capacity: D,
-            });
-        }
-        if usize::from(header.weights) > F {
-            return Err(Error::Capacity {
-                what: "weights",
-                needed: header.weights.into(),
-                capacity: F,
-            });
-        }
+        let header = check_blob::<S, D, F>(blob)?;
         let end = HEADER_LEN.saturating_add(header.payload_len as usize);
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
         let (policy, rest): (Self, &[u8]) =

@@ -58,6 +58,7 @@
 
 pub mod action;
 pub mod blob;
+mod decode;
 mod error;
 pub mod features;
 pub mod num;

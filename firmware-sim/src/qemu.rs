@@ -590,8 +590,16 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         run_dir.join("trace.bin"),
         trace_bytes(&trace, usize::from(policy.state_len)),
     )?;
-    // The host's decisions, from the blob the firmware embeds.
+    // The host's decisions, from the blob the firmware embeds. The firmware loads it in
+    // place (`load_blob`): check that this gives the very policy `from_blob` gives.
     let host = AnyPolicy::from_blob(&blob).map_err(|e| anyhow!("{e}"))?;
+    let mut in_place = AnyPolicy::EMPTY;
+    in_place
+        .load_blob(&blob)
+        .map_err(|e| anyhow!("load_blob refuses the blob: {e}"))?;
+    if in_place != host {
+        bail!("load_blob and from_blob load different policies from the blob");
+    }
     let expected: Vec<Vec<u16>> = trace
         .iter()
         .map(|s| {

@@ -26,7 +26,6 @@
 
 use core::arch::asm;
 use core::hint::black_box;
-use core::mem::MaybeUninit;
 
 use bas_embedded::pwm::PwmChannel;
 use bas_embedded::{Action, Error};
@@ -72,16 +71,16 @@ extern "C" {
 }
 
 /// The decoded policy lives in static RAM (its size is part of `static_ram_bytes`).
-static mut POLICY: MaybeUninit<FwPolicy> = MaybeUninit::uninit();
+static mut POLICY: FwPolicy = FwPolicy::EMPTY;
 
 /// Decode the embedded blob into [`POLICY`] (once, at start-up).
 #[inline(never)]
 fn load() -> Option<&'static FwPolicy> {
-    match FwPolicy::from_blob(black_box(&BLOB.0[..])) {
-        // SAFETY: called once, before any reference to POLICY exists.
-        Ok(p) => Some(unsafe { (*core::ptr::addr_of_mut!(POLICY)).write(p) }),
-        Err(_) => None,
-    }
+    // SAFETY: called once, before any other reference to POLICY exists.
+    let policy = unsafe { &mut *core::ptr::addr_of_mut!(POLICY) };
+    // In place: no copy of the policy on the stack (`from_blob` would return it by value).
+    policy.load_blob(black_box(&BLOB.0[..])).ok()?;
+    Some(policy)
 }
 
 /// `n` iterations of a two-instruction loop (`subs`, `bne`); n ≥ 1.

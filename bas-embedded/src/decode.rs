@@ -1,0 +1,363 @@
+//! Loading a blob *in place*: the postcard payload decoded straight into an existing
+//! [`Policy`], with no copy of it on the stack.
+//!
+//! [`Policy::from_blob`] returns the policy by value through serde, whose visitors hold the
+//! fields (and the whole policy, and the `Result` around it) in stack frames: a few
+//! kilobytes on a Cortex-M. [`Policy::load_blob`] reads the same wire format (postcard:
+//! LEB128 varints for lengths and enum variants, zigzag varints for signed integers and the
+//! fixed-point numbers' bits, little-endian `f32`, raw bytes for `u8`/`i8`) into the fields
+//! of a policy that already exists — a `static` initialised with [`Policy::EMPTY`], say —
+//! with a stack of a few dozen bytes. It accepts exactly the blobs `from_blob` accepts and
+//! loads the same policy (tested on exported blobs and on corrupted payloads).
+use fixed::types::{I12F20, I24F40, I8F24};
+use heapless::Vec;
+
+use crate::action::{ActionSpace, Dimension};
+use crate::blob::{check_blob, HEADER_LEN};
+use crate::error::Error;
+use crate::features::{Features, Kernel};
+use crate::num::Fixed;
+use crate::policy::{ActionAxis, Policy, Search, StateAxis};
+
+/// A cursor over the payload.
+struct Reader<'a> {
+    bytes: &'a [u8],
+}
+
+impl Reader<'_> {
+    fn byte(&mut self) -> Result<u8, Error> {
+        let (first, rest) = self.bytes.split_first().ok_or(Error::Decode)?;
+        self.bytes = rest;
+        Ok(*first)
+    }
+
+    /// A LEB128 varint of at most `max_bytes` bytes whose last byte may not carry more than
+    /// `last_max` (postcard's rule); `bits` is the width of the result.
+    fn varint(&mut self, max_bytes: u32, last_max: u8) -> Result<u64, Error> {
+        let mut out = 0u64;
+        for i in 0..max_bytes {
+            let b = self.byte()?;
+            out |= u64::from(b & 0x7F) << (7u32.wrapping_mul(i) & 63);
+            if b & 0x80 == 0 {
+                if i == max_bytes.wrapping_sub(1) && b > last_max {
+                    return Err(Error::Decode);
+                }
+                return Ok(out);
+            }
+        }
+        Err(Error::Decode)
+    }
+
+    fn u32(&mut self) -> Result<u32, Error> {
+        Ok(self.varint(5, 0x0F)? as u32)
+    }
+
+    /// A length (postcard's `usize`: a `u64` varint on 64-bit hosts, `u32` on 32-bit targets).
+    fn len(&mut self) -> Result<usize, Error> {
+        #[cfg(target_pointer_width = "64")]
+        let n = self.varint(10, 0x01)?;
+        #[cfg(not(target_pointer_width = "64"))]
+        let n = u64::from(self.u32()?);
+        usize::try_from(n).map_err(|_| Error::Decode)
+    }
+
+    fn i32(&mut self) -> Result<i32, Error> {
+        let z = self.u32()?;
+        Ok(((z >> 1) as i32) ^ ((z & 1) as i32).wrapping_neg())
+    }
+
+    fn i64(&mut self) -> Result<i64, Error> {
+        let z = self.varint(10, 0x01)?;
+        Ok(((z >> 1) as i64) ^ ((z & 1) as i64).wrapping_neg())
+    }
+
+    fn f32(&mut self) -> Result<f32, Error> {
+        let mut b = [0u8; 4];
+        for x in &mut b {
+            *x = self.byte()?;
+        }
+        Ok(f32::from_le_bytes(b))
+    }
+
+    fn coord(&mut self) -> Result<I8F24, Error> {
+        Ok(I8F24::from_bits(self.i32()?))
+    }
+}
+
+/// Push or fail (a length above a capacity is a decoding error, as in serde's heapless).
+fn push<T, const N: usize>(v: &mut Vec<T, N>, x: T) -> Result<(), Error> {
+    v.push(x).map_err(|_| Error::Decode)
+}
+
+impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
+    /// A policy with nothing in it, to be filled by [`load_blob`](Self::load_blob) (it does
+    /// not validate as it is).
+    pub const EMPTY: Self = Policy {
+        action: ActionSpace { dims: Vec::new() },
+        search: Search::BinaryV,
+        state_len: 0,
+        state_axes: Vec::new(),
+        action_axes: Vec::new(),
+        features: Features::Rbf {
+            kernel: Kernel::Thesis,
+            centres: Vec::new(),
+        },
+        weights: Vec::new(),
+        weight_exp: 0,
+    };
+
+    /// [`from_blob`](Self::from_blob) into `self`, in place: the same checks, the same
+    /// errors, the same policy, but no copy of the policy on the stack (for a `static` on a
+    /// microcontroller). On `Err`, `self` is left empty.
+    pub fn load_blob(&mut self, blob: &[u8]) -> Result<(), Error> {
+        let result = self.load_blob_inner(blob);
+        if result.is_err() {
+            self.clear();
+        }
+        result
+    }
+
+    fn clear(&mut self) {
+        self.action.dims.clear();
+        self.search = Search::BinaryV;
+        self.state_len = 0;
+        self.state_axes.clear();
+        self.action_axes.clear();
+        match &mut self.features {
+            Features::Rbf { kernel, centres } => {
+                *kernel = Kernel::Thesis;
+                centres.clear();
+            }
+            Features::Poly { .. } => {
+                self.features = Features::Rbf {
+                    kernel: Kernel::Thesis,
+                    centres: Vec::new(),
+                }
+            }
+        }
+        self.weights.clear();
+        self.weight_exp = 0;
+    }
+
+    fn load_blob_inner(&mut self, blob: &[u8]) -> Result<(), Error> {
+        let header = check_blob::<S, D, F>(blob)?;
+        let end = HEADER_LEN.saturating_add(header.payload_len as usize);
+        let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
+        self.clear();
+        let mut r = Reader { bytes: payload };
+
+        for _ in 0..r.len()? {
+            let d = Dimension {
+                min: r.f32()?,
+                max: r.f32()?,
+                bits: r.byte()?,
+            };
+            push(&mut self.action.dims, d)?;
+        }
+        self.search = match r.u32()? {
+            0 => Search::BinaryV,
+            1 => Search::BinaryQ,
+            2 => Search::Exhaustive,
+            3 => Search::Discrete { count: r.byte()? },
+            _ => return Err(Error::Decode),
+        };
+        self.state_len = r.byte()?;
+        for _ in 0..r.len()? {
+            push(
+                &mut self.state_axes,
+                StateAxis {
+                    row: Vec::new(),
+                    offset: I8F24::ZERO,
+                    limit: I8F24::ZERO,
+                },
+            )?;
+            let axis = self.state_axes.last_mut().ok_or(Error::Decode)?;
+            for _ in 0..r.len()? {
+                push(&mut axis.row, I12F20::from_bits(r.i32()?))?;
+            }
+            axis.offset = r.coord()?;
+            axis.limit = r.coord()?;
+        }
+        for _ in 0..r.len()? {
+            let origin = r.coord()?;
+            let step = I24F40::from_bits(r.i64()?);
+            push(&mut self.action_axes, ActionAxis { origin, step })?;
+        }
+        match r.u32()? {
+            0 => {
+                let kernel = match r.u32()? {
+                    0 => Kernel::Thesis,
+                    1 => Kernel::Gaussian,
+                    _ => return Err(Error::Decode),
+                };
+                if !matches!(self.features, Features::Rbf { .. }) {
+                    self.features = Features::Rbf {
+                        kernel,
+                        centres: Vec::new(),
+                    };
+                }
+                let Features::Rbf { kernel: k, centres } = &mut self.features else {
+                    return Err(Error::Decode);
+                };
+                *k = kernel;
+                for _ in 0..r.len()? {
+                    push(centres, Vec::new())?;
+                    let axis = centres.last_mut().ok_or(Error::Decode)?;
+                    for _ in 0..r.len()? {
+                        push(axis, r.coord()?)?;
+                    }
+                }
+            }
+            1 => {
+                if !matches!(self.features, Features::Poly { .. }) {
+                    self.features = Features::Poly { terms: Vec::new() };
+                }
+                let Features::Poly { terms } = &mut self.features else {
+                    return Err(Error::Decode);
+                };
+                for _ in 0..r.len()? {
+                    push(terms, Vec::new())?;
+                    let term = terms.last_mut().ok_or(Error::Decode)?;
+                    for _ in 0..r.len()? {
+                        push(term, r.byte()?)?;
+                    }
+                }
+            }
+            _ => return Err(Error::Decode),
+        }
+        for _ in 0..r.len()? {
+            push(&mut self.weights, r.i32()?)?;
+        }
+        self.weight_exp = r.byte()? as i8;
+        if !r.bytes.is_empty() {
+            return Err(Error::Invalid("payload: bytes after the policy"));
+        }
+        if usize::from(self.state_len) != usize::from(header.state_len)
+            || self.action.dims.len() != usize::from(header.action_dims)
+            || self.weights.len() != usize::from(header.weights)
+        {
+            return Err(Error::Invalid("header: counts differ from the payload"));
+        }
+        self.validate()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::AnyPolicy;
+
+    /// A small valid policy of each feature family, through `to_blob`.
+    fn blobs() -> std::vec::Vec<std::vec::Vec<u8>> {
+        let mut out = vec![];
+        let rbf: Policy<Fixed, 8, 4, 512> = Policy {
+            action: ActionSpace {
+                dims: [
+                    Dimension {
+                        min: -50.0,
+                        max: 50.0,
+                        bits: 8,
+                    },
+                    Dimension {
+                        min: -0.02,
+                        max: 0.02,
+                        bits: 3,
+                    },
+                ]
+                .into_iter()
+                .collect(),
+            },
+            search: Search::BinaryV,
+            state_len: 3,
+            state_axes: [StateAxis {
+                row: [0.5, -1.25, 1000.0]
+                    .iter()
+                    .map(|&x| I12F20::from_num(x))
+                    .collect(),
+                offset: I8F24::from_num(-0.1),
+                limit: I8F24::from_num(8),
+            }]
+            .into_iter()
+            .collect(),
+            action_axes: [
+                ActionAxis {
+                    origin: I8F24::from_num(-1),
+                    step: I24F40::from_num(1.0 / 255.0),
+                },
+                ActionAxis {
+                    origin: I8F24::from_num(-1),
+                    step: I24F40::from_num(-1.0 / 7.0),
+                },
+            ]
+            .into_iter()
+            .collect(),
+            features: Features::Rbf {
+                kernel: Kernel::Gaussian,
+                centres: [&[-1.0, 0.0, 1.0][..], &[-1.0, 1.0], &[0.0, 0.5]]
+                    .iter()
+                    .map(|cs| cs.iter().map(|&c| I8F24::from_num(c)).collect())
+                    .collect(),
+            },
+            weights: (0..13).map(|i| (i - 6) * 1_234_567 + 3).collect(),
+            weight_exp: -3,
+        };
+        let mut poly = rbf.clone();
+        poly.search = Search::Discrete { count: 3 };
+        poly.action.dims.truncate(1);
+        poly.action_axes.truncate(1);
+        poly.features = Features::Poly {
+            // Discrete search: features of the state axis only.
+            terms: [[0u8], [1], [2], [3]]
+                .iter()
+                .map(|t| t.iter().copied().collect())
+                .collect(),
+        };
+        poly.state_axes[0].limit = I8F24::from_num(1);
+        poly.weights = (0..12).map(|i| -i * 99_999).collect();
+        for p in [rbf, poly] {
+            let mut buf = vec![0u8; 4096];
+            let n = p
+                .to_blob(&mut buf)
+                .unwrap_or_else(|e| panic!("to_blob: {e}"));
+            buf.truncate(n);
+            out.push(buf);
+        }
+        out
+    }
+
+    #[test]
+    fn loads_what_from_blob_loads() {
+        for blob in blobs() {
+            let want = AnyPolicy::from_blob(&blob).expect("from_blob");
+            let mut got = AnyPolicy::EMPTY;
+            got.load_blob(&blob).expect("load_blob");
+            assert_eq!(got, want);
+        }
+    }
+
+    /// Every payload byte changed (with the CRC fixed up, so that decoding runs): `load_blob`
+    /// and `from_blob` accept and refuse together, and agree on what they load.
+    #[test]
+    fn agrees_with_from_blob_on_corrupted_payloads() {
+        let crc = crc::Crc::<u32, crc::NoTable>::new(&crc::CRC_32_ISO_HDLC);
+        for blob in blobs() {
+            let body = blob.len() - 4;
+            for at in HEADER_LEN..body {
+                for x in [0x00u8, 0x01, 0x7F, 0x80, 0xFF, blob[at] ^ 0x40] {
+                    let mut b = blob.clone();
+                    b[at] = x;
+                    let c = crc.checksum(&b[..body]);
+                    b[body..].copy_from_slice(&c.to_le_bytes());
+                    let want = AnyPolicy::from_blob(&b);
+                    let mut got = AnyPolicy::EMPTY;
+                    let r = got.load_blob(&b);
+                    match (&want, &r) {
+                        (Ok(p), Ok(())) => assert_eq!(&got, p, "byte {at} = {x:#x}"),
+                        (Err(_), Err(_)) => assert_eq!(got, AnyPolicy::EMPTY),
+                        _ => panic!("byte {at} = {x:#x}: from_blob {want:?}, load_blob {r:?}"),
+                    }
+                }
+            }
+        }
+    }
+}
