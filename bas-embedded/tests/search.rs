@@ -1,3 +1,8 @@
+#![allow(
+    clippy::unwrap_used,
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects
+)] // tests fail by panicking
 //! The search lands exactly where the thesis says, in f64 and in fixed point alike.
 //!
 //! A value V(s, a) = -(a - t)² (polynomial features (1, a, a²), weights (-t², 2t, -1)) has its

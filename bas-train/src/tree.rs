@@ -293,7 +293,7 @@ mod tests {
             next: vec![0.5],
             terminal: false,
         };
-        let q = q_samples(&p, &[t.clone()], 0.9).unwrap();
+        let q = q_samples(&p, std::slice::from_ref(&t), 0.9).unwrap();
         let rows: Vec<(f64, f64, u8, f64, f64, f64, f64)> = (0..3)
             .map(|i| {
                 (
