@@ -242,11 +242,20 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A, F> {
         let mut t = StateTerms {
             coords: [A::Coord::default(); MAX_AXES],
-            n_coords: self.state_axes.len().min(MAX_AXES),
+            n_coords: 0,
             sums: [A::sq_zero(); F],
             n_sums: 0,
             scratch: [A::sq_zero(); F],
         };
+        self.fill_state_terms(&mut t, state);
+        t
+    }
+
+    /// [`state_terms`](Self::state_terms) into an existing buffer (no copy of it).
+    #[inline(always)]
+    pub(crate) fn fill_state_terms(&self, t: &mut StateTerms<A, F>, state: &[A::Input]) {
+        t.n_coords = self.state_axes.len().min(MAX_AXES);
+        t.n_sums = 0;
         for (slot, axis) in t.coords.iter_mut().zip(&self.state_axes) {
             *slot = A::project(&axis.row, state, axis.offset, axis.limit);
         }
@@ -258,7 +267,6 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 &mut t.sums,
             );
         }
-        t
     }
 
     /// Value of the search point `h` (half-codes per dimension) under weight block `block`.

@@ -9,8 +9,9 @@ use heapless::Vec;
 
 use crate::action::Action;
 use crate::error::Error;
+use crate::features::MAX_AXES;
 use crate::num::Arith;
-use crate::policy::{Policy, Search};
+use crate::policy::{Policy, Search, StateTerms};
 
 /// Largest number of action dimensions any search supports (a bound on stack use).
 pub const MAX_DIMS: usize = 4;
@@ -48,7 +49,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 got: state.len(),
             });
         }
-        let mut terms = self.state_terms(state);
+        let mut terms = StateTerms {
+            coords: [A::Coord::default(); MAX_AXES],
+            n_coords: 0,
+            sums: [A::sq_zero(); F],
+            n_sums: 0,
+            scratch: [A::sq_zero(); F],
+        };
+        self.fill_state_terms(&mut terms, state);
         let nd = self.action.dims.len().min(D);
         // Search points in half-codes; every dimension starts at its middle.
         let mut h = [0u32; D];

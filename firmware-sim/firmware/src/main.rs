@@ -110,18 +110,22 @@ fn decide(policy: &FwPolicy, state: &[I16F16; STATE_LEN]) -> Result<Action<DIMS>
 
 /// A line of output built without `core::fmt`.
 struct Line {
-    buf: [u8; 96],
+    buf: [u8; 64],
     len: usize,
 }
 
 impl Line {
-    fn new(tag: &[u8]) -> Self {
-        let mut l = Line {
-            buf: [0; 96],
+    fn new() -> Self {
+        Line {
+            buf: [0; 64],
             len: 0,
-        };
-        l.bytes(tag);
-        l
+        }
+    }
+    /// Start a new line with `tag`.
+    fn start(&mut self, tag: &[u8]) -> &mut Self {
+        self.len = 0;
+        self.bytes(tag);
+        self
     }
     fn bytes(&mut self, b: &[u8]) {
         for &c in b {
@@ -131,7 +135,9 @@ impl Line {
             }
         }
     }
-    fn num(mut self, x: u32) -> Self {
+    /// Append ` <x>` in decimal.
+    #[inline(never)]
+    fn num(&mut self, x: u32) -> &mut Self {
         let mut digits = [0u8; 10];
         let mut n = 0usize;
         let mut x = x;
@@ -154,16 +160,19 @@ impl Line {
         }
         self
     }
-    fn send(mut self, out: &mut hio::HostStream) {
+    /// End the line and write it to the host.
+    #[inline(never)]
+    fn send(&mut self, out: &mut hio::HostStream) {
         self.bytes(b"\n");
         let _ = out.write_all(self.buf.get(..self.len).unwrap_or(&[]));
     }
 }
 
+#[inline(never)]
 fn fail(out: &mut hio::HostStream, what: &[u8]) -> ! {
-    let mut l = Line::new(b"err ");
-    l.bytes(what);
-    l.send(out);
+    let _ = out.write_all(b"err ");
+    let _ = out.write_all(what);
+    let _ = out.write_all(b"\n");
     debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::nop();
@@ -244,7 +253,8 @@ fn main() -> ! {
     spin(black_box(CAL_LONG));
     let t1 = ticks();
     let long = elapsed(t0, t1);
-    Line::new(b"cal")
+    let mut line = Line::new();
+    line.start(b"cal")
         .num(empty)
         .num(short)
         .num(long)
@@ -258,7 +268,7 @@ fn main() -> ! {
     let Some(policy) = loaded else {
         fail(&mut out, b"blob does not load")
     };
-    Line::new(b"load").num(elapsed(t0, t1)).send(&mut out);
+    line.start(b"load").num(elapsed(t0, t1)).send(&mut out);
 
     let Some(dim0) = policy.action.dims.first().copied() else {
         fail(&mut out, b"no action dimension")
@@ -302,19 +312,19 @@ fn main() -> ! {
         };
         let code0 = action.codes.first().copied().unwrap_or(0);
         let duty = pwm.set(code0).unwrap_or(0);
-        let mut line = Line::new(b"d");
+        line.start(b"d");
         for c in &action.codes {
-            line = line.num(u32::from(*c));
+            line.num(u32::from(*c));
         }
         line.num(u32::from(duty)).num(spent).send(&mut out);
         done = done.wrapping_add(1);
     }
     let decide_stack = stack_used();
-    Line::new(b"mem")
+    line.start(b"mem")
         .num(decide_stack.max(load_stack))
         .num(decide_stack)
         .send(&mut out);
-    Line::new(b"end").num(done).send(&mut out);
+    line.start(b"end").num(done).send(&mut out);
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::nop();
