@@ -11,7 +11,8 @@
 //!   decoder and the consistency checks — what a buggy or hostile exporter gives.
 //!
 //! The blob is loaded with three builds' capacities (pendulum 2 × 1 × 64, bicycle
-//! 4 × 2 × 128, host 8 × 4 × 512). Whatever loads must validate, re-encode to a blob that
+//! 4 × 2 × 128, host 8 × 4 × 512), by `from_blob` and by the in-place `load_blob`, which
+//! must agree exactly (same policy or same error). Whatever loads must validate, re-encode to a blob that
 //! loads back equal, and decide on probe states (zeros, the I16F16 extremes, states made
 //! from the input) with codes inside each dimension's range. Any broken invariant panics,
 //! which is how the fuzzer reports it.
@@ -94,7 +95,23 @@ fn leaves<const S: usize, const D: usize, const F: usize>(p: &Policy<Fixed, S, D
 
 fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
     let mut stats = Stats::default();
-    let p = match Policy::<Fixed, S, D, F>::from_blob(blob) {
+    let loaded = Policy::<Fixed, S, D, F>::from_blob(blob);
+    // The in-place loader is a second decoder: it must agree with `from_blob` exactly, the
+    // same policy or the same error (and an empty policy on error).
+    let mut in_place = Policy::<Fixed, S, D, F>::EMPTY;
+    match (&loaded, in_place.load_blob(blob)) {
+        (Ok(p), Ok(())) => assert_eq!(&in_place, p, "load_blob and from_blob decode differently"),
+        (Err(a), Err(b)) => {
+            assert_eq!(*a, b, "load_blob and from_blob refuse differently");
+            assert_eq!(
+                in_place,
+                Policy::<Fixed, S, D, F>::EMPTY,
+                "load_blob left a policy behind"
+            );
+        }
+        (a, b) => panic!("from_blob gives {a:?}, load_blob {b:?}"),
+    }
+    let p = match loaded {
         Err(e) => {
             // Every error must say something.
             assert!(!e.to_string().is_empty());
