@@ -1,4 +1,4 @@
-//! Every [DEFAULT] choice of the plant specification as a named command-line option, with
+//! Every \[DEFAULT\] choice of the plant specification as a named command-line option, with
 //! the specification's default; the chosen values are recorded in the model's provenance.
 use super::bicycle::{Bicycle, BicycleIntegrator, BicycleStart};
 use super::double_integrator::{Discretisation, DoubleIntegrator, RewardConvention, ViolationRule};
