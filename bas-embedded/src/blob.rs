@@ -7,10 +7,11 @@
 //!  6     1    state variables
 //!  7     1    action dimensions
 //!  8     2    weights
-//! 10     2    reserved, zero (version 1)
+//! 10     2    trailer length t, little endian (0: no trailer)
 //! 12     4    payload length n, little endian
 //! 16     n    payload: the policy, postcard
-//! 16+n   4    CRC-32 (ISO-HDLC) of bytes 0..16+n, little endian
+//! 16+n   t    trailer: optional tables read in place from the blob (see `separable`)
+//! 16+n+t 4    CRC-32 (ISO-HDLC) of bytes 0..16+n+t, little endian
 //! ```
 //! The header's counts are checked against the build's capacities *before* decoding, so a
 //! blob for another board says which capacity it exceeds. Loading never allocates and never
@@ -61,6 +62,8 @@ pub struct Header {
     pub weights: u16,
     /// Payload bytes.
     pub payload_len: u32,
+    /// Trailer bytes (after the payload, covered by the CRC); 0 when there is none.
+    pub trailer_len: u16,
 }
 
 impl Header {
@@ -88,7 +91,10 @@ impl Header {
             });
         }
         let payload_len = le32(blob, 12);
-        let body = HEADER_LEN.saturating_add(payload_len as usize);
+        let trailer_len = le16(blob, 10);
+        let body = HEADER_LEN
+            .saturating_add(payload_len as usize)
+            .saturating_add(usize::from(trailer_len));
         let total = body.saturating_add(CRC_LEN);
         if blob.len() < total {
             return Err(Error::Truncated {
@@ -107,16 +113,21 @@ impl Header {
         if stored != computed {
             return Err(Error::BadChecksum { stored, computed });
         }
-        if le16(blob, 10) != 0 {
-            return Err(Error::Invalid("header.reserved: not zero"));
-        }
         Ok(Header {
             version,
             state_len: blob.get(6).copied().unwrap_or(0),
             action_dims: blob.get(7).copied().unwrap_or(0),
             weights: le16(blob, 8),
             payload_len,
+            trailer_len,
         })
+    }
+
+    /// The trailer of `blob` (empty when there is none); `blob` is the one read.
+    pub fn trailer<'a>(&self, blob: &'a [u8]) -> &'a [u8] {
+        let start = HEADER_LEN.saturating_add(self.payload_len as usize);
+        blob.get(start..start.saturating_add(usize::from(self.trailer_len)))
+            .unwrap_or(&[])
     }
 }
 
@@ -187,7 +198,16 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
 
     /// Write the policy as a blob into `buf`; returns the number of bytes used.
     pub fn to_blob(&self, buf: &mut [u8]) -> Result<usize, Error> {
+        self.to_blob_with_trailer(&[], buf)
+    }
+
+    /// [`to_blob`](Self::to_blob) with `trailer` after the payload (its length in the header,
+    /// covered by the CRC). A trailer holds tables a decision reads in place from the blob,
+    /// such as [`crate::separable`]'s.
+    pub fn to_blob_with_trailer(&self, trailer: &[u8], buf: &mut [u8]) -> Result<usize, Error> {
         self.validate()?;
+        let t16 =
+            u16::try_from(trailer.len()).map_err(|_| Error::Invalid("trailer: over 64 KiB"))?;
         if buf.len() < HEADER_LEN.saturating_add(CRC_LEN) {
             return Err(Error::BufferTooSmall);
         }
@@ -218,7 +238,14 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         head.get_mut(12..16)
             .ok_or(Error::BufferTooSmall)?
             .copy_from_slice(&n32.to_le_bytes());
-        let body = HEADER_LEN.saturating_add(n);
+        head.get_mut(10..12)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(&t16.to_le_bytes());
+        let at = HEADER_LEN.saturating_add(n);
+        let body = at.saturating_add(trailer.len());
+        buf.get_mut(at..body)
+            .ok_or(Error::BufferTooSmall)?
+            .copy_from_slice(trailer);
         let crc = CRC32.checksum(buf.get(..body).ok_or(Error::BufferTooSmall)?);
         buf.get_mut(body..body.saturating_add(CRC_LEN))
             .ok_or(Error::BufferTooSmall)?

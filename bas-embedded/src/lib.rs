@@ -66,6 +66,7 @@ pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
+pub mod separable;
 #[cfg_attr(
     not(all(feature = "kernel-thesis", feature = "kernel-gaussian")),
     allow(dead_code)

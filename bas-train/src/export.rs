@@ -33,8 +33,10 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     let fixed =
         AnyPolicy::quantise(&float).map_err(|e| anyhow!("cannot quantise the model: {e}"))?;
     let mut buf = vec![0u8; 64 * 1024];
+    // A Gaussian grid on the search lattice gets its factor tables as the blob's trailer
+    // (bas-embedded's separable fast path); any other policy, the plain blob.
     let n = fixed
-        .to_blob(&mut buf)
+        .to_blob_separable(&mut buf)
         .map_err(|e| anyhow!("cannot write the blob: {e}"))?;
     buf.truncate(n);
     let back = fixed.dequantise();

@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 use bas_embedded::num::input_from_f64;
 use bas_embedded::pwm::DutyScale;
+use bas_embedded::separable::Lattice;
 use bas_embedded::{AnyPolicy, Features, Kernel, Search};
 use bas_train::eval::{episode, episode_rng, fixed_controller};
 use bas_train::plant::Domain;
@@ -119,6 +120,8 @@ pub struct QemuReport {
     pub kernel: String,
     /// Search the firmware ran.
     pub search: String,
+    /// Whether the blob carries lattice tables (the Gaussian kernel's factorised fast path).
+    pub separable: bool,
     /// Decisions made on the target (one per trace state).
     pub decisions: usize,
     /// Decisions whose codes differ from the host's fixed-point decision.
@@ -600,10 +603,11 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     if in_place != host {
         bail!("load_blob and from_blob load different policies from the blob");
     }
+    let lattice = Lattice::from_blob(&blob, &host).map_err(|e| anyhow!("{e}"))?;
     let expected: Vec<Vec<u16>> = trace
         .iter()
         .map(|s| {
-            host.decide(s)
+            host.decide_with_lattice(lattice.as_ref(), s)
                 .map(|a| a.codes.to_vec())
                 .map_err(|e| anyhow!("the host refuses a trace state: {e}"))
         })
@@ -650,6 +654,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             Features::Poly { .. } => "poly".into(),
         },
         search: format!("{:?}", host.search).to_lowercase(),
+        separable: lattice.is_some(),
         decisions: out.decisions.len(),
         mismatches,
         pwm_mismatches,

@@ -28,6 +28,7 @@ use core::arch::asm;
 use core::hint::black_box;
 
 use bas_embedded::pwm::PwmChannel;
+use bas_embedded::separable::Lattice;
 use bas_embedded::{Action, Error};
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_rt::entry;
@@ -102,10 +103,15 @@ fn elapsed(t0: u32, t1: u32) -> u32 {
     t0.wrapping_sub(t1) & 0x00FF_FFFF
 }
 
-/// One decision, not inlined so that the timed window holds exactly the call.
+/// One decision, not inlined so that the timed window holds exactly the call. A blob with
+/// lattice tables (Gaussian kernel) decides through them, read in place from flash.
 #[inline(never)]
-fn decide(policy: &FwPolicy, state: &[I16F16; STATE_LEN]) -> Result<Action<DIMS>, Error> {
-    policy.decide(state)
+fn decide(
+    policy: &FwPolicy,
+    lattice: Option<&Lattice<'_>>,
+    state: &[I16F16; STATE_LEN],
+) -> Result<Action<DIMS>, Error> {
+    policy.decide_with_lattice(lattice, state)
 }
 
 /// A line of output built without `core::fmt`.
@@ -270,6 +276,10 @@ fn main() -> ! {
     };
     line.start(b"load").num(elapsed(t0, t1)).send(&mut out);
 
+    let lattice = match Lattice::from_blob(&BLOB.0[..], policy) {
+        Ok(l) => l,
+        Err(_) => fail(&mut out, b"blob has bad lattice tables"),
+    };
     let Some(dim0) = policy.action.dims.first().copied() else {
         fail(&mut out, b"no action dimension")
     };
@@ -304,7 +314,7 @@ fn main() -> ! {
         }
         let state = black_box(state);
         let t0 = ticks();
-        let action = decide(policy, &state);
+        let action = decide(policy, lattice.as_ref(), &state);
         let t1 = ticks();
         let spent = elapsed(t0, t1);
         let Ok(action) = action else {

@@ -1,0 +1,593 @@
+//! The Gaussian kernel's fast path: the RBF factorises, the action part is tabled in the blob.
+//!
+//! With the Gaussian, `exp(-(t_s + t_a)/2) = exp(-t_s/2) · exp(-t_a/2)`: a feature is a state
+//! factor `g_i(s)` times an action factor `a_j(p)`. So
+//! `V(s, p) = w_0 + Σ_j a_j(p) c_j(s)` with `c_j(s) = Σ_i w_ij g_i(s)`: the state part costs
+//! one kernel lookup per state cell and one multiply-accumulate per weight, *once per
+//! decision*; a node then costs one multiply-accumulate per action cell.
+//!
+//! The action factors are tabled when the blob is made. The search points of an N-bit
+//! dimension are the lattice `y(h) = origin + h · step`, h = 0..2^(N+1) - 2 half-codes, and
+//! when every action centre of a dimension lies on that lattice (`c = y(o)`, as the thesis's
+//! equally spaced grids do), `exp(-(y(h) - c)²/2) = G(|h - o|)` with one table
+//! `G(k) = exp(-(k · step)²/2)` shared by the dimension's centres. The exporter writes the
+//! tables as the blob's trailer (header bytes 10..12, covered by the CRC); a decision reads
+//! them in place from the blob (flash on a microcontroller), no copy in RAM.
+//!
+//! Trailer layout (little endian):
+//! ```text
+//! 0   4  magic "GLAT"
+//! 4   1  action dimensions D (the policy's)
+//! 5   3  reserved, zero
+//! 8      per dimension: u16 centres n, u16 table length K, n × i16 centre offsets o (half-codes)
+//! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1
+//! ```
+//! Values on this path are `V - w_0` (w_0 cancels in every comparison) in units of
+//! `2^(shift - 60)` weights, with `shift` fixed per blob so that every `c_j` fits an i32:
+//! the per-node work is then `a_j · c_j` products, no wide arithmetic. Accuracy against f64 is
+//! tested (`tests` below); the decisions can differ from the generic fixed-point path's, which
+//! rounds differently, so the host uses this same path whenever a blob carries the tables.
+use crate::action::Action;
+use crate::blob::Header;
+use crate::error::Error;
+use crate::features::{Features, Kernel, MAX_CENTRES};
+use crate::num::{Arith, Fixed};
+use crate::policy::{Policy, Search, StateTerms};
+use crate::search::MAX_DIMS;
+use fixed::types::I16F16;
+use fixed::types::I8F24;
+
+/// First bytes of a lattice trailer.
+pub const LATTICE_MAGIC: [u8; 4] = *b"GLAT";
+/// Largest trailer the exporter writes (bytes): beyond it the blob has no fast path.
+pub const MAX_LATTICE_BYTES: usize = 16 * 1024;
+
+/// Where one dimension's table lies in the trailer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct DimTable<'a> {
+    centres: usize,
+    len: usize,
+    offsets_at: usize,
+    table_at: usize,
+    /// The centres' offsets (half-codes), read once.
+    offsets: [i32; MAX_CENTRES],
+    /// The table's bytes (`len` entries of 4), in place in the blob.
+    table: &'a [u8],
+}
+
+/// The action-factor tables of a blob, read in place.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Lattice<'a> {
+    dims: [DimTable<'a>; MAX_DIMS],
+    n_dims: usize,
+    /// Right shift of the `c_j` (fixed per blob).
+    shift: u32,
+}
+
+fn rd16(b: &[u8], at: usize) -> Option<u16> {
+    let x = b.get(at..at.checked_add(2)?)?;
+    Some(u16::from_le_bytes(<[u8; 2]>::try_from(x).ok()?))
+}
+
+#[inline(always)]
+fn rd32(b: &[u8], at: usize) -> i32 {
+    b.get(at..at.wrapping_add(4))
+        .and_then(|x| <[u8; 4]>::try_from(x).ok())
+        .map_or(0, i32::from_le_bytes)
+}
+
+/// Bits needed for `x`.
+fn bit_len(x: u64) -> u32 {
+    64u32.wrapping_sub(x.leading_zeros())
+}
+
+impl<'a> Lattice<'a> {
+    /// The tables of `blob` (already loaded into `policy`), or `None` when the blob has none.
+    /// Refuses tables that do not fit the policy.
+    pub fn from_blob<const S: usize, const D: usize, const F: usize>(
+        blob: &'a [u8],
+        policy: &Policy<Fixed, S, D, F>,
+    ) -> Result<Option<Self>, Error> {
+        let header = Header::read(blob)?;
+        let t = header.trailer(blob);
+        if t.is_empty() {
+            return Ok(None);
+        }
+        let bad = Error::Invalid("trailer: lattice tables do not fit the policy");
+        if t.get(0..4) != Some(&LATTICE_MAGIC[..]) {
+            return Err(Error::Invalid("trailer: not lattice tables"));
+        }
+        let Features::Rbf {
+            kernel: Kernel::Gaussian,
+            centres,
+        } = &policy.features
+        else {
+            return Err(bad);
+        };
+        let nd = policy.action.dims.len();
+        if policy.search != Search::BinaryV
+            || usize::from(t.get(4).copied().unwrap_or(0)) != nd
+            || nd > MAX_DIMS
+        {
+            return Err(bad);
+        }
+        let action_centres = centres.get(policy.state_axes.len()..).unwrap_or(&[]);
+        let mut dims = [DimTable::default(); MAX_DIMS];
+        let mut at = 8usize;
+        for (j, slot) in dims.iter_mut().enumerate().take(nd) {
+            let n = usize::from(rd16(t, at).ok_or(bad)?);
+            let len = usize::from(rd16(t, at.saturating_add(2)).ok_or(bad)?);
+            let cs = action_centres.get(j).ok_or(bad)?;
+            if n != cs.len() || n == 0 || len == 0 {
+                return Err(bad);
+            }
+            *slot = DimTable {
+                centres: n,
+                len,
+                offsets_at: at.saturating_add(4),
+                table_at: 0,
+                offsets: [0; MAX_CENTRES],
+                table: &[],
+            };
+            at = at.saturating_add(4).saturating_add(n.saturating_mul(2));
+        }
+        for (j, slot) in dims.iter_mut().enumerate().take(nd) {
+            slot.table_at = at;
+            at = at.saturating_add(slot.len.saturating_mul(4));
+            slot.table = t.get(slot.table_at..at).ok_or(bad)?;
+            // Every search point of the dimension must find its distance in the table.
+            let top = i32::from(policy.action.dims.get(j).ok_or(bad)?.max_code()).saturating_mul(2);
+            for c in 0..slot.centres {
+                let o = i32::from(
+                    rd16(t, slot.offsets_at.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16,
+                );
+                let reach = o.max(top.saturating_sub(o));
+                if o < -(1 << 15) || reach < 0 || reach as usize >= slot.len {
+                    return Err(bad);
+                }
+                *slot.offsets.get_mut(c).ok_or(bad)? = o;
+            }
+        }
+        if at != t.len() {
+            return Err(bad);
+        }
+        // c_j = Σ_i w_ij g_i with g ≤ 2^30: |c_j| ≤ Σ|w| · 2^30; shift so that Σ_j |c_j| < 2^31.
+        let total: u64 = policy
+            .weights
+            .iter()
+            .skip(1)
+            .map(|w| u64::from(w.unsigned_abs()))
+            .fold(0u64, u64::saturating_add);
+        let shift = bit_len(total).saturating_add(30).saturating_sub(31);
+        Ok(Some(Lattice {
+            dims,
+            n_dims: nd,
+            shift,
+        }))
+    }
+
+    /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
+    #[inline(always)]
+    fn factor(table: &[u8], o: i32, h: u32) -> i32 {
+        let diff = (h as i32).wrapping_sub(o);
+        #[cfg(not(has_clz))]
+        let m = core::hint::black_box(diff >> 31);
+        #[cfg(has_clz)]
+        let m = diff >> 31;
+        let k = (diff ^ m).wrapping_sub(m) as usize;
+        rd32(table, k.wrapping_mul(4))
+    }
+}
+
+impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
+    /// Decide through the blob's lattice tables when it has them, else as [`decide`](Self::decide).
+    /// Both host and firmware call this, so they decide alike.
+    pub fn decide_with_lattice(
+        &self,
+        lattice: Option<&Lattice<'_>>,
+        state: &[I16F16],
+    ) -> Result<Action<D>, Error> {
+        match lattice {
+            Some(l) => self.decide_separable(l, state),
+            None => self.decide(state),
+        }
+    }
+
+    /// Binary action search with the factorised Gaussian (see the module docs).
+    pub fn decide_separable(
+        &self,
+        lat: &Lattice<'_>,
+        state: &[I16F16],
+    ) -> Result<Action<D>, Error> {
+        if state.len() != usize::from(self.state_len) {
+            return Err(Error::StateLength {
+                expected: self.state_len,
+                got: state.len(),
+            });
+        }
+        let nd = self.action.dims.len().min(D).min(lat.n_dims);
+        let mut terms = StateTerms::<Fixed, F> {
+            coords: [I8F24::ZERO; crate::features::MAX_AXES],
+            n_coords: 0,
+            sums: [I8F24::ZERO; F],
+            n_sums: 0,
+            scratch: [I8F24::ZERO; F],
+        };
+        self.fill_state_terms(&mut terms, state);
+        // Action cells: the product of the dimensions' centre counts.
+        let na = lat
+            .dims
+            .iter()
+            .take(nd)
+            .fold(1usize, |n, d| n.saturating_mul(d.centres));
+        // c_j = (Σ_i w_ij g_i) >> shift, into the scratch buffer (as raw i32).
+        // g_i, the state factors, in place of the state cells' sums.
+        let ns = terms.n_sums;
+        for s in terms.sums.iter_mut().take(ns) {
+            *s = I8F24::from_bits(Fixed::kernel(Kernel::Gaussian, *s).to_bits());
+        }
+        let g = terms.sums.get(..ns).unwrap_or(&[]);
+        let w = self.weights.get(1..).unwrap_or(&[]);
+        let mut c = [0i32; F];
+        for (j, cj) in c.iter_mut().enumerate().take(na) {
+            let mut acc = 0i64;
+            for (gi, wi) in g.iter().zip(w.iter().skip(j).step_by(na.max(1))) {
+                acc = Fixed::mac(acc, *wi, fixed::types::I2F30::from_bits(gi.to_bits()));
+            }
+            *cj = (acc >> lat.shift) as i32;
+        }
+        let c = c.get(..na).unwrap_or(&[]);
+        let mut h = [0u32; D];
+        for (x, dim) in h.iter_mut().zip(&self.action.dims) {
+            *x = dim.middle();
+        }
+        for j in 0..nd {
+            let n = self.action.dims.get(j).map_or(0, |d| u32::from(d.bits));
+            for level in 1..=n {
+                let step = 1u32 << (n.wrapping_sub(level) & 31);
+                let here = h.get(j).copied().unwrap_or(0);
+                let mut v = [0i64; 2];
+                for (side, slot) in v.iter_mut().enumerate() {
+                    if let Some(x) = h.get_mut(j) {
+                        *x = if side == 0 {
+                            here.wrapping_sub(step)
+                        } else {
+                            here.wrapping_add(step)
+                        };
+                    }
+                    *slot = self.lattice_value(lat, c, h.get(..nd).unwrap_or(&[]));
+                }
+                let mask = Fixed::left_mask(v[0], v[1]);
+                let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+                if let Some(x) = h.get_mut(j) {
+                    *x = next;
+                }
+            }
+        }
+        let mut codes = heapless::Vec::new();
+        for x in h.iter().take(nd) {
+            let _ = codes.push(((x >> 1) & 0xFFFF) as u16);
+        }
+        Ok(Action { codes })
+    }
+
+    /// `Σ_j a_j(h) c_j` over the action cells (last dimension fastest).
+    #[inline(always)]
+    fn lattice_value(&self, lat: &Lattice<'_>, c: &[i32], h: &[u32]) -> i64 {
+        match (lat.dims.first(), h) {
+            // One action dimension: the cell factors are the table entries themselves.
+            (Some(d), [h0]) if lat.n_dims == 1 => {
+                let mut acc = 0i64;
+                for (o, cj) in d.offsets.iter().zip(c).take(d.centres) {
+                    let a = Lattice::factor(d.table, *o, *h0);
+                    acc = Fixed::mac(acc, *cj, fixed::types::I2F30::from_bits(a));
+                }
+                acc
+            }
+            _ => {
+                // Several: per-dimension factors, then their products cell by cell.
+                let mut f = [[0i32; MAX_CENTRES]; MAX_DIMS];
+                for ((fd, d), hd) in f.iter_mut().zip(lat.dims.iter()).zip(h).take(lat.n_dims) {
+                    for (slot, o) in fd.iter_mut().zip(d.offsets.iter()).take(d.centres) {
+                        *slot = Lattice::factor(d.table, *o, *hd);
+                    }
+                }
+                let mut idx = [0usize; MAX_DIMS];
+                let mut acc = 0i64;
+                for cj in c {
+                    let mut a = 1i32 << 30;
+                    for (fd, i) in f.iter().zip(idx.iter()).take(lat.n_dims) {
+                        let x = fd.get(*i).copied().unwrap_or(0);
+                        a = Fixed::mul_feat(
+                            fixed::types::I2F30::from_bits(a),
+                            fixed::types::I2F30::from_bits(x),
+                        )
+                        .to_bits();
+                    }
+                    acc = Fixed::mac(acc, *cj, fixed::types::I2F30::from_bits(a));
+                    // Odometer over the cells, last dimension fastest.
+                    for (i, d) in idx.iter_mut().zip(lat.dims.iter()).take(lat.n_dims).rev() {
+                        *i = i.wrapping_add(1);
+                        if *i < d.centres {
+                            break;
+                        }
+                        *i = 0;
+                    }
+                }
+                acc
+            }
+        }
+    }
+
+    /// [`to_blob`](Self::to_blob), with the lattice tables as the trailer when the policy has
+    /// a Gaussian RBF grid, binary V search and every action centre on its dimension's
+    /// search lattice (and the tables take at most [`MAX_LATTICE_BYTES`]); otherwise the
+    /// same blob as `to_blob`. The tables are computed in f64 from the fixed-point policy.
+    pub fn to_blob_separable(&self, buf: &mut [u8]) -> Result<usize, Error> {
+        let mut trailer = [0u8; MAX_LATTICE_BYTES];
+        match self.lattice_trailer(&mut trailer) {
+            Some(n) => self.to_blob_with_trailer(trailer.get(..n).unwrap_or(&[]), buf),
+            None => self.to_blob(buf),
+        }
+    }
+
+    /// Write the lattice trailer into `out`; its length, or `None` when it does not apply.
+    fn lattice_trailer(&self, out: &mut [u8]) -> Option<usize> {
+        let Features::Rbf {
+            kernel: Kernel::Gaussian,
+            centres,
+        } = &self.features
+        else {
+            return None;
+        };
+        let nd = self.action.dims.len();
+        if self.search != Search::BinaryV || nd > MAX_DIMS || nd == 0 {
+            return None;
+        }
+        let action_centres = centres.get(self.state_axes.len()..)?;
+        let mut put = |at: usize, b: &[u8]| -> Option<()> {
+            out.get_mut(at..at.checked_add(b.len())?)?
+                .copy_from_slice(b);
+            Some(())
+        };
+        put(0, &LATTICE_MAGIC)?;
+        put(4, &[nd as u8, 0, 0, 0])?;
+        let mut at = 8usize;
+        let mut lens = [0usize; MAX_DIMS];
+        for (j, len_slot) in lens.iter_mut().enumerate().take(nd) {
+            let axis = self.action_axes.get(j)?;
+            let cs = action_centres.get(j)?;
+            let (origin, step) = (axis.origin.to_num::<f64>(), axis.step.to_num::<f64>());
+            if step == 0.0 {
+                return None;
+            }
+            let top = i64::from(self.action.dims.get(j)?.max_code()).saturating_mul(2);
+            put(at, &u16::try_from(cs.len()).ok()?.to_le_bytes())?;
+            let mut len = 0i64;
+            for (k, c) in cs.iter().enumerate() {
+                let c = c.to_num::<f64>();
+                let o = libm::round((c - origin) / step);
+                if libm::fabs(origin + o * step - c) > 1e-6 || libm::fabs(o) > 30_000.0 {
+                    return None; // not on the lattice
+                }
+                let o = o as i64;
+                len = len.max(o.max(top.saturating_sub(o)).saturating_add(1));
+                let at_o = at.saturating_add(4).saturating_add(k.saturating_mul(2));
+                put(at_o, &(o as i16).to_le_bytes())?;
+            }
+            *len_slot = usize::try_from(len).ok()?;
+            put(
+                at.saturating_add(2),
+                &u16::try_from(len).ok()?.to_le_bytes(),
+            )?;
+            at = at
+                .saturating_add(4)
+                .saturating_add(cs.len().saturating_mul(2));
+        }
+        for (j, len) in lens.iter().enumerate().take(nd) {
+            let step = self.action_axes.get(j)?.step.to_num::<f64>();
+            for k in 0..*len {
+                let x = k as f64 * step;
+                let g = libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32;
+                put(at, &g.to_le_bytes())?;
+                at = at.saturating_add(4);
+            }
+        }
+        Some(at)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::action::{ActionSpace, Dimension};
+    use crate::policy::{ActionAxis, StateAxis};
+    use crate::{AnyPolicy, F64};
+    use fixed::types::{I12F20, I24F40};
+
+    /// A pendulum-shaped Gaussian policy: 1 state coordinate with 5 centres, 1 action of 8
+    /// bits on [-1, 1] with 6 centres (on the lattice), weights as LSPI makes them (large,
+    /// cancelling).
+    fn policy(seed: u64, dims: usize) -> AnyPolicy {
+        let mut x = seed;
+        let mut rnd = move || {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((x >> 33) as f64 / (1u64 << 31) as f64) * 2.0 - 1.0
+        };
+        let grid = |n: usize| -> heapless::Vec<I8F24, MAX_CENTRES> {
+            (0..n)
+                .map(|i| I8F24::from_num(-1.0 + 2.0 * i as f64 / (n - 1) as f64))
+                .collect()
+        };
+        let bits = if dims == 1 { 8 } else { 6 };
+        let max_code = f64::from((1u32 << bits) - 1);
+        let n_action = if dims == 1 { 6 } else { 3 };
+        let mut centres: heapless::Vec<_, 6> = [grid(5)].into_iter().collect();
+        for _ in 0..dims {
+            let _ = centres.push(grid(n_action));
+        }
+        let n_w = 1 + 5 * (n_action as usize).pow(dims as u32);
+        AnyPolicy {
+            action: ActionSpace {
+                dims: (0..dims)
+                    .map(|_| Dimension {
+                        min: -50.0,
+                        max: 50.0,
+                        bits,
+                    })
+                    .collect(),
+            },
+            search: Search::BinaryV,
+            state_len: 2,
+            state_axes: [StateAxis {
+                row: [0.8, 0.2].iter().map(|&c| I12F20::from_num(c)).collect(),
+                offset: I8F24::ZERO,
+                limit: I8F24::from_num(8),
+            }]
+            .into_iter()
+            .collect(),
+            action_axes: (0..dims)
+                .map(|_| ActionAxis {
+                    origin: I8F24::from_num(-1),
+                    step: I24F40::from_num(1.0 / max_code),
+                })
+                .collect(),
+            features: Features::Rbf {
+                kernel: Kernel::Gaussian,
+                centres,
+            },
+            weights: (0..n_w).map(|_| (rnd() * 8_000_000.0) as i32).collect(),
+            weight_exp: 16,
+        }
+    }
+
+    fn blob(p: &AnyPolicy) -> std::vec::Vec<u8> {
+        let mut buf = vec![0u8; 64 * 1024];
+        let n = p.to_blob_separable(&mut buf).unwrap();
+        buf.truncate(n);
+        buf
+    }
+
+    /// The tables: 511 entries of 4 bytes for the pendulum's 8-bit dimension (2 KB), found
+    /// and checked when the blob loads; a blob without them decides as before.
+    #[test]
+    fn tables_travel_in_the_blob() {
+        let p = policy(1, 1);
+        let b = blob(&p);
+        let loaded = AnyPolicy::from_blob(&b).unwrap();
+        assert_eq!(loaded, p);
+        let h = Header::read(&b).unwrap();
+        assert_eq!(usize::from(h.trailer_len), 8 + 4 + 2 * 6 + 511 * 4);
+        let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
+        assert_eq!(lat.n_dims, 1);
+        let mut plain = vec![0u8; 4096];
+        let n = p.to_blob(&mut plain).unwrap();
+        assert!(Lattice::from_blob(&plain[..n], &p).unwrap().is_none());
+        // A thesis-kernel policy gets no tables.
+        let mut t = p.clone();
+        t.features = match t.features {
+            Features::Rbf { centres, .. } => Features::Rbf {
+                kernel: Kernel::Thesis,
+                centres,
+            },
+            f => f,
+        };
+        assert_eq!(Header::read(&blob(&t)).unwrap().trailer_len, 0);
+        // Every flipped trailer bit is caught by the CRC.
+        let mut bad = b.clone();
+        let at = b.len() - 100;
+        bad[at] ^= 1;
+        assert!(matches!(
+            AnyPolicy::from_blob(&bad),
+            Err(Error::BadChecksum { .. })
+        ));
+    }
+
+    /// The fast path's values against f64 (the dequantised policy, V - w_0), on every node
+    /// of many states: |error| ≤ 1e-4 · Σ|w| — the Gaussian table's 6.5e-5 on the state
+    /// factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
+    /// the f64 search and the generic fixed-point search for information.
+    #[test]
+    fn fast_values_are_within_the_bound_of_f64() {
+        for (seed, dims) in [(1, 1), (2, 1), (3, 2)] {
+            let p = policy(seed, dims);
+            let b = blob(&p);
+            let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+            let float = p.dequantise();
+            let sum_w: f64 = float.weights.iter().skip(1).map(|w| w.abs()).sum();
+            let scale = libm::exp2(f64::from(lat.shift) - 60.0 - f64::from(p.weight_exp));
+            let mut worst = 0.0f64;
+            for k in 0..200 {
+                let s = [
+                    I16F16::from_num((k as f64 / 40.0 - 2.5) * 0.7),
+                    I16F16::from_num(k as f64 / 23.0 % 3.0 - 1.5),
+                ];
+                let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+                let mut terms = StateTerms::<Fixed, 512> {
+                    coords: [I8F24::ZERO; crate::features::MAX_AXES],
+                    n_coords: 0,
+                    sums: [I8F24::ZERO; 512],
+                    n_sums: 0,
+                    scratch: [I8F24::ZERO; 512],
+                };
+                p.fill_state_terms(&mut terms, &s);
+                let na = lat
+                    .dims
+                    .iter()
+                    .take(lat.n_dims)
+                    .map(|d| d.centres)
+                    .product::<usize>();
+                let mut c = vec![0i64; na];
+                for (i, st) in terms.sums().iter().enumerate() {
+                    let g = Fixed::kernel(Kernel::Gaussian, *st).to_bits();
+                    for (j, cj) in c.iter_mut().enumerate() {
+                        *cj += i64::from(p.weights[1 + i * na + j]) * i64::from(g);
+                    }
+                }
+                let c: std::vec::Vec<i32> = c.iter().map(|x| (x >> lat.shift) as i32).collect();
+                let top = 2 * u32::from(p.action.dims[0].max_code());
+                for hh in (0..=top).step_by(7) {
+                    let h: std::vec::Vec<u32> = (0..dims)
+                        .map(|d| (hh * (d as u32 + 1)) % (top + 1))
+                        .collect();
+                    let fast = p.lattice_value(&lat, &c, &h) as f64 * scale;
+                    let exact =
+                        F64::zero() + float.value_at(&sf, &h, 0).unwrap() - float.weights[0];
+                    worst = worst.max((fast - exact).abs() / sum_w);
+                }
+            }
+            println!("seed {seed}, {dims} action dimension(s): worst error {worst:e} of Σ|w|");
+            assert!(worst <= 1e-4, "seed {seed}: worst error {worst:e} of Σ|w|");
+        }
+    }
+
+    /// Host decisions through the tables never panic and stay in range; how often they
+    /// equal the generic fixed-point path's is printed (they round differently).
+    #[test]
+    fn fast_decisions_are_codes_in_range() {
+        let p = policy(1, 1);
+        let b = blob(&p);
+        let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+        let mut same = 0;
+        for k in 0..500 {
+            let s = [
+                I16F16::from_num(k as f64 / 100.0 - 2.5),
+                I16F16::from_num((k * 7 % 300) as f64 / 100.0 - 1.5),
+            ];
+            let a = p.decide_with_lattice(Some(&lat), &s).unwrap();
+            let g = p.decide(&s).unwrap();
+            same += usize::from(a == g);
+            assert!(a.codes[0] <= 255);
+        }
+        println!("fast path = generic fixed-point path on {same} of 500 states");
+        assert_eq!(
+            p.decide_with_lattice(Some(&lat), &[I16F16::ZERO]),
+            Err(Error::StateLength {
+                expected: 2,
+                got: 1
+            })
+        );
+    }
+}
