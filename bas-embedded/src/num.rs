@@ -263,7 +263,10 @@ fn mul_i32(a: i32, b: i32) -> i64 {
 #[cfg_attr(has_clz, allow(dead_code))]
 fn mul_i32_halves(a: i32, b: i32) -> i64 {
     let p = mul_u32_halves(a as u32, b as u32);
-    let corr = (((a >> 31) as u32) & (b as u32)).wrapping_add(((b >> 31) as u32) & (a as u32));
+    // The sign masks go through black_box: seen through, `mask & x` becomes a branch on
+    // ARMv6-M, and the instruction count would follow the signs of the data.
+    let (ma, mb) = core::hint::black_box(((a >> 31) as u32, (b >> 31) as u32));
+    let corr = (ma & (b as u32)).wrapping_add(mb & (a as u32));
     p.wrapping_sub(u64::from(corr) << 32) as i64
 }
 

@@ -33,6 +33,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     /// Decide the action for one state: one code per dimension.
     ///
     /// `state` must hold exactly `state_len` readings.
+    #[inline(never)]
     pub fn decide(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
         self.decide_with(state, |_| {})
     }

@@ -188,12 +188,15 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         state: &[I16F16],
     ) -> Result<Action<D>, Error> {
         match lattice {
+            // Without the Gaussian's table in the build no policy with lattice tables loads.
+            #[cfg(feature = "kernel-gaussian")]
             Some(l) => self.decide_separable(l, state),
-            None => self.decide(state),
+            _ => self.decide(state),
         }
     }
 
     /// Binary action search with the factorised Gaussian (see the module docs).
+    #[inline(never)]
     pub fn decide_separable(
         &self,
         lat: &Lattice<'_>,
@@ -228,15 +231,15 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
         let g = terms.sums.get(..ns).unwrap_or(&[]);
         let w = self.weights.get(1..).unwrap_or(&[]);
-        let mut c = [0i32; F];
-        for (j, cj) in c.iter_mut().enumerate().take(na) {
+        // c_j into the scratch buffer (raw i32 in the squared-distance slots).
+        for (j, cj) in terms.scratch.iter_mut().enumerate().take(na) {
             let mut acc = 0i64;
             for (gi, wi) in g.iter().zip(w.iter().skip(j).step_by(na.max(1))) {
                 acc = Fixed::mac(acc, *wi, fixed::types::I2F30::from_bits(gi.to_bits()));
             }
-            *cj = (acc >> lat.shift) as i32;
+            *cj = I8F24::from_bits((acc >> lat.shift) as i32);
         }
-        let c = c.get(..na).unwrap_or(&[]);
+        let c = terms.scratch.get(..na).unwrap_or(&[]);
         let mut h = [0u32; D];
         for (x, dim) in h.iter_mut().zip(&self.action.dims) {
             *x = dim.middle();
@@ -273,14 +276,14 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
 
     /// `Σ_j a_j(h) c_j` over the action cells (last dimension fastest).
     #[inline(always)]
-    fn lattice_value(&self, lat: &Lattice<'_>, c: &[i32], h: &[u32]) -> i64 {
+    fn lattice_value(&self, lat: &Lattice<'_>, c: &[I8F24], h: &[u32]) -> i64 {
         match (lat.dims.first(), h) {
             // One action dimension: the cell factors are the table entries themselves.
             (Some(d), [h0]) if lat.n_dims == 1 => {
                 let mut acc = 0i64;
                 for (o, cj) in d.offsets.iter().zip(c).take(d.centres) {
                     let a = Lattice::factor(d.table, *o, *h0);
-                    acc = Fixed::mac(acc, *cj, fixed::types::I2F30::from_bits(a));
+                    acc = Fixed::mac(acc, cj.to_bits(), fixed::types::I2F30::from_bits(a));
                 }
                 acc
             }
@@ -304,7 +307,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                         )
                         .to_bits();
                     }
-                    acc = Fixed::mac(acc, *cj, fixed::types::I2F30::from_bits(a));
+                    acc = Fixed::mac(acc, cj.to_bits(), fixed::types::I2F30::from_bits(a));
                     // Odometer over the cells, last dimension fastest.
                     for (i, d) in idx.iter_mut().zip(lat.dims.iter()).take(lat.n_dims).rev() {
                         *i = i.wrapping_add(1);
@@ -546,7 +549,10 @@ mod tests {
                         *cj += i64::from(p.weights[1 + i * na + j]) * i64::from(g);
                     }
                 }
-                let c: std::vec::Vec<i32> = c.iter().map(|x| (x >> lat.shift) as i32).collect();
+                let c: std::vec::Vec<I8F24> = c
+                    .iter()
+                    .map(|x| I8F24::from_bits((x >> lat.shift) as i32))
+                    .collect();
                 let top = 2 * u32::from(p.action.dims[0].max_code());
                 for hh in (0..=top).step_by(7) {
                     let h: std::vec::Vec<u32> = (0..dims)

@@ -69,6 +69,8 @@ fn run(blob: &PathBuf, target: Target) -> QemuReport {
 }
 
 fn check(r: &QemuReport) {
+    // The exporter gives Gaussian grids their lattice tables: the fast path runs.
+    assert_eq!(r.separable, r.kernel == "gaussian", "{r:?}");
     assert_eq!(r.decisions, STATES, "{r:?}");
     assert_eq!(r.mismatches, 0, "decisions differ from the host: {r:?}");
     assert_eq!(r.pwm_mismatches, 0, "PWM duty differs from the host: {r:?}");
@@ -109,6 +111,11 @@ fn bicycle_on_cortex_m0_matches_the_host_in_constant_time() {
 #[test]
 fn gaussian_pendulum_on_cortex_m3_matches_the_host_in_constant_time() {
     check(&run(pendulum_gaussian(), Target::Thumbv7m));
+}
+
+#[test]
+fn gaussian_pendulum_on_cortex_m0_matches_the_host_in_constant_time() {
+    check(&run(pendulum_gaussian(), Target::Thumbv6m));
 }
 
 #[test]
