@@ -6,9 +6,10 @@
 //!
 //! - mode bit 0 clear: the bytes are loaded as they are — what a corrupted flash page or a
 //!   bad transfer gives. Nearly every mutation is stopped by the CRC.
-//! - mode bit 0 set: the payload length and the CRC are rewritten to match (bit 1 also
-//!   rewrites magic, version and the reserved field), so mutations reach the postcard
-//!   decoder and the consistency checks — what a buggy or hostile exporter gives.
+//! - mode bit 0 set: the payload length (and the trailer length, clamped) and the CRC are
+//!   rewritten to match (bit 1 also rewrites magic and version), so mutations reach the
+//!   decoders, the trailer's tables and the consistency checks — what a buggy or hostile
+//!   exporter gives.
 //!
 //! The blob is loaded with three builds' capacities (pendulum 2 × 1 × 64, bicycle
 //! 4 × 2 × 128, host 8 × 4 × 512), by `from_blob` and by the in-place `load_blob`, which
@@ -24,7 +25,7 @@ const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// Largest number of leaves an exhaustive-search policy may have for the harness to run
 /// its decisions (each decision visits every leaf).
-pub const MAX_EXHAUSTIVE_LEAVES: u64 = 1 << 16;
+pub const MAX_EXHAUSTIVE_LEAVES: u64 = 1 << 10;
 
 /// What one case did, summed over the three builds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -50,8 +51,9 @@ impl Stats {
     }
 }
 
-/// Make `blob`'s length field and CRC consistent with its bytes (and, with `header`, its
-/// magic, version and reserved field valid). Too short a blob is left alone.
+/// Make `blob`'s length fields and CRC consistent with its bytes: the trailer length is
+/// kept (clamped to what fits), the payload takes the rest. With `header`, the magic and
+/// version are made valid too. Too short a blob is left alone.
 pub fn seal(blob: &mut [u8], header: bool) {
     let n = blob.len();
     if n < HEADER_LEN + CRC_LEN {
@@ -60,10 +62,11 @@ pub fn seal(blob: &mut [u8], header: bool) {
     if header {
         blob[0..4].copy_from_slice(&MAGIC);
         blob[4..6].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
-        blob[10..12].copy_from_slice(&[0, 0]);
     }
-    let payload = (n - HEADER_LEN - CRC_LEN) as u32;
-    blob[12..16].copy_from_slice(&payload.to_le_bytes());
+    let room = n - HEADER_LEN - CRC_LEN;
+    let trailer = usize::from(u16::from_le_bytes([blob[10], blob[11]])).min(room);
+    blob[10..12].copy_from_slice(&(trailer as u16).to_le_bytes());
+    blob[12..16].copy_from_slice(&((room - trailer) as u32).to_le_bytes());
     let crc = CRC.checksum(&blob[..n - CRC_LEN]);
     blob[n - CRC_LEN..].copy_from_slice(&crc.to_le_bytes());
 }

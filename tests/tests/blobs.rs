@@ -4,14 +4,19 @@
 use std::sync::OnceLock;
 
 use bas_e2e::fuzz::{blob_case, Mutator, Stats};
-use bas_embedded::{AnyPolicy, BicyclePolicy, Error, PendulumPolicy};
+use bas_embedded::{AnyPolicy, BicyclePolicy, Error, Kernel, PendulumPolicy};
 use bas_train::export::export;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, Method, TrainConfig};
 
 fn train_blob(domain: Domain, episodes: usize, seed: u64) -> Vec<u8> {
+    train_blob_with(domain, episodes, seed, Kernel::Thesis)
+}
+
+fn train_blob_with(domain: Domain, episodes: usize, seed: u64, kernel: Kernel) -> Vec<u8> {
     let plant = domain.plant();
-    let cfg = TrainConfig::thesis(domain, Method::BasLspi);
+    let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
+    cfg.kernel = kernel;
     let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, vec![], |_| {}).unwrap();
     export(&model).unwrap().0
 }
@@ -26,6 +31,11 @@ fn blobs() -> &'static [(Domain, Vec<u8>)] {
             (
                 Domain::DoubleIntegrator,
                 train_blob(Domain::DoubleIntegrator, 300, 1),
+            ),
+            // The Gaussian kernel's blob carries a trailer of tables.
+            (
+                Domain::Pendulum,
+                train_blob_with(Domain::Pendulum, 300, 1, Kernel::Gaussian),
             ),
         ]
     })
@@ -66,7 +76,21 @@ fn the_bicycle_blob_loads_in_its_build_and_is_refused_by_the_pendulum_build() {
 
 #[test]
 fn every_bit_flip_and_truncation_of_the_bicycle_blob_is_refused() {
-    let b = bicycle();
+    walk(bicycle());
+}
+
+#[test]
+fn every_bit_flip_and_truncation_of_a_blob_with_a_trailer_is_refused() {
+    let b = &blobs()[3].1;
+    let trailer = u16::from_le_bytes([b[10], b[11]]);
+    eprintln!(
+        "Gaussian pendulum blob: {} bytes, trailer {trailer} bytes",
+        b.len()
+    );
+    walk(b);
+}
+
+fn walk(b: &[u8]) {
     assert!(AnyPolicy::from_blob(b).is_ok());
     for i in 0..b.len() {
         for bit in 0..8 {
