@@ -567,6 +567,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     }
     // The trace comes from the blob's own closed loop, whatever search the firmware runs.
     let trace = golden_trace(&policy, domain, opts.states, opts.seed);
+    prune_old_runs(&firmware_target_dir().join("runs"));
     let run_dir = firmware_target_dir().join("runs").join(format!(
         "{}-{}-{}",
         std::process::id(),
@@ -675,3 +676,20 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
 }
 
 static RUN_COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Remove run directories (trace, blob, ELF, QEMU output) older than a day.
+fn prune_old_runs(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let old = e
+            .metadata()
+            .and_then(|m| m.modified())
+            .map(|t| t.elapsed().unwrap_or_default() > Duration::from_secs(24 * 3600))
+            .unwrap_or(false);
+        if old {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
