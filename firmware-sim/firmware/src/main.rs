@@ -17,7 +17,10 @@
 //! mem <stack bytes, whole run> <stack bytes, decisions only>
 //! end <decisions>
 //! ```
-//! A failure prints `err <what>` and exits QEMU with status 1.
+//! A failure prints `err <what>` and exits QEMU with status 1; `what` is one word (flash is
+//! scarce): `load` (the blob does not load), `lattice` (bad lattice tables), `dims`, `open`
+//! (no `trace.bin`), `header`, `width` (the trace's state length is not the policy's),
+//! `truncated`, `decide` (a state was refused).
 //!
 //! Panic-freedom: unless the `semihosting-panic` feature is on, the panic handler calls a
 //! function that does not exist, so a release build links only if no panic path survives.
@@ -272,30 +275,30 @@ fn main() -> ! {
     let loaded = load();
     let t1 = ticks();
     let Some(policy) = loaded else {
-        fail(&mut out, b"blob does not load")
+        fail(&mut out, b"load")
     };
     line.start(b"load").num(elapsed(t0, t1)).send(&mut out);
 
     let lattice = match Lattice::from_blob(&BLOB.0[..], policy) {
         Ok(l) => l,
-        Err(_) => fail(&mut out, b"blob has bad lattice tables"),
+        Err(_) => fail(&mut out, b"lattice"),
     };
     let Some(dim0) = policy.action.dims.first().copied() else {
-        fail(&mut out, b"no action dimension")
+        fail(&mut out, b"dims")
     };
     let mut pwm = PwmChannel::new(sim_pwm::SimPwm::new(), &dim0);
 
     let Some(fd) = open_trace() else {
-        fail(&mut out, b"cannot open trace.bin")
+        fail(&mut out, b"open")
     };
     let mut head = [0u8; 8];
     if !read_exact(fd, &mut head) {
-        fail(&mut out, b"trace.bin: no header");
+        fail(&mut out, b"header");
     }
     let count = u32::from_le_bytes([head[0], head[1], head[2], head[3]]);
     let width = u32::from_le_bytes([head[4], head[5], head[6], head[7]]);
     if width as usize != STATE_LEN {
-        fail(&mut out, b"trace.bin: state length differs from the policy");
+        fail(&mut out, b"width");
     }
 
     // Stack high-water mark of start-up and loading (reset paint), then paint again.
@@ -305,7 +308,7 @@ fn main() -> ! {
     let mut done = 0u32;
     while done < count {
         if !read_exact(fd, &mut raw) {
-            fail(&mut out, b"trace.bin: truncated");
+            fail(&mut out, b"truncated");
         }
         let mut state = [I16F16::ZERO; STATE_LEN];
         for (x, b) in state.iter_mut().zip(raw.chunks_exact(4)) {
@@ -318,7 +321,7 @@ fn main() -> ! {
         let t1 = ticks();
         let spent = elapsed(t0, t1);
         let Ok(action) = action else {
-            fail(&mut out, b"decide refused a state")
+            fail(&mut out, b"decide")
         };
         let code0 = action.codes.first().copied().unwrap_or(0);
         let duty = pwm.set(code0).unwrap_or(0);
