@@ -1,6 +1,7 @@
 //! Closed-loop evaluation: a controller against a plant, repeated, with a 95 % interval.
 use anyhow::{anyhow, Result};
 use bas_embedded::num::input_from_f64;
+use bas_embedded::separable::Lattice;
 use bas_embedded::{AnyPolicy, AnyPolicyF64};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -119,16 +120,33 @@ pub fn codes_to_values<A: bas_embedded::Arith, const S: usize, const D: usize, c
         .collect()
 }
 
-/// The fixed-point controller of a blob: readings saturate into I16F16, the search runs in
-/// bas-embedded's fixed point.
+/// The fixed-point controller of a policy without lattice tables: readings saturate into
+/// I16F16, the search runs in bas-embedded's fixed point. For a blob, prefer
+/// [`blob_controller`], which also reads a Gaussian blob's lattice tables as the firmware does.
 pub fn fixed_controller(policy: &AnyPolicy) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
+    blob_controller(policy, None)
+}
+
+/// The controller exactly as the firmware runs a blob: through its lattice tables when it has
+/// them (the factorised Gaussian), else the generic search.
+pub fn blob_controller<'a>(
+    policy: &'a AnyPolicy,
+    lattice: Option<Lattice<'a>>,
+) -> impl Fn(&[f64]) -> Vec<f64> + Sync + 'a {
     move |s: &[f64]| {
         let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-        match policy.decide(&input) {
+        match policy.decide_with_lattice(lattice.as_ref(), &input) {
             Ok(a) => codes_to_values(policy, &a.codes),
             Err(_) => vec![f64::NAN; policy.action.dims.len()],
         }
     }
+}
+
+/// A blob's policy and, if it carries them, its lattice tables (borrowing the bytes).
+pub fn load_with_lattice(bytes: &[u8]) -> Result<(AnyPolicy, Option<Lattice<'_>>)> {
+    let policy = AnyPolicy::from_blob(bytes).map_err(|e| anyhow!("{e}"))?;
+    let lattice = Lattice::from_blob(bytes, &policy).map_err(|e| anyhow!("lattice tables: {e}"))?;
+    Ok((policy, lattice))
 }
 
 /// The f64 controller of a compiled model.

@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::eval::{evaluate, f64_controller, fixed_controller, mean_ci95};
+use crate::eval::{blob_controller, evaluate, f64_controller, load_with_lattice, mean_ci95};
 use crate::plant::Domain;
 use crate::plot::{learning_curves, Curve};
 use crate::reference::{evaluate_reference, reference};
@@ -179,11 +179,17 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
             .with_context(|| format!("{} at {episodes} episodes, seed {seed}", tc.method.name()))?;
             let train_seconds = t.elapsed().as_secs_f64();
             let float = model.compile()?;
+            // Exactly what the microcontroller runs: the exported blob, read back.
             let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
+            let mut buf = vec![0u8; 64 * 1024];
+            let n = fixed
+                .to_blob_separable(&mut buf)
+                .map_err(|e| anyhow!("blob: {e}"))?;
+            let (fixed, lattice) = load_with_lattice(&buf[..n])?;
             let test_seed = 7_000_000 + rep as u64;
             let rf = evaluate(
                 plant.as_ref(),
-                &fixed_controller(&fixed),
+                &blob_controller(&fixed, lattice),
                 cfg.eval_episodes,
                 test_seed,
             );

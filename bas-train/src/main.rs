@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use bas_embedded::blob::Header;
 use bas_embedded::num::input_from_f64;
 use bas_embedded::{Features, Search};
-use bas_train::eval::{self, evaluate, fixed_controller};
+use bas_train::eval::{self, evaluate};
 use bas_train::export::{export, load_blob};
 use bas_train::model::Model;
 use bas_train::plant::options::PlantOptions;
@@ -485,9 +485,10 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
     println!("2/4 exporting the fixed-point blob");
     export_cmd(&model_path, &blob_path)?;
     println!("3/4 running the fixed-point controller (bas-embedded) in closed loop, 20 test episodes of 3000 steps");
-    let (policy, _) = load_blob(&blob_path)?;
+    let bytes = std::fs::read(&blob_path).with_context(|| format!("cannot read {}", blob_path.display()))?;
+    let (policy, lattice) = eval::load_with_lattice(&bytes)?;
     let plant = Domain::Pendulum.plant();
-    let ctl = fixed_controller(&policy);
+    let ctl = eval::blob_controller(&policy, lattice);
     let report = evaluate(plant.as_ref(), &ctl, 20, 7);
     println!(
         "    mean total reward {:.1} ± {:.1} (95 %), {:.0} % of episodes balanced for 3000 steps, mean {:.0} steps (best possible 3000)",

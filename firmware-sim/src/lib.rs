@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use anyhow::{bail, Result};
 use bas_embedded::num::input_from_f64;
-use bas_train::eval::{evaluate, fixed_controller, EvalReport};
+use bas_train::eval::{blob_controller, evaluate, EvalReport};
 use bas_train::export::load_blob;
 use bas_train::plant::{Domain, Plant};
 use serde::Serialize;
@@ -75,7 +75,8 @@ pub fn run_on(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (policy, _) = load_blob(policy_path)?;
+    let (_, bytes) = load_blob(policy_path)?;
+    let (policy, lattice) = bas_train::eval::load_with_lattice(&bytes)?;
     if usize::from(policy.state_len) != plant.state_names().len()
         || policy.action.dims.len() != plant.action_variables().len()
     {
@@ -89,7 +90,8 @@ pub fn run_on(
             plant.action_variables().len()
         );
     }
-    let ctl = fixed_controller(&policy);
+    // The firmware's own decision path (lattice tables for a Gaussian blob).
+    let ctl = blob_controller(&policy, lattice);
     let report = evaluate(plant, &ctl, episodes, seed);
     // Decision throughput, measured on the start states of the episodes.
     let mut rng = bas_train::eval::episode_rng(seed, 0);
@@ -107,7 +109,7 @@ pub fn run_on(
     let mut sink = 0u32;
     for _ in 0..reps {
         for s in &probe {
-            if let Ok(a) = policy.decide(std::hint::black_box(s)) {
+            if let Ok(a) = policy.decide_with_lattice(lattice.as_ref(), std::hint::black_box(s)) {
                 sink = sink.wrapping_add(u32::from(a.codes.first().copied().unwrap_or(0)));
             }
         }
