@@ -96,6 +96,8 @@ pub struct Run {
     pub balanced_fixed: f64,
     /// Training time in seconds.
     pub train_seconds: f64,
+    /// Why no controller came out of this run (learning or export failed), if so.
+    pub failed: Option<String>,
 }
 
 /// Mean and interval of one method at one point.
@@ -119,6 +121,8 @@ pub struct Point {
     pub balanced_fixed: f64,
     /// Mean training time.
     pub train_seconds: f64,
+    /// Runs that gave no controller (left out of the means, counted here).
+    pub failed: usize,
 }
 
 /// Everything an experiment produced.
@@ -210,18 +214,37 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
                 return_f64: rd.mean_return,
                 balanced_fixed: rf.balanced_fraction,
                 train_seconds,
+                failed: None,
             })
         })
         .collect();
     pb.finish_and_clear();
-    let runs: Vec<Run> = runs.into_iter().collect::<Result<_>>()?;
+    // A run that produced no controller is recorded, not fatal: it is counted per point.
+    let runs: Vec<Run> = runs
+        .into_iter()
+        .zip(&jobs)
+        .map(|(r, &(m, p, rep))| {
+            r.unwrap_or_else(|e| Run {
+                method: cfg.methods[m].method.name().to_string(),
+                episodes: cfg.points[p],
+                rep,
+                seed: seed_of(p, rep),
+                return_fixed: f64::NAN,
+                return_f64: f64::NAN,
+                balanced_fixed: f64::NAN,
+                train_seconds: f64::NAN,
+                failed: Some(format!("{e:#}")),
+            })
+        })
+        .collect();
     let mut points = Vec::new();
     for tc in &cfg.methods {
         for &episodes in &cfg.points {
-            let sel: Vec<&Run> = runs
+            let all = runs
                 .iter()
-                .filter(|r| r.method == tc.method.name() && r.episodes == episodes)
-                .collect();
+                .filter(|r| r.method == tc.method.name() && r.episodes == episodes);
+            let failed = all.clone().filter(|r| r.failed.is_some()).count();
+            let sel: Vec<&Run> = all.filter(|r| r.failed.is_none()).collect();
             let (mean_fixed, ci95_fixed) =
                 mean_ci95(&sel.iter().map(|r| r.return_fixed).collect::<Vec<_>>());
             let (mean_f64, ci95_f64) =
@@ -238,6 +261,7 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
                     / sel.len().max(1) as f64,
                 train_seconds: sel.iter().map(|r| r.train_seconds).sum::<f64>()
                     / sel.len().max(1) as f64,
+                failed,
             });
         }
     }
@@ -264,12 +288,12 @@ fn write(
     let dir = &cfg.out;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut runs_csv = String::from(
-        "method,episodes,rep,seed,return_fixed,return_f64,balanced_fixed,train_seconds\n",
+        "method,episodes,rep,seed,return_fixed,return_f64,balanced_fixed,train_seconds,failed\n",
     );
     for r in runs {
         writeln!(
             runs_csv,
-            "{},{},{},{},{},{},{},{:.4}",
+            "{},{},{},{},{},{},{},{:.4},{}",
             r.method,
             r.episodes,
             r.rep,
@@ -277,15 +301,16 @@ fn write(
             r.return_fixed,
             r.return_f64,
             r.balanced_fixed,
-            r.train_seconds
+            r.train_seconds,
+            r.failed.as_deref().unwrap_or("").replace([',', '\n'], ";")
         )?;
     }
     let mut sum_csv =
-        String::from("method,episodes,reps,mean_fixed,ci95_fixed,mean_f64,ci95_f64,balanced_fixed,train_seconds\n");
+        String::from("method,episodes,reps,mean_fixed,ci95_fixed,mean_f64,ci95_f64,balanced_fixed,train_seconds,failed\n");
     for p in points {
         writeln!(
             sum_csv,
-            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            "{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4},{}",
             p.method,
             p.episodes,
             p.reps,
@@ -294,10 +319,11 @@ fn write(
             p.mean_f64,
             p.ci95_f64,
             p.balanced_fixed,
-            p.train_seconds
+            p.train_seconds,
+            p.failed
         )?;
     }
-    writeln!(sum_csv, "reference,,,{:.4},,,,,", reference.1)?;
+    writeln!(sum_csv, "reference,,,{:.4},,,,,,", reference.1)?;
     let runs_path = dir.join(format!("{name}-runs.csv"));
     let sum_path = dir.join(format!("{name}-summary.csv"));
     crate::write_atomic(&runs_path, runs_csv.as_bytes())?;
@@ -342,7 +368,7 @@ fn write(
 /// The summary as a text table.
 pub fn table(points: &[Point]) -> String {
     let mut s = format!(
-        "{:<16} {:>8} {:>5} {:>12} {:>9} {:>12} {:>9} {:>9} {:>8}\n",
+        "{:<16} {:>8} {:>5} {:>12} {:>9} {:>12} {:>9} {:>9} {:>8} {:>6}\n",
         "method",
         "episodes",
         "reps",
@@ -351,12 +377,13 @@ pub fn table(points: &[Point]) -> String {
         "f64 mean",
         "± 95 %",
         "balanced",
-        "train s"
+        "train s",
+        "failed"
     );
     for p in points {
         let _ = writeln!(
             s,
-            "{:<16} {:>8} {:>5} {:>12.2} {:>9.2} {:>12.2} {:>9.2} {:>8.0}% {:>8.2}",
+            "{:<16} {:>8} {:>5} {:>12.2} {:>9.2} {:>12.2} {:>9.2} {:>8.0}% {:>8.2} {:>6}",
             p.method,
             p.episodes,
             p.reps,
@@ -365,7 +392,8 @@ pub fn table(points: &[Point]) -> String {
             p.mean_f64,
             p.ci95_f64,
             100.0 * p.balanced_fixed,
-            p.train_seconds
+            p.train_seconds,
+            p.failed
         );
     }
     s

@@ -47,6 +47,12 @@ pub struct Learned {
     pub ridge_used: f64,
 }
 
+/// Weights a learner should not continue from: not finite, or beyond 1e9 (no value of
+/// these problems comes near; only a diverging fixed-point iteration gets there).
+fn diverged(w: &DVector<f64>) -> bool {
+    w.iter().any(|x| !x.is_finite() || x.abs() > 1e9)
+}
+
 /// Solve A w = b; where A is singular or the solution is not finite, add a growing ridge.
 pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f64) {
     if let Some(w) = a.clone().lu().solve(b) {
@@ -101,6 +107,16 @@ pub fn lspi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize))
         let a = &phi_t * (&s.phi - next);
         let (w_new, r) = solve(&a, &b, opts.ridge);
         ridge_used = ridge_used.max(r);
+        if diverged(&w_new) {
+            // The fixed point ran away (too few samples for the features): keep the last
+            // bounded weights and say that the learner did not converge.
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: false,
+                ridge_used: ridge_used,
+            };
+        }
         let delta = (&w_new - &w).norm();
         w = w_new;
         progress(it);
@@ -161,6 +177,16 @@ pub fn fqi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
             (0..s.phi.nrows()).map(|i| s.reward[i] + s.discount[i] * vl[i].max(vr[i])),
         );
         let w_new = reg.fit(&y);
+        if diverged(&w_new) {
+            // The fixed point ran away (too few samples for the features): keep the last
+            // bounded weights and say that the learner did not converge.
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: false,
+                ridge_used: 0.0,
+            };
+        }
         let delta = (&w_new - &w).norm();
         w = w_new;
         progress(it);
@@ -238,6 +264,16 @@ pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize))
         let a = &phi_t * (&phi_sa - next);
         let (w_new, r) = solve(&a, &b, opts.ridge);
         ridge_used = ridge_used.max(r);
+        if diverged(&w_new) {
+            // The fixed point ran away (too few samples for the features): keep the last
+            // bounded weights and say that the learner did not converge.
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: false,
+                ridge_used: ridge_used,
+            };
+        }
         let delta = (&w_new - &w).norm();
         w = w_new;
         progress(it);
@@ -286,6 +322,16 @@ pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
                     .map(|&i| s.reward[i] + s.discount[i] * best[i]),
             );
             w_new.rows_mut(c * f, f).copy_from(&regs[c].fit(&y));
+        }
+        if diverged(&w_new) {
+            // The fixed point ran away (too few samples for the features): keep the last
+            // bounded weights and say that the learner did not converge.
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: false,
+                ridge_used: 0.0,
+            };
         }
         let delta = (&w_new - &w).norm();
         w = w_new;
@@ -344,6 +390,16 @@ pub fn lspi_exhaustive(
         let a = &phi_t * (phi - next);
         let (w_new, r) = solve(&a, &b, opts.ridge);
         ridge_used = ridge_used.max(r);
+        if diverged(&w_new) {
+            // The fixed point ran away (too few samples for the features): keep the last
+            // bounded weights and say that the learner did not converge.
+            return Learned {
+                weights: w.iter().copied().collect(),
+                iterations: it,
+                converged: false,
+                ridge_used: ridge_used,
+            };
+        }
         let delta = (&w_new - &w).norm();
         w = w_new;
         progress(it);
