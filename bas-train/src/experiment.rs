@@ -49,12 +49,13 @@ impl ExperimentConfig {
                 ],
                 vec![50, 100, 200, 400, 700, 1000],
             ),
+            // The same order (and so colours) as the pendulum's figure.
             Domain::DoubleIntegrator => (
                 vec![
-                    Method::BasLspi,
                     Method::BasFqi,
-                    Method::ExhaustiveLspi,
+                    Method::BasLspi,
                     Method::CoarseLspi,
+                    Method::ExhaustiveLspi,
                 ],
                 vec![50, 100, 200, 500, 1000],
             ),
