@@ -94,7 +94,13 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         if largest > 0.0 {
             exp = libm::floor(libm::log2(f64::from(WEIGHT_RAW_MAX) / largest)) as i32;
         }
-        let exp = exp.clamp(-100, 100);
+        let mut exp = exp.clamp(-100, 100);
+        // log2 may round up at a power of two: step down until the largest weight fits.
+        while exp > -100
+            && libm::round(largest * libm::exp2(f64::from(exp))) > f64::from(WEIGHT_RAW_MAX)
+        {
+            exp = exp.saturating_sub(1);
+        }
         let scale = libm::exp2(f64::from(exp));
         let mut weights = heapless::Vec::new();
         for w in &p.weights {

@@ -129,3 +129,18 @@ fn wrong_state_length_is_an_error_not_a_panic() {
         })
     );
 }
+
+#[test]
+fn weights_at_power_of_two_boundaries_quantise() {
+    // The blob-wide exponent must leave the largest weight within 23 bits even where log2
+    // rounds at a power of two.
+    for k in -30..60 {
+        for eps in [-1e-15, 0.0, 1e-15, 1e-9] {
+            let mut p = peaked(4, 0.2, Search::BinaryV);
+            let big = 2f64.powi(k) * (1.0 + eps);
+            p.weights = [big, -0.5 * big, 0.25].into_iter().collect();
+            let q = PFx::quantise(&p).unwrap_or_else(|e| panic!("2^{k}·(1{eps:+e}): {e}"));
+            assert!(q.weights.iter().all(|w| w.unsigned_abs() <= 1 << 23));
+        }
+    }
+}
