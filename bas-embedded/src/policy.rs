@@ -8,6 +8,9 @@ use crate::error::Error;
 use crate::features::{cells, grid_sums, Features, Kernel, MAX_AXES, MAX_CELLS, MAX_CENTRES};
 use crate::num::{Arith, MAX_WEIGHTS};
 
+/// Most resolution bits, summed over the dimensions, an exhaustive search may enumerate.
+pub const EXHAUSTIVE_MAX_BITS: u32 = 16;
+
 /// How values steer the search (thesis chapter 5, appendix A, and the baselines).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[non_exhaustive]
@@ -227,6 +230,16 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                     return Err(Error::Invalid("features.terms: exponent above 4"));
                 }
             }
+        }
+        // The exhaustive search enumerates every joint action: bound it (2^16 evaluations), so
+        // no blob can make a decision that never returns.
+        let joint_bits: u32 = self.action.dims.iter().map(|d| u32::from(d.bits)).sum();
+        if self.search == Search::Exhaustive && joint_bits > EXHAUSTIVE_MAX_BITS {
+            return Err(Error::Capacity {
+                what: "bits of an exhaustively searched action space",
+                needed: joint_bits as usize,
+                capacity: EXHAUSTIVE_MAX_BITS as usize,
+            });
         }
         let want = self.feature_len().saturating_mul(self.search.blocks());
         if self.weights.len() != want {

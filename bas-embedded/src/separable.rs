@@ -431,7 +431,7 @@ mod tests {
         for _ in 0..dims {
             let _ = centres.push(grid(n_action));
         }
-        let n_w = 1 + 5 * (n_action as usize).pow(dims as u32);
+        let n_w = 1 + 5 * n_action.pow(dims as u32);
         AnyPolicy {
             action: ActionSpace {
                 dims: (0..dims)

@@ -114,7 +114,7 @@ pub fn lspi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize))
                 weights: w.iter().copied().collect(),
                 iterations: it,
                 converged: false,
-                ridge_used: ridge_used,
+                ridge_used,
             };
         }
         let delta = (&w_new - &w).norm();
@@ -271,7 +271,7 @@ pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize))
                 weights: w.iter().copied().collect(),
                 iterations: it,
                 converged: false,
-                ridge_used: ridge_used,
+                ridge_used,
             };
         }
         let delta = (&w_new - &w).norm();
@@ -397,7 +397,7 @@ pub fn lspi_exhaustive(
                 weights: w.iter().copied().collect(),
                 iterations: it,
                 converged: false,
-                ridge_used: ridge_used,
+                ridge_used,
             };
         }
         let delta = (&w_new - &w).norm();

@@ -485,7 +485,8 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
     println!("2/4 exporting the fixed-point blob");
     export_cmd(&model_path, &blob_path)?;
     println!("3/4 running the fixed-point controller (bas-embedded) in closed loop, 20 test episodes of 3000 steps");
-    let bytes = std::fs::read(&blob_path).with_context(|| format!("cannot read {}", blob_path.display()))?;
+    let bytes = std::fs::read(&blob_path)
+        .with_context(|| format!("cannot read {}", blob_path.display()))?;
     let (policy, lattice) = eval::load_with_lattice(&bytes)?;
     let plant = Domain::Pendulum.plant();
     let ctl = eval::blob_controller(&policy, lattice);
