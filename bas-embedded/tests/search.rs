@@ -1,7 +1,8 @@
 #![allow(
     clippy::unwrap_used,
     clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
+    clippy::arithmetic_side_effects,
+    clippy::panic
 )] // tests fail by panicking
 //! The search lands exactly where the thesis says, in f64 and in fixed point alike.
 //!
