@@ -96,45 +96,48 @@ fn greedy_next(s: &VSamples, w: &DVector<f64>) -> DMatrix<f64> {
 }
 
 /// LSPI in the V form: the policy picks the better child; LSTD on the transformed samples.
-pub fn lspi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+pub fn lspi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
     let f = s.phi.ncols();
-    let mut w = DVector::zeros(f);
     let phi_t = s.phi.transpose();
     let b = &phi_t * &s.reward;
-    let mut ridge_used: f64 = 0.0;
-    for it in 1..=opts.max_iterations {
-        let next = greedy_next(s, &w);
+    iterate(opts, f, progress, |w| {
+        let next = greedy_next(s, w);
         let a = &phi_t * (&s.phi - next);
-        let (w_new, r) = solve(&a, &b, opts.ridge);
+        solve(&a, &b, opts.ridge)
+    })
+}
+
+/// The fixed-point iteration every learner shares: `step` maps the current weights to the
+/// next (and the ridge it had to add); stop at ‖Δw‖ < ε, at the limit, or where the iteration
+/// runs away (then the last bounded weights are kept and it did not converge).
+fn iterate(
+    opts: LearnOptions,
+    n: usize,
+    mut progress: impl FnMut(usize),
+    mut step: impl FnMut(&DVector<f64>) -> (DVector<f64>, f64),
+) -> Learned {
+    let mut w = DVector::zeros(n);
+    let mut ridge_used: f64 = 0.0;
+    let done = |w: &DVector<f64>, it, converged, ridge_used| Learned {
+        weights: w.iter().copied().collect(),
+        iterations: it,
+        converged,
+        ridge_used,
+    };
+    for it in 1..=opts.max_iterations {
+        let (w_new, r) = step(&w);
         ridge_used = ridge_used.max(r);
         if diverged(&w_new) {
-            // The fixed point ran away (too few samples for the features): keep the last
-            // bounded weights and say that the learner did not converge.
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: false,
-                ridge_used,
-            };
+            return done(&w, it, false, ridge_used);
         }
         let delta = (&w_new - &w).norm();
         w = w_new;
         progress(it);
         if delta < opts.epsilon {
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: true,
-                ridge_used,
-            };
+            return done(&w, it, true, ridge_used);
         }
     }
-    Learned {
-        weights: w.iter().copied().collect(),
-        iterations: opts.max_iterations,
-        converged: false,
-        ridge_used,
-    }
+    done(&w, opts.max_iterations, false, ridge_used)
 }
 
 /// Cholesky-solved ridge regression `(ΦᵀΦ + λI)⁻¹ Φᵀ`, prepared once.
@@ -166,45 +169,18 @@ impl Regressor {
 }
 
 /// Fitted V iteration: regress V on r + d · max(V(left), V(right)), repeat.
-pub fn fqi_v(s: &VSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+pub fn fqi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
     let reg = Regressor::new(&s.phi, opts.ridge);
-    let mut w = DVector::zeros(s.phi.ncols());
-    for it in 1..=opts.max_iterations {
-        let vl = &s.left * &w;
-        let vr = &s.right * &w;
+    iterate(opts, s.phi.ncols(), progress, |w| {
+        let vl = &s.left * w;
+        let vr = &s.right * w;
         let y = DVector::from_iterator(
             s.phi.nrows(),
             (0..s.phi.nrows()).map(|i| s.reward[i] + s.discount[i] * vl[i].max(vr[i])),
         );
         let w_new = reg.fit(&y);
-        if diverged(&w_new) {
-            // The fixed point ran away (too few samples for the features): keep the last
-            // bounded weights and say that the learner did not converge.
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: false,
-                ridge_used: 0.0,
-            };
-        }
-        let delta = (&w_new - &w).norm();
-        w = w_new;
-        progress(it);
-        if delta < opts.epsilon {
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: true,
-                ridge_used: 0.0,
-            };
-        }
-    }
-    Learned {
-        weights: w.iter().copied().collect(),
-        iterations: opts.max_iterations,
-        converged: false,
-        ridge_used: 0.0,
-    }
+        (w_new, 0.0)
+    })
 }
 
 /// Features of (x, c) in the block layout: φ in block c, zeros in the others.
@@ -247,55 +223,25 @@ fn q_greedy(next: &DMatrix<f64>, w: &DVector<f64>, blocks: usize) -> Vec<usize> 
 
 /// LSPI in the Q form of appendix A: a two-action MDP over (s, p), one block per choice.
 /// With more blocks it is ordinary discrete-action LSPI (the coarse baseline).
-pub fn lspi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+pub fn lspi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
     let f = s.phi.ncols();
     let k = s.blocks;
     let phi_sa = blocked(&s.phi, k, |i| usize::from(s.choice[i]));
     let phi_t = phi_sa.transpose();
     let b = &phi_t * &s.reward;
-    let mut w = DVector::zeros(k * f);
-    let mut ridge_used: f64 = 0.0;
-    for it in 1..=opts.max_iterations {
-        let pi = q_greedy(&s.next, &w, k);
+    iterate(opts, k * f, progress, |w| {
+        let pi = q_greedy(&s.next, w, k);
         let mut next = blocked(&s.next, k, |i| pi[i]);
         for i in 0..next.nrows() {
             next.row_mut(i).scale_mut(s.discount[i]);
         }
         let a = &phi_t * (&phi_sa - next);
-        let (w_new, r) = solve(&a, &b, opts.ridge);
-        ridge_used = ridge_used.max(r);
-        if diverged(&w_new) {
-            // The fixed point ran away (too few samples for the features): keep the last
-            // bounded weights and say that the learner did not converge.
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: false,
-                ridge_used,
-            };
-        }
-        let delta = (&w_new - &w).norm();
-        w = w_new;
-        progress(it);
-        if delta < opts.epsilon {
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: true,
-                ridge_used,
-            };
-        }
-    }
-    Learned {
-        weights: w.iter().copied().collect(),
-        iterations: opts.max_iterations,
-        converged: false,
-        ridge_used,
-    }
+        solve(&a, &b, opts.ridge)
+    })
 }
 
 /// Fitted Q iteration in the Q form: one least-squares regressor per choice (block).
-pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) -> Learned {
+pub fn fqi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
     let f = s.phi.ncols();
     let k = s.blocks;
     let idx: Vec<Vec<usize>> = (0..k)
@@ -309,9 +255,8 @@ pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
         .iter()
         .map(|r| Regressor::new(&s.phi.select_rows(r.iter()), opts.ridge))
         .collect();
-    let mut w = DVector::zeros(k * f);
-    for it in 1..=opts.max_iterations {
-        let q = q_values(&s.next, &w, k);
+    iterate(opts, k * f, progress, |w| {
+        let q = q_values(&s.next, w, k);
         let best: Vec<f64> = (0..q.nrows()).map(|i| q.row(i).max()).collect();
         let mut w_new = DVector::zeros(k * f);
         for c in 0..k {
@@ -323,34 +268,8 @@ pub fn fqi_q(s: &QSamples, opts: LearnOptions, mut progress: impl FnMut(usize)) 
             );
             w_new.rows_mut(c * f, f).copy_from(&regs[c].fit(&y));
         }
-        if diverged(&w_new) {
-            // The fixed point ran away (too few samples for the features): keep the last
-            // bounded weights and say that the learner did not converge.
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: false,
-                ridge_used: 0.0,
-            };
-        }
-        let delta = (&w_new - &w).norm();
-        w = w_new;
-        progress(it);
-        if delta < opts.epsilon {
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: true,
-                ridge_used: 0.0,
-            };
-        }
-    }
-    Learned {
-        weights: w.iter().copied().collect(),
-        iterations: opts.max_iterations,
-        converged: false,
-        ridge_used: 0.0,
-    }
+        (w_new, 0.0)
+    })
 }
 
 /// LSPI with one combined approximator Q(s, a) = w·φ(s, a), maximised over every action
@@ -362,14 +281,12 @@ pub fn lspi_exhaustive(
     reward: &DVector<f64>,
     discount: &DVector<f64>,
     opts: LearnOptions,
-    mut progress: impl FnMut(usize),
+    progress: impl FnMut(usize),
 ) -> Learned {
     let f = phi.ncols();
     let phi_t = phi.transpose();
     let b = &phi_t * reward;
-    let mut w = DVector::zeros(f);
-    let mut ridge_used: f64 = 0.0;
-    for it in 1..=opts.max_iterations {
+    iterate(opts, f, progress, |w| {
         let wf: DVector<f32> = w.map(|x: f64| x as f32);
         let mut next = DMatrix::zeros(phi.nrows(), f);
         for (i, all) in next_all.iter().enumerate() {
@@ -388,36 +305,8 @@ pub fn lspi_exhaustive(
             }
         }
         let a = &phi_t * (phi - next);
-        let (w_new, r) = solve(&a, &b, opts.ridge);
-        ridge_used = ridge_used.max(r);
-        if diverged(&w_new) {
-            // The fixed point ran away (too few samples for the features): keep the last
-            // bounded weights and say that the learner did not converge.
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: false,
-                ridge_used,
-            };
-        }
-        let delta = (&w_new - &w).norm();
-        w = w_new;
-        progress(it);
-        if delta < opts.epsilon {
-            return Learned {
-                weights: w.iter().copied().collect(),
-                iterations: it,
-                converged: true,
-                ridge_used,
-            };
-        }
-    }
-    Learned {
-        weights: w.iter().copied().collect(),
-        iterations: opts.max_iterations,
-        converged: false,
-        ridge_used,
-    }
+        solve(&a, &b, opts.ridge)
+    })
 }
 
 #[cfg(test)]
