@@ -1470,16 +1470,7 @@ pub fn train_spec(
     );
     let (mut model, learned, samples) = train::fit(sk, transitions, &cfg, progress)
         .with_context(|| format!("{}: cannot learn", spec_path.display()))?;
-    model.calibration_states = train::calibration_sample(transitions);
-    model.provenance.samples = samples;
-    model.provenance.iterations = learned.iterations;
-    model.provenance.converged = learned.converged;
-    if learned.ridge_used > 0.0 {
-        model
-            .provenance
-            .options
-            .push(format!("ridge={:e}", learned.ridge_used));
-    }
+    train::record_outcome(&mut model, transitions, &learned, samples);
     Ok(model)
 }
 

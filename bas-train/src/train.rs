@@ -316,7 +316,14 @@ pub fn train_domain(
         }
         _ => fit(sk, &data, cfg, progress)?,
     };
-    model.calibration_states = calibration_sample(&data);
+    record_outcome(&mut model, &data, &learned, samples);
+    Ok(model)
+}
+
+/// Write what learning did into the model: calibration states, sample and iteration
+/// counts, convergence, and any ridge that had to be added.
+pub fn record_outcome(model: &mut Model, data: &[Transition], learned: &Learned, samples: usize) {
+    model.calibration_states = calibration_sample(data);
     model.provenance.samples = samples;
     model.provenance.iterations = learned.iterations;
     model.provenance.converged = learned.converged;
@@ -326,5 +333,4 @@ pub fn train_domain(
             .options
             .push(format!("ridge={:e}", learned.ridge_used));
     }
-    Ok(model)
 }
