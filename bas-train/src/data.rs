@@ -32,37 +32,19 @@ pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
 ///
 /// The same seed gives the same transitions, bit for bit.
 pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Transition> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let vars = plant.action_variables();
-    let mut out = Vec::new();
-    for _ in 0..episodes {
-        let mut s = plant.training_start(&mut rng);
-        for _ in 0..plant.training_horizon() {
-            let codes: Vec<u16> = vars
-                .iter()
-                .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
-                .collect();
-            let action: Vec<f64> = vars
-                .iter()
-                .zip(&codes)
-                .map(|(v, &c)| code_value(v, c))
-                .collect();
-            let step = plant.step(&s, &action, &mut rng);
-            let terminal = step.terminal;
-            out.push(Transition {
-                state: s,
-                codes,
-                reward: step.reward,
-                next: step.next.clone(),
-                terminal,
-            });
-            s = step.next;
-            if terminal {
-                break;
-            }
-        }
-    }
-    out
+    collect(plant, episodes, seed, |rng| {
+        let codes: Vec<u16> = vars
+            .iter()
+            .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
+            .collect();
+        let action = vars
+            .iter()
+            .zip(&codes)
+            .map(|(v, &c)| code_value(v, c))
+            .collect();
+        (codes, action)
+    })
 }
 
 /// Like [`collect_random`], but the random policy picks uniformly among a few joint
@@ -73,17 +55,31 @@ pub fn collect_random_discrete(
     episodes: usize,
     seed: u64,
 ) -> Vec<Transition> {
+    collect(plant, episodes, seed, |rng| {
+        let k = rng.gen_range(0..actions.len());
+        (vec![k as u16], actions[k].clone())
+    })
+}
+
+/// The episode loop both collectors share: `pick` draws a transition's codes and the
+/// physical action from the same random stream as the plant's noise.
+fn collect(
+    plant: &dyn Plant,
+    episodes: usize,
+    seed: u64,
+    mut pick: impl FnMut(&mut ChaCha8Rng) -> (Vec<u16>, Vec<f64>),
+) -> Vec<Transition> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
     for _ in 0..episodes {
         let mut s = plant.training_start(&mut rng);
         for _ in 0..plant.training_horizon() {
-            let k = rng.gen_range(0..actions.len());
-            let step = plant.step(&s, &actions[k], &mut rng);
+            let (codes, action) = pick(&mut rng);
+            let step = plant.step(&s, &action, &mut rng);
             let terminal = step.terminal;
             out.push(Transition {
                 state: s,
-                codes: vec![k as u16],
+                codes,
                 reward: step.reward,
                 next: step.next.clone(),
                 terminal,
