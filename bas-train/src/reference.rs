@@ -57,42 +57,39 @@ pub fn lqr(
     k
 }
 
+/// Central-difference Jacobian of `f` at 0 (an `n`-vector function of `dim` inputs), with
+/// step `h(j)` for input j.
+fn jacobian(
+    n: usize,
+    dim: usize,
+    h: impl Fn(usize) -> f64,
+    f: impl Fn(&[f64]) -> Vec<f64>,
+) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(n, dim);
+    for j in 0..dim {
+        let (mut xp, mut xm) = (vec![0.0; dim], vec![0.0; dim]);
+        xp[j] = h(j);
+        xm[j] = -h(j);
+        let (fp, fm) = (f(&xp), f(&xm));
+        for i in 0..n {
+            out[(i, j)] = (fp[i] - fm[i]) / (2.0 * h(j));
+        }
+    }
+    out
+}
+
 /// Jacobians of the plant's noise-free step at the origin (central differences).
 pub fn linearise(plant: &dyn Plant) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = plant.state_names().len();
-    let m = plant.action_variables().len();
-    let zero_s = vec![0.0; n];
-    let zero_a = vec![0.0; m];
-    let mut a = DMatrix::zeros(n, n);
-    let mut b = DMatrix::zeros(n, m);
-    let h = 1e-6;
-    for j in 0..n {
-        let mut sp = zero_s.clone();
-        let mut sm = zero_s.clone();
-        sp[j] = h;
-        sm[j] = -h;
-        let (fp, fm) = (
-            plant.nominal_next(&sp, &zero_a),
-            plant.nominal_next(&sm, &zero_a),
-        );
-        for i in 0..n {
-            a[(i, j)] = (fp[i] - fm[i]) / (2.0 * h);
-        }
-    }
-    for j in 0..m {
-        let scale = plant.action_variables()[j].max.abs().max(1e-3) * 1e-4;
-        let mut ap = zero_a.clone();
-        let mut am = zero_a.clone();
-        ap[j] = scale;
-        am[j] = -scale;
-        let (fp, fm) = (
-            plant.nominal_next(&zero_s, &ap),
-            plant.nominal_next(&zero_s, &am),
-        );
-        for i in 0..n {
-            b[(i, j)] = (fp[i] - fm[i]) / (2.0 * scale);
-        }
-    }
+    let vars = plant.action_variables();
+    let (zero_s, zero_a) = (vec![0.0; n], vec![0.0; vars.len()]);
+    let a = jacobian(n, n, |_| 1e-6, |s| plant.nominal_next(s, &zero_a));
+    let b = jacobian(
+        n,
+        vars.len(),
+        |j| vars[j].max.abs().max(1e-3) * 1e-4,
+        |u| plant.nominal_next(&zero_s, u),
+    );
     (a, b)
 }
 
