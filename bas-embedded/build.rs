@@ -9,39 +9,41 @@
 //!
 //! Both RBF kernels are functions of the squared distance t = r² alone (in kernel units,
 //! i.e. after the coordinates were divided by σ² for the thesis kernel or σ for the
-//! Gaussian): thesis k(t) = exp(-√t / 2), Gaussian k(t) = exp(-t / 2). The table is indexed
-//! like a small float: below 2^6 LSB every raw value has its own entry, above it each octave
-//! [2^e, 2^(e+1)) has SEGMENTS linearly interpolated segments. That resolves the thesis
-//! kernel's infinite slope at t = 0 without a runtime sqrt.
+//! Gaussian): thesis k(t) = exp(-√t / 2), Gaussian k(t) = exp(-t / 2). The argument is the
+//! raw sum t of two Q8.24 squared distances, a u32 (t < 256). The table is indexed like a
+//! small float: with c = leading zeros of (t | 1) and u = t << c (top bit at 31), entry
+//! `c · 32 + 64 - (u >> 26)` is the node at the start of the segment and the entry before it
+//! the node at its end (the table runs from large t to small, so that the address is one
+//! add and one subtract of shifted registers); every octave [2^e, 2^(e+1)) LSB has 32
+//! segments, and below 2^6 LSB each raw value has its own node. That resolves the thesis
+//! kernel's infinite slope at t = 0 without a runtime sqrt. Values are Q10.22 (u32).
 use std::fmt::Write as _;
 use std::{env, fs, path::Path};
 
-/// Fraction bits of the squared distance t (Q8.24, t < 128).
+/// Fraction bits of a squared distance (Q8.24).
 const T_FRAC: u32 = 24;
 /// Segments per octave = 2^SEG_BITS.
 const SEG_BITS: u32 = 5;
-/// Fraction bits of a kernel value (Q2.30).
-const K_FRAC: u32 = 30;
+/// Entries: 32 octaves of 32 from t = 2^32 down, then t = 0 (entries 1025..1056).
+const LEN: usize = 32 * 32 + 32 + 1;
 
-fn node(idx: u64) -> u64 {
-    let seg = 1u64 << SEG_BITS;
-    if idx < 2 * seg {
-        idx
-    } else {
-        let s = idx / seg - 1;
-        (seg + idx % seg) << s
+/// The raw t (LSB, may be fractional below 2^6) of entry `idx`.
+fn node(idx: usize) -> f64 {
+    if idx > 1024 {
+        return 0.0; // entry 1056 is t = 0; 1025..1055 only ever serve as its (unweighted) end
     }
+    // idx = c · 32 + 64 - i with c the leading zeros (−1 for t = 2^32) and i the top 6 bits.
+    let c = (idx as i32 - 1).div_euclid(32);
+    let i = 64 - (idx as i32 - 32 * c);
+    f64::from(i) * 2f64.powi(31 - c - SEG_BITS as i32)
 }
 
 fn table(name: &str, k: impl Fn(f64) -> f64, out: &mut String) {
-    let seg = 1u64 << SEG_BITS;
-    // Top bit of t is at most 30 (t < 2^31): last index = seg*(30 - SEG_BITS) + 2*seg - 1, plus one.
-    let len = seg * (30 - u64::from(SEG_BITS)) + 2 * seg + 1;
-    writeln!(out, "/// Kernel `{name}` at the table's nodes, Q2.30.").unwrap();
-    writeln!(out, "pub static {name}: [i32; {len}] = [").unwrap();
-    for i in 0..len {
-        let t = node(i) as f64 / f64::from(1u32 << T_FRAC);
-        let v = (k(t) * f64::from(1u32 << K_FRAC)).round() as i64;
+    writeln!(out, "/// Kernel `{name}` at the table's nodes, Q10.22.").unwrap();
+    writeln!(out, "pub static {name}: [u32; {LEN}] = [").unwrap();
+    for i in 0..LEN {
+        let t = node(i) / f64::from(1u32 << T_FRAC);
+        let v = (k(t) * f64::from(1u32 << 22)).round() as u64;
         write!(out, "{v},").unwrap();
         if i % 8 == 7 {
             out.push('\n');
@@ -52,10 +54,22 @@ fn table(name: &str, k: impl Fn(f64) -> f64, out: &mut String) {
 
 fn main() {
     let mut out = String::new();
-    writeln!(out, "/// Segment bits per octave of the kernel tables.").unwrap();
-    writeln!(out, "pub const SEG_BITS: u32 = {SEG_BITS};").unwrap();
+    writeln!(out, "/// Entries of a kernel table.").unwrap();
+    writeln!(out, "pub const LEN: usize = {LEN};").unwrap();
     table("THESIS", |t| (-t.sqrt() / 2.0).exp(), &mut out);
     table("GAUSSIAN", |t| (-t / 2.0).exp(), &mut out);
+    // Leading zeros of a byte (the last step of the Cortex-M0 bit scan); 7 for 0, so that
+    // t = 0 normalises like (0 | 1).leading_zeros() = 31.
+    writeln!(
+        out,
+        "/// Leading zeros of every byte value (7 for 0: see num.rs)."
+    )
+    .unwrap();
+    write!(out, "pub static CLZ8: [u8; 256] = [").unwrap();
+    for b in 0u32..256 {
+        write!(out, "{},", (b as u8).leading_zeros().min(7)).unwrap();
+    }
+    writeln!(out, "];").unwrap();
     let dest = Path::new(&env::var("OUT_DIR").unwrap()).join("kernel_tables.rs");
     fs::write(dest, out).unwrap();
     // Cortex-M0 (ARMv6-M) has no CLZ instruction: use the branch-free bit scan there.

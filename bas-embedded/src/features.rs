@@ -58,10 +58,8 @@ impl<A: Arith> Features<A> {
     /// Number of features (per weight block).
     pub fn len(&self) -> usize {
         match self {
-            Features::Rbf { centres, .. } => centres
-                .iter()
-                .fold(1usize, |acc, c| acc.saturating_mul(c.len()))
-                .saturating_add(1),
+            // At most 8^6 cells (MAX_CENTRES^MAX_AXES): the product cannot wrap.
+            Features::Rbf { centres, .. } => cells(centres).wrapping_add(1),
             Features::Poly { terms } => terms.len(),
         }
     }
@@ -73,8 +71,9 @@ impl<A: Arith> Features<A> {
 
 /// Number of cells of the grid over `axes` (product of centre counts).
 pub(crate) fn cells<C>(axes: &[Vec<C, MAX_CENTRES>]) -> usize {
-    axes.iter()
-        .fold(1usize, |acc, c| acc.saturating_mul(c.len()))
+    // At most 8^6 (MAX_CENTRES^MAX_AXES): the product cannot wrap (a saturating multiply
+    // would cost a 64-bit product per node on Cortex-M0).
+    axes.iter().fold(1usize, |acc, c| acc.wrapping_mul(c.len()))
 }
 
 /// Squared-distance sums of every cell of the grid over `coords`, last axis fastest.
@@ -114,7 +113,8 @@ pub(crate) fn grid_sums<A: Arith>(
             *slot = A::sq_dist(*x, *c);
         }
         let n = cs.len();
-        if n == 0 || len.saturating_mul(n) > out.len().min(MAX_CELLS) {
+        // len ≤ 64 and n ≤ 8: the product cannot wrap.
+        if n == 0 || len.wrapping_mul(n) > out.len().min(MAX_CELLS) {
             return 0;
         }
         let d = d.get(..n).unwrap_or(&[]);

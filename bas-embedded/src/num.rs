@@ -28,6 +28,9 @@ use crate::tables;
 /// Largest squared distance (kernel units) the feature map distinguishes: just below 128.
 pub const T_MAX: f64 = 128.0 - 1.0 / (1u64 << 24) as f64;
 
+/// Largest coordinate magnitude (kernel units): state limits, centres and search points.
+pub const COORD_MAX: f64 = 64.0;
+
 /// Largest number of weights a policy may have (keeps the `i64` node value exact).
 pub const MAX_WEIGHTS: usize = 512;
 
@@ -64,12 +67,20 @@ pub trait Arith {
     fn point(origin: Self::Coord, step: Self::Step, h: u32) -> Self::Coord;
     /// `min((a - c)², T_MAX)`.
     fn sq_dist(a: Self::Coord, c: Self::Coord) -> Self::Sq;
+    /// Whether a coordinate lies in [-64, 64] (every coordinate of a valid policy does).
+    fn coord_ok(c: Self::Coord) -> bool;
     /// The zero squared distance.
     fn sq_zero() -> Self::Sq;
     /// `min(a + b, T_MAX)`.
     fn add_sq(a: Self::Sq, b: Self::Sq) -> Self::Sq;
-    /// The radial basis function of a squared distance.
-    fn kernel(kernel: Kernel, t: Self::Sq) -> Self::Feat;
+    /// The radial basis function at `s + a`, the sum of a state cell's and an action cell's
+    /// squared distances: each is below `T_MAX` (128), the sum is *not* saturated (< 256).
+    fn kernel_sum(kernel: Kernel, s: Self::Sq, a: Self::Sq) -> Self::Feat;
+    /// The radial basis function of one squared distance.
+    #[inline(always)]
+    fn kernel(kernel: Kernel, t: Self::Sq) -> Self::Feat {
+        Self::kernel_sum(kernel, t, Self::sq_zero())
+    }
     /// The constant feature, 1.
     fn one() -> Self::Feat;
     /// A coordinate used as a polynomial factor.
@@ -86,6 +97,8 @@ pub trait Arith {
     fn ge_mask(candidate: Self::Value, best: Self::Value) -> u32;
     /// `if mask != 0 { a } else { b }` for values.
     fn select_value(mask: u32, a: Self::Value, b: Self::Value) -> Self::Value;
+    /// `a - b` for values.
+    fn diff(a: Self::Value, b: Self::Value) -> Self::Value;
 
     /// The RBF value of a node: `w_0 + Σ_i Σ_j w_ij · kernel(add_sq(s_i, a_j))` over the state
     /// cells' sums `s_i` (outer) and the action cells' sums `a_j` (inner), the feature order.
@@ -106,11 +119,30 @@ pub trait Arith {
         for s in state {
             for a in action {
                 if let Some(wi) = w.next() {
-                    acc = Self::mac(acc, *wi, Self::kernel(kernel, Self::add_sq(*s, *a)));
+                    acc = Self::mac(acc, *wi, Self::kernel_sum(kernel, *s, *a));
                 }
             }
         }
         acc
+    }
+
+    /// `rbf_sum(w, state, left) - rbf_sum(w, state, right)`: the binary V search's comparison
+    /// of two children (same state cells, `left.len() == right.len()`). Comparing it with
+    /// zero decides exactly as comparing the two sums (in f64 too: `a - b > 0 ⇔ a > b` for
+    /// finite values). Fixed point specialises it to one pass over the weights for both
+    /// children, exact, so the same value.
+    #[inline(always)]
+    fn rbf_diff(
+        kernel: Kernel,
+        w: &[Self::Weight],
+        state: &[Self::Sq],
+        left: &[Self::Sq],
+        right: &[Self::Sq],
+    ) -> Self::Value {
+        Self::diff(
+            Self::rbf_sum(kernel, w, state, left),
+            Self::rbf_sum(kernel, w, state, right),
+        )
     }
 }
 
@@ -144,13 +176,17 @@ impl Arith for F64 {
         let d = a - c;
         (d * d).min(T_MAX)
     }
+    fn coord_ok(c: f64) -> bool {
+        c.abs() <= COORD_MAX
+    }
     fn sq_zero() -> f64 {
         0.0
     }
     fn add_sq(a: f64, b: f64) -> f64 {
         (a + b).min(T_MAX)
     }
-    fn kernel(kernel: Kernel, t: f64) -> f64 {
+    fn kernel_sum(kernel: Kernel, s: f64, a: f64) -> f64 {
+        let t = s + a;
         match kernel {
             Kernel::Thesis => libm::exp(-libm::sqrt(t) / 2.0),
             Kernel::Gaussian => libm::exp(-t / 2.0),
@@ -191,6 +227,9 @@ impl Arith for F64 {
         } else {
             b
         }
+    }
+    fn diff(a: f64, b: f64) -> f64 {
+        a - b
     }
 }
 
@@ -284,85 +323,11 @@ fn min_i64(x: i64, ceiling: i64) -> i64 {
     select_i64(neg_mask_i64(ceiling.wrapping_sub(x)), ceiling, x)
 }
 
-/// Index of the highest set bit of `x` (x ≥ 1), branch-free.
-#[cfg_attr(has_clz, allow(dead_code))]
-#[inline(always)]
-fn top_bit(x: u32) -> u32 {
-    #[cfg(has_clz)]
-    {
-        31u32.wrapping_sub(x.leading_zeros())
-    }
-    #[cfg(not(has_clz))]
-    {
-        // Binary bit scan with masks instead of branches (ARMv6-M has no CLZ); x < 2^31.
-        let mut x = x;
-        let mut r = 0u32;
-        let b = (0xFFFFu32.wrapping_sub(x) >> 31) << 4;
-        x >>= b;
-        r |= b;
-        let b = (0xFFu32.wrapping_sub(x) >> 31) << 3;
-        x >>= b;
-        r |= b;
-        let b = (0xFu32.wrapping_sub(x) >> 31) << 2;
-        x >>= b;
-        r |= b;
-        let b = (0x3u32.wrapping_sub(x) >> 31) << 1;
-        x >>= b;
-        r |= b;
-        // x ∈ [0, 3]: its top bit is x >> 1 (a shift, which no compiler turns into a branch).
-        r | (x >> 1)
-    }
-}
-
-#[cfg(has_clz)]
-/// Leading zeros of `x` for x < 2^31, branch-free (0 counts as 31 or 32: both give the same
-/// table position below).
-#[inline(always)]
-fn leading_zeros(x: u32) -> u32 {
-    #[cfg(has_clz)]
-    {
-        x.leading_zeros()
-    }
-    #[cfg(not(has_clz))]
-    {
-        31u32.wrapping_sub(top_bit(x | 1))
-    }
-}
-
-/// Segment bits per octave of the kernel tables.
-const SEG: u32 = tables::SEG_BITS;
-/// Fraction bits of the normalised mantissa: `t` shifted so its top bit sits at bit 30.
-const MANT: u32 = 30 - SEG;
-/// Leading zeros of a table position's top bit at the first segmented octave, plus one.
-#[cfg(has_clz)]
-const EXP_BIAS: i32 = 31 - SEG as i32;
-/// Kernel tables padded so that every index the lookup can form is in range: the lookup's
-/// exponent is at most 31 - SEG (leading zeros ≥ 0) and its mantissa index below 2^(SEG+1),
-/// so the compiler sees the bound and needs no check. The padding repeats the last node (it
-/// is never read for t < 2^31).
-const PADDED: usize = ((31 - SEG as usize) << SEG) + (2 << SEG) + 1;
-
-// Evaluated at compile time only: an out-of-range index would be a build error, not a panic.
-#[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
-const fn pad<const N: usize>(t: &[i32; N]) -> [i32; PADDED] {
-    let mut out = [0i32; PADDED];
-    let mut i = 0;
-    while i < PADDED {
-        out[i] = if i < N { t[i] } else { t[N - 1] };
-        i += 1;
-    }
-    out
-}
-
 #[cfg(not(any(feature = "kernel-thesis", feature = "kernel-gaussian")))]
 compile_error!("bas-embedded needs at least one of the features kernel-thesis, kernel-gaussian");
 
-/// The thesis kernel's table, padded (see [`PADDED`]).
-#[cfg(feature = "kernel-thesis")]
-static THESIS: [i32; PADDED] = pad(&tables::THESIS);
-/// The Gaussian's table, padded.
-#[cfg(feature = "kernel-gaussian")]
-static GAUSSIAN: [i32; PADDED] = pad(&tables::GAUSSIAN);
+/// A kernel table: `tables::LEN` Q10.22 nodes (see `build.rs` for the indexing).
+type Table = [u32; tables::LEN];
 
 /// Whether this build links the table of `kernel` (cargo features `kernel-thesis`,
 /// `kernel-gaussian`; both by default). A policy with a kernel left out does not validate.
@@ -373,109 +338,75 @@ pub const fn kernel_available(kernel: Kernel) -> bool {
     }
 }
 
-/// `max(top bit of t - SEG, 0)` (0 for t = 0), branch-free.
+/// The leading zeros `c` of `t | 1` (so c ≤ 31) and `t << c` (its top bit at 31; 0 for t = 0).
 #[inline(always)]
-fn segment_shift(t: u32) -> u32 {
+fn normalise(t: u32) -> (u32, u32) {
     #[cfg(has_clz)]
     {
-        let d = EXP_BIAS.wrapping_sub(leading_zeros(t) as i32);
-        (d & !(d >> 31)) as u32
+        let c = (t | 1).leading_zeros();
+        (c, t.wrapping_shl(c))
     }
     #[cfg(not(has_clz))]
     {
-        // A table, not a max: on ARMv6-M a compiler turns the max into a branch.
-        // Evaluated at compile time only (a bad index would be a build error).
-        #[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
-        const fn shifts() -> [u8; 32] {
-            let mut out = [0u8; 32];
-            let mut top = 0;
-            while top < 32 {
-                out[top] = if top > SEG as usize {
-                    (top - SEG as usize) as u8
-                } else {
-                    0
-                };
-                top += 1;
-            }
-            out
-        }
-        static SHIFT_OF_TOP: [u8; 32] = shifts();
-        let top = top_bit(t | 1) & 31;
-        u32::from(SHIFT_OF_TOP.get(top as usize).copied().unwrap_or(0))
+        normalise_v6m(t)
     }
 }
 
-/// Interpolate a kernel table at the raw squared distance `t` (Q8.24, 0 ≤ t < 2^31).
-///
-/// Below 2^(SEG_BITS+1) LSB each raw value has its node; above, octave e is cut into
-/// 2^SEG_BITS segments of 2^s LSB (s = e - SEG_BITS). The value is
-/// `a + ⌊(b - a) · frac / 2^s⌋` between the segment's nodes a and b; it is computed as
-/// `⌊(b - a) · (frac · 2^(MANT - s)) / 2^MANT⌋`, the same rational number, so that the shift is
-/// a constant (the mantissa `t · 2^(MANT - s)` gives index and fraction at once). Fixed
-/// instruction count for every `t`.
-#[inline(always)]
-pub(crate) fn kernel_lookup(table: &[i32; PADDED], t: i32) -> i32 {
-    let t = (t & i32::MAX) as u32;
-    let s = segment_shift(t); // max(top bit - SEG, 0)
-    let u = t.wrapping_shl(MANT.wrapping_sub(s)); // top bit at 30 (or t < 2^(SEG+1))
-    let idx = ((s << SEG) as usize).wrapping_add(((u >> MANT) & ((2 << SEG) - 1)) as usize);
-    let frac = u & ((1u32 << MANT) - 1);
-    let (a, b) = match table.get(idx..idx.wrapping_add(2)) {
-        Some(&[a, b]) => (a, b),
-        _ => (0, 0),
-    };
-    let slope = b.wrapping_sub(a);
-    a.wrapping_add(interpolate(slope, frac))
-}
-
-/// `⌊slope · frac / 2^MANT⌋` for |slope| ≤ 2^30 (nodes lie in [0, 2^30]), frac < 2^MANT.
-#[inline(always)]
-fn interpolate(slope: i32, frac: u32) -> i32 {
-    #[cfg(has_clz)]
-    {
-        (mul_i32(slope, frac as i32) >> MANT) as i32
-    }
-    #[cfg(not(has_clz))]
-    {
-        interpolate_halves(slope, frac)
-    }
-}
-
-/// [`interpolate`] in 32-bit arithmetic (ARMv6-M; tested against i64 on the host).
+/// [`normalise`] without CLZ (ARMv6-M; tested against it on the host): shift by 16 if the
+/// top half is empty, by 8 if the top byte still is, then by the byte table's count. Masks,
+/// not branches; `CLZ8[0]` is 7 so that t = 0 gives c = 31 like `(0 | 1).leading_zeros()`.
 #[inline(always)]
 #[cfg_attr(has_clz, allow(dead_code))]
-fn interpolate_halves(slope: i32, frac: u32) -> i32 {
-    {
-        // 16-bit halves, all in i32: slope = sh 2^16 + sl, frac = fh 2^16 + fl (fh < 2^9),
-        // P = sh·fh 2^32 + mid 2^16 + sl·fl with mid = sh·fl + sl·fh, |mid| < 2^31, and
-        // ⌊P / 2^25⌋ = sh·fh 2^7 + ⌊(mid + ⌊sl·fl / 2^16⌋) / 2^9⌋ (MANT = 25).
-        const _: () = assert!(MANT == 25);
-        let (sh, sl) = (slope >> 16, slope & 0xFFFF);
-        let (fh, fl) = ((frac >> 16) as i32, (frac & 0xFFFF) as i32);
-        let mid = sh.wrapping_mul(fl).wrapping_add(sl.wrapping_mul(fh));
-        let low = ((sl as u32).wrapping_mul(fl as u32) >> 16) as i32;
-        (sh.wrapping_mul(fh) << 7).wrapping_add(mid.wrapping_add(low) >> 9)
-    }
+fn normalise_v6m(t: u32) -> (u32, u32) {
+    let m = ((t >> 16).wrapping_sub(1) >> 31) << 4; // 16 when t < 2^16
+    let x = t << m;
+    let n = ((x >> 24).wrapping_sub(1) >> 31) << 3; // 8 when the top byte is empty
+    let x = x << n;
+    let z = u32::from(tables::CLZ8.get((x >> 24) as usize).copied().unwrap_or(0));
+    (m.wrapping_add(n).wrapping_add(z), x.wrapping_shl(z))
 }
 
-/// The padded table of a kernel.
+/// Interpolate a kernel table at `t`, the raw sum of two squared distances (Q8.24 each, so
+/// t < 2^32, i.e. 256 kernel units). Returns the kernel in Q10.22 (at most 2^22).
+///
+/// With `(c, u) = normalise(t)` the segment starts at entry `c · 32 + 64 - (u >> 26)` and
+/// ends at the entry before (the table runs from large t to small); the 14 bits of `u` below
+/// the index are the position in the segment: `a + ⌊(b - a) · f / 2^14⌋`. Every index is in
+/// range for every t (the compiler sees it: no bounds check), and the instruction count is
+/// the same for every t.
 #[inline(always)]
-fn table_of(kernel: Kernel) -> &'static [i32; PADDED] {
+pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
+    let (c, u) = normalise(t);
+    let e = (((c & 31) as usize) << 5)
+        .wrapping_add(64)
+        .wrapping_sub((u >> 26) as usize);
+    let (b, a) = match table.get(e.wrapping_sub(1)..e.wrapping_add(1)) {
+        Some(&[b, a]) => (b as i32, a as i32),
+        _ => (0, 0),
+    };
+    let f = ((u >> 12) & 0x3FFF) as i32;
+    // |b - a| < 2^16 (tested), so the product fits an i32.
+    a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32
+}
+
+/// The table of a kernel.
+#[inline(always)]
+fn table_of(kernel: Kernel) -> &'static Table {
     // A kernel left out of the build never gets here: its policies do not validate.
     #[cfg(all(feature = "kernel-thesis", feature = "kernel-gaussian"))]
     match kernel {
-        Kernel::Thesis => &THESIS,
-        Kernel::Gaussian => &GAUSSIAN,
+        Kernel::Thesis => &tables::THESIS,
+        Kernel::Gaussian => &tables::GAUSSIAN,
     }
     #[cfg(all(feature = "kernel-thesis", not(feature = "kernel-gaussian")))]
     {
         let _ = kernel;
-        &THESIS
+        &tables::THESIS
     }
     #[cfg(all(feature = "kernel-gaussian", not(feature = "kernel-thesis")))]
     {
         let _ = kernel;
-        &GAUSSIAN
+        &tables::GAUSSIAN
     }
 }
 
@@ -510,15 +441,21 @@ impl Arith for Fixed {
     }
     #[inline(always)]
     fn sq_dist(a: I8F24, c: I8F24) -> I8F24 {
-        // |a - c| < 2^32: its square is exact in u64.
-        // d = a - c has 33 bits: d = dh 2^32 + dl with dh ∈ {-1, 0}, and
-        // d² ≡ dl² - [dh = -1] dl 2^33 (mod 2^64), exact as d² < 2^64. No abs: compilers turn
-        // an abs into a branch on Cortex-M0.
-        let d = i64::from(a.to_bits()).wrapping_sub(i64::from(c.to_bits()));
-        let (dh, dl) = ((d >> 32) as u32, d as u32);
-        let sq = mul_u32(dl, dl).wrapping_sub(u64::from(dl & dh) << 33);
-        let t = sq >> 24;
+        // Coordinates and centres lie in [-64, 64] (validate), raw [-2^30, 2^30]: the
+        // wrapped i32 difference is the true one except d = 2^31, which wraps to -2^31, of
+        // the same square. |d| as u32 by masks (an abs becomes a branch on Cortex-M0).
+        let d = a.to_bits().wrapping_sub(c.to_bits());
+        #[cfg(not(has_clz))]
+        let m = core::hint::black_box(d >> 31);
+        #[cfg(has_clz)]
+        let m = d >> 31;
+        let ad = (d ^ m).wrapping_sub(m) as u32;
+        let t = mul_u32(ad, ad) >> 24; // < 2^38
         I8F24::from_bits(min_i64(t as i64, i64::from(T_MAX_RAW)) as i32)
+    }
+    fn coord_ok(c: I8F24) -> bool {
+        // 64 in Q8.24 (a constant; COORD_MAX is its f64 twin).
+        c.unsigned_abs() <= fixed::types::U8F24::from_bits(64 << 24)
     }
     #[inline(always)]
     fn sq_zero() -> I8F24 {
@@ -531,8 +468,10 @@ impl Arith for Fixed {
         I8F24::from_bits(sat_sum(a.to_bits() as u32, b.to_bits() as u32))
     }
     #[inline(always)]
-    fn kernel(kernel: Kernel, t: I8F24) -> I2F30 {
-        I2F30::from_bits(kernel_lookup(table_of(kernel), t.to_bits()))
+    fn kernel_sum(kernel: Kernel, s: I8F24, a: I8F24) -> I2F30 {
+        // Both parts lie in [0, 2^31): their u32 sum does not wrap. Q10.22 << 8 = Q2.30.
+        let t = (s.to_bits() as u32).wrapping_add(a.to_bits() as u32);
+        I2F30::from_bits((kernel_lookup(table_of(kernel), t) << 8) as i32)
     }
     #[inline(always)]
     fn one() -> I2F30 {
@@ -570,65 +509,141 @@ impl Arith for Fixed {
     fn select_value(mask: u32, a: i64, b: i64) -> i64 {
         select_i64(mask, a, b)
     }
+    #[inline(always)]
+    fn diff(a: i64, b: i64) -> i64 {
+        a.wrapping_sub(b)
+    }
+
+    #[inline(always)]
+    fn rbf_diff(
+        kernel: Kernel,
+        w: &[i32],
+        state: &[I8F24],
+        left: &[I8F24],
+        right: &[I8F24],
+    ) -> i64 {
+        // Σ w · (k_left - k_right) << 8, the difference of the two rbf_sum values (w_0
+        // cancels), exact; the kernels differ by at most 2^22.
+        let table = table_of(kernel);
+        let w = w.get(1..).unwrap_or(&[]);
+        let na = left.len().min(right.len());
+        let mut start = 0usize;
+        #[cfg(has_clz)]
+        {
+            let mut acc = 0i64;
+            for s in state {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                    break;
+                };
+                start = start.wrapping_add(na);
+                let s = s.to_bits() as u32;
+                for ((l, r), wi) in left.iter().zip(right).zip(row) {
+                    let kl = kernel_lookup(table, s.wrapping_add(l.to_bits() as u32));
+                    let kr = kernel_lookup(table, s.wrapping_add(r.to_bits() as u32));
+                    acc = acc.wrapping_add(mul_i32(*wi, kl.wrapping_sub(kr) as i32));
+                }
+            }
+            acc << 8
+        }
+        #[cfg(not(has_clz))]
+        {
+            // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves:
+            // with w = wh 2^16 + wl and d = dh 2^16 + dl (dh signed),
+            // w·d = (wh·d + wl·dh) 2^16 + wl·dl, the first part below 2^30 in magnitude (an
+            // i64 sum), the second below 2^32 (a u64 sum).
+            let mut hi = 0i64;
+            let mut lo = 0u64;
+            for s in state {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                    break;
+                };
+                start = start.wrapping_add(na);
+                let s = s.to_bits() as u32;
+                // Eight cells at a time: a small buffer is cheap to clear.
+                for ((lc, rc), wc) in left.chunks(8).zip(right.chunks(8)).zip(row.chunks(8)) {
+                    let mut ds = [0i32; 8];
+                    for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
+                        let kl = kernel_lookup(table, s.wrapping_add(l.to_bits() as u32));
+                        let kr = kernel_lookup(table, s.wrapping_add(r.to_bits() as u32));
+                        *d = kl.wrapping_sub(kr) as i32;
+                    }
+                    for (d, wi) in ds.iter().zip(wc) {
+                        let (dh, dl) = (*d >> 16, (*d as u32) & 0xFFFF);
+                        let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
+                        let x = wh
+                            .wrapping_mul(*d)
+                            .wrapping_add((wl as i32).wrapping_mul(dh));
+                        hi = hi.wrapping_add(i64::from(x));
+                        lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
+                    }
+                }
+            }
+            (hi << 16).wrapping_add(lo as i64) << 8
+        }
+    }
 
     #[inline(always)]
     fn rbf_sum(kernel: Kernel, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
+        // The generic definition's value, Σ w · (k << 8) + w_0 · 2^30, computed as
+        // (Σ w · k + w_0 · 2^22) << 8 with the Q10.22 kernel k: exact (|Σ| < 2^54).
         let table = table_of(kernel);
         let mut w = w.iter();
         let Some(w0) = w.next() else {
             return 0;
         };
+        let w = w.as_slice();
+        let na = action.len();
+        // One row of weights per state cell (missing ones end the sum, as in the definition;
+        // a valid policy has them all).
+        let mut start = 0usize;
         #[cfg(has_clz)]
         {
-            let mut rest = w.as_slice();
-            let na = action.len();
-            let mut acc = mul_i32(*w0, 1 << 30);
+            let mut acc = i64::from(*w0) << 22;
             for s in state {
-                let s = s.to_bits() as u32;
-                let Some((row, tail)) = rest.split_at_checked(na) else {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
                     break;
                 };
-                rest = tail;
+                start = start.wrapping_add(na);
+                let s = s.to_bits() as u32;
                 for (a, wi) in action.iter().zip(row) {
-                    let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
-                    acc = acc.wrapping_add(mul_i32(*wi, f));
+                    let k = kernel_lookup(table, s.wrapping_add(a.to_bits() as u32));
+                    acc = acc.wrapping_add(mul_i32(*wi, k as i32));
                 }
             }
-            acc
+            acc << 8
         }
         #[cfg(not(has_clz))]
         {
-            // ARMv6-M: Σ w·f by 16-bit halves, w = wh 2^16 + wl, f = fh 2^16 + fl:
-            // w·f = wh·fh 2^32 + (wh·fl + wl·fh) 2^16 + wl·fl, each part summed on its own
-            // (hh mod 2^32, mid mod 2^48, ll mod 2^64 are all the final sum needs).
-            let mut hh = 0i32;
-            let mut mid = 0i64;
-            let mut ll = 0u64;
-            let mut rest = w.as_slice();
-            let na = action.len();
+            // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
+            // buffer (few live registers), then Σ w·k by halves. With w = wh 2^16 + wl and
+            // k = kh 2^16 + kl: w·k = (wh·k + wl·kh) 2^16 + wl·kl, the first part below 2^30
+            // (an i64 sum), the second below 2^32 (a u64 sum).
+            let mut hi = 0i64;
+            let mut lo = 0u64;
             for s in state {
-                let s = s.to_bits() as u32;
-                let Some((row, tail)) = rest.split_at_checked(na) else {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
                     break;
                 };
-                rest = tail;
-                for (a, wi) in action.iter().zip(row) {
-                    {
-                        let f = kernel_lookup(table, sat_sum(s, a.to_bits() as u32));
-                        let (wh, wl) = (*wi >> 16, *wi & 0xFFFF);
-                        let (fh, fl) = (f >> 16, f & 0xFFFF);
-                        hh = hh.wrapping_add(wh.wrapping_mul(fh));
-                        mid = mid
-                            .wrapping_add(i64::from(wh.wrapping_mul(fl)))
-                            .wrapping_add(i64::from(wl.wrapping_mul(fh)));
-                        ll = ll.wrapping_add(u64::from((wl as u32).wrapping_mul(fl as u32)));
+                start = start.wrapping_add(na);
+                let s = s.to_bits() as u32;
+                // Eight cells at a time: a small buffer is cheap to clear.
+                for (ac, wc) in action.chunks(8).zip(row.chunks(8)) {
+                    let mut ks = [0u32; 8];
+                    for (k, a) in ks.iter_mut().zip(ac) {
+                        *k = kernel_lookup(table, s.wrapping_add(a.to_bits() as u32));
+                    }
+                    for (k, wi) in ks.iter().zip(wc) {
+                        let (kh, kl) = (*k >> 16, *k & 0xFFFF);
+                        let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
+                        let x = wh
+                            .wrapping_mul(*k as i32)
+                            .wrapping_add(wl.wrapping_mul(kh) as i32);
+                        hi = hi.wrapping_add(i64::from(x));
+                        lo = lo.wrapping_add(u64::from(wl.wrapping_mul(kl)));
                     }
                 }
             }
-            mul_i32(*w0, 1 << 30)
-                .wrapping_add(i64::from(hh) << 32)
-                .wrapping_add(mid << 16)
-                .wrapping_add(ll as i64)
+            ((i64::from(*w0) << 22).wrapping_add(hi << 16)).wrapping_add(lo as i64) << 8
         }
     }
 }
@@ -671,34 +686,39 @@ mod tests {
         F64::kernel(k, t)
     }
 
-    /// The tables agree with f64 over a dense grid of t, with the stated bounds:
-    /// thesis kernel |err| ≤ 2.5e-5, Gaussian ≤ 6.5e-5 (linear interpolation, 32 segments per
-    /// octave; the Q2.30 rounding adds ≤ 1e-9).
+    /// The tables agree with f64 over a dense grid of t ∈ [0, 256) with the stated bounds:
+    /// thesis kernel |err| ≤ 2.5e-5, Gaussian ≤ 6.5e-5 (the chord of 32 segments per octave;
+    /// the Q10.22 nodes and floor add ≤ 3.6e-7).
     #[test]
     fn kernel_tables_match_f64() {
         for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 6.5e-5)] {
             let mut worst = 0.0f64;
             let mut raw = 0u32;
-            while raw < (1u32 << 31) - 1 {
+            loop {
                 let t = f64::from(raw) / f64::from(1u32 << 24);
-                let fx = f64::from(kernel_lookup(table_of(k), raw as i32)) / f64::from(1u32 << 30);
+                let fx = f64::from(kernel_lookup(table_of(k), raw)) / f64::from(1u32 << 22);
                 worst = worst.max((fx - kernel_f64(k, t)).abs());
-                // Geometric-ish walk: every small value, then ~20k points per octave.
+                if raw == u32::MAX {
+                    break;
+                }
+                // Every small value, then ~20k points per octave, and the last one.
                 raw = raw.saturating_add(1 + raw / 20_000);
             }
             assert!(worst <= bound, "{k:?}: worst error {worst:e} > {bound:e}");
         }
     }
 
-    /// The Cortex-M0 arithmetic (16-bit halves) equals the wide arithmetic, on edge values
-    /// and a pseudo-random sweep; and the kernel tables only ever decrease (so the
-    /// interpolation's |slope| ≤ 2^30 bound holds).
+    /// The Cortex-M0 arithmetic (16-bit halves, the bit scan without CLZ) equals the wide
+    /// arithmetic, on edge values and a pseudo-random sweep; the kernel tables only ever
+    /// decrease with t (increase along the table), by less than 2^16 per segment (so the interpolation's product fits an i32).
     #[test]
     fn cortex_m0_arithmetic_is_exact() {
         let edges = [
             0u32,
             1,
             2,
+            0xFF,
+            0x100,
             0xFFFF,
             0x1_0000,
             0x7FFF_FFFF,
@@ -725,62 +745,35 @@ mod tests {
             assert_eq!(mul_u32_halves(a, b), u64::from(a) * u64::from(b));
             let (ia, ib) = (a as i32, b as i32);
             assert_eq!(mul_i32_halves(ia, ib), i64::from(ia) * i64::from(ib));
-            let slope = (ia >> 1) % (1 << 30);
-            let frac = b & ((1 << MANT) - 1);
-            assert_eq!(
-                interpolate_halves(slope, frac),
-                ((i64::from(slope) * i64::from(frac)) >> MANT) as i32,
-                "slope {slope} frac {frac}"
-            );
+            for t in [a, a >> (b & 31)] {
+                let c = (t | 1).leading_zeros();
+                assert_eq!(normalise_v6m(t), (c, t << c), "t = {t}");
+            }
         }
         for t in [&tables::THESIS[..], &tables::GAUSSIAN[..]] {
-            assert!(t
-                .windows(2)
-                .all(|w| w[1] <= w[0] && w[0] <= 1 << 30 && w[1] >= 0));
+            assert!(t.windows(2).all(|w| w[0] <= w[1] && w[1] - w[0] < 1 << 16));
+            assert_eq!(t[t.len() - 1], 1 << 22);
         }
     }
 
-    /// The lookup with the constant-shift interpolation equals the original form
-    /// `a + ⌊(b - a) · frac / 2^s⌋` for every t on a dense sweep.
+    /// Between nodes the lookup is the chord: spot checks of the indexing at octave edges.
     #[test]
-    fn kernel_lookup_equals_the_direct_form() {
-        fn direct(table: &[i32], t: i32) -> i32 {
-            let t = (t & i32::MAX) as u32;
-            let top = 31 - (t | 1).leading_zeros();
-            let d = top as i32 - tables::SEG_BITS as i32;
-            let s = d.max(0) as u32;
-            let idx = ((s << tables::SEG_BITS) + (t >> s)) as usize;
-            let frac = t & ((1u32 << s) - 1);
-            let (a, b) = (table[idx], table[idx + 1]);
-            a + ((i64::from(b - a) * i64::from(frac)) >> s) as i32
-        }
+    fn kernel_lookup_hits_its_nodes() {
         for k in [Kernel::Thesis, Kernel::Gaussian] {
-            let raw_table: &[i32] = match k {
-                Kernel::Thesis => &tables::THESIS,
-                Kernel::Gaussian => &tables::GAUSSIAN,
-            };
-            let mut raw = 0u32;
-            while raw < (1u32 << 31) - 1 {
-                assert_eq!(
-                    kernel_lookup(table_of(k), raw as i32),
-                    direct(raw_table, raw as i32),
-                    "{k:?} t = {raw}"
-                );
-                raw = raw.saturating_add(1 + raw / 5_000);
-            }
-            let last = i32::MAX;
-            assert_eq!(kernel_lookup(table_of(k), last), direct(raw_table, last));
-        }
-    }
-
-    #[test]
-    fn top_bit_matches_leading_zeros() {
-        let mut x = 1u32;
-        while x < (1 << 31) {
-            for y in [x, x + x / 3, (x << 1) - 1] {
-                assert_eq!(top_bit(y), 31 - y.leading_zeros(), "x = {y}");
-            }
-            x <<= 1;
+            let table = table_of(k);
+            // Entry c·32 + 64 - i: octave e = 31 - c, top 6 bits i.
+            let at = |c: usize, i: usize| table[c * 32 + 64 - i];
+            assert_eq!(kernel_lookup(table, 0), table[1056]);
+            assert_eq!(kernel_lookup(table, 1), at(31, 32));
+            assert_eq!(kernel_lookup(table, 63), at(26, 63));
+            assert_eq!(kernel_lookup(table, 64), at(25, 32));
+            assert_eq!(kernel_lookup(table, 1 << 31), at(0, 32));
+            // Halfway along the last segment of octave 6 (nodes 2 LSB apart).
+            let (a, b) = (at(25, 63) as i32, at(24, 32) as i32);
+            assert_eq!(
+                kernel_lookup(table, 127) as i32,
+                a + (((b - a) * (1 << 13)) >> 14)
+            );
         }
     }
 

@@ -187,6 +187,16 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 "state_axes.row: length differs from state_len",
             ));
         }
+        // Coordinates within ±64, so that a difference of two is exact in 32 bits.
+        if self.state_axes.iter().any(|a| !A::coord_ok(a.limit)) {
+            return Err(Error::Invalid("state_axes.limit: beyond 64"));
+        }
+        for (axis, dim) in self.action_axes.iter().zip(&self.action.dims) {
+            let top = u32::from(dim.max_code()).wrapping_mul(2);
+            if !A::coord_ok(axis.origin) || !A::coord_ok(A::point(axis.origin, axis.step, top)) {
+                return Err(Error::Invalid("action_axes: search points beyond ±64"));
+            }
+        }
         let action_feature_axes = match self.search {
             Search::Discrete { count } => {
                 if dims != 1 || !(2..=16).contains(&count) {
@@ -212,6 +222,9 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 }
                 if centres.iter().any(|c| c.is_empty()) {
                     return Err(Error::Invalid("features.centres: an axis has no centre"));
+                }
+                if centres.iter().flatten().any(|c| !A::coord_ok(*c)) {
+                    return Err(Error::Invalid("features.centres: beyond ±64"));
                 }
                 let (state, action) = centres.split_at(self.state_axes.len());
                 if cells(state) > MAX_CELLS || cells(action) > MAX_CELLS {
@@ -282,6 +295,43 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         }
     }
 
+    /// `V(s, left) - V(s, right)` under weight block 0: the binary V search's comparison.
+    ///
+    /// RBF features take one pass over the weights for both children (their action cells'
+    /// sums side by side in the scratch buffer); otherwise, or when the two would not fit
+    /// it, the difference of the two node values. Comparing with zero decides as comparing
+    /// the two values ([`Arith::rbf_diff`]).
+    #[inline(never)]
+    pub(crate) fn children_diff(
+        &self,
+        terms: &mut StateTerms<A, F>,
+        left: &[u32],
+        right: &[u32],
+    ) -> A::Value {
+        if let Features::Rbf { kernel, centres } = &self.features {
+            let w = self.weights.get(..self.feature_len()).unwrap_or(&[]);
+            let action_centres = centres.get(terms.n_coords..).unwrap_or(&[]);
+            let mut ys = [A::Coord::default(); D];
+            let (lbuf, rbuf) = terms.scratch.split_at_mut(F / 2);
+            let nd = self.action_coords(left, &mut ys);
+            let nl = grid_sums::<A>(ys.get(..nd).unwrap_or(&[]), action_centres, lbuf);
+            let nd = self.action_coords(right, &mut ys);
+            let nr = grid_sums::<A>(ys.get(..nd).unwrap_or(&[]), action_centres, rbuf);
+            if nl == nr && nl > 0 {
+                return A::rbf_diff(
+                    *kernel,
+                    w,
+                    terms.sums.get(..terms.n_sums).unwrap_or(&[]),
+                    lbuf.get(..nl).unwrap_or(&[]),
+                    rbuf.get(..nr).unwrap_or(&[]),
+                );
+            }
+        }
+        let l = self.node_value(terms, left, 0, None);
+        let r = self.node_value(terms, right, 0, None);
+        A::diff(l, r)
+    }
+
     /// Value of the search point `h` (half-codes per dimension) under weight block `block`.
     /// With `out`, also writes the feature vector there (the trainer's use).
     #[inline(always)]
@@ -293,7 +343,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         out: Option<&mut [A::Feat]>,
     ) -> A::Value {
         let n = self.feature_len();
-        let start = block.saturating_mul(n);
+        let start = block.wrapping_mul(n); // block ≤ 16, n ≤ 8^6 + 1
         let w = self
             .weights
             .get(start..start.saturating_add(n))
@@ -373,7 +423,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 let na = grid_sums::<A>(ys, action_centres, &mut sums);
                 for s in terms.sums() {
                     for a in sums.get(..na).unwrap_or(&[]) {
-                        emit(A::kernel(*kernel, A::add_sq(*s, *a)), &mut acc);
+                        emit(A::kernel_sum(*kernel, *s, *a), &mut acc);
                     }
                 }
             }

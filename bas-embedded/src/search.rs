@@ -35,14 +35,26 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     /// `state` must hold exactly `state_len` readings.
     #[inline(never)]
     pub fn decide(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
-        self.decide_with(state, |_| {})
+        self.search_tree(state, None::<fn(Probe<A::Value>)>)
     }
 
-    /// [`decide`](Self::decide), reporting every comparison to `probe`.
+    /// [`decide`](Self::decide), reporting every comparison to `probe` (the same decision:
+    /// this path evaluates each child on its own to report both values, `decide` compares
+    /// them in one pass; tests hold the two equal).
     pub fn decide_with(
         &self,
         state: &[A::Input],
-        mut probe: impl FnMut(Probe<A::Value>),
+        probe: impl FnMut(Probe<A::Value>),
+    ) -> Result<Action<D>, Error> {
+        self.search_tree(state, Some(probe))
+    }
+
+    /// The search; with a probe, every child's value is computed and reported.
+    #[inline(always)]
+    fn search_tree<P: FnMut(Probe<A::Value>)>(
+        &self,
+        state: &[A::Input],
+        mut probe: Option<P>,
     ) -> Result<Action<D>, Error> {
         if state.len() != usize::from(self.state_len) {
             return Err(Error::StateLength {
@@ -75,6 +87,26 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                         let step = 1u32 << (n.wrapping_sub(level) & 31);
                         let here = h.get(j).copied().unwrap_or(0);
                         let off = step.wrapping_mul(probe_sign);
+                        if let (false, None) = (q, probe.as_ref()) {
+                            // V, no probe: one pass for both children.
+                            let mut left = h;
+                            let mut right = h;
+                            if let (Some(l), Some(r)) = (left.get_mut(j), right.get_mut(j)) {
+                                *l = here.wrapping_sub(step);
+                                *r = here.wrapping_add(step);
+                            }
+                            let d = self.children_diff(
+                                &mut terms,
+                                left.get(..nd).unwrap_or(&[]),
+                                right.get(..nd).unwrap_or(&[]),
+                            );
+                            let mask = A::left_mask(d, A::zero());
+                            let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+                            if let Some(x) = h.get_mut(j) {
+                                *x = next;
+                            }
+                            continue;
+                        }
                         let mut v = [A::zero(); 2];
                         for (side, slot) in v.iter_mut().enumerate() {
                             if let Some(x) = h.get_mut(j) {
@@ -93,12 +125,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                             );
                         }
                         let [left, right] = v;
-                        probe(Probe {
-                            dim: j,
-                            level,
-                            left,
-                            right,
-                        });
+                        if let Some(p) = probe.as_mut() {
+                            p(Probe {
+                                dim: j,
+                                level,
+                                left,
+                                right,
+                            });
+                        }
                         // here + step - (2 step if left is strictly better).
                         let mask = A::left_mask(left, right);
                         let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);

@@ -389,6 +389,24 @@ fn state(n: usize) -> impl Strategy<Value = Vec<f64>> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(3000))]
 
+    /// `decide` (both children in one pass) and `decide_with` (each child on its own, to
+    /// report both values) decide alike, for any readings, on every policy shape.
+    #[test]
+    fn one_pass_and_two_pass_searches_agree(s in state(4), near in proptest::collection::vec(-3.0..3.0f64, 4)) {
+        for (name, p) in policies() {
+            let n = usize::from(p.state_len);
+            for v in [&s, &near] {
+                let x: Vec<I16F16> = v[..n].iter().map(|&r| input_from_f64(r)).collect();
+                let fast = p.decide(&x).map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
+                let mut probes = 0usize;
+                let slow = p
+                    .decide_with(&x, |_| probes += 1)
+                    .map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
+                prop_assert_eq!(fast.codes.to_vec(), slow.codes.to_vec(), "{}: {:?}", name, v);
+            }
+        }
+    }
+
     /// Any f64 or f32 readings, converted as the crate docs say: a decision, in range.
     #[test]
     fn every_reading_gives_codes_in_range(s in state(4)) {
@@ -466,10 +484,12 @@ proptest! {
             let coord = |s: &[f64]| row.iter().zip(s).map(|(c, x)| c * x).sum::<f64>() + offset;
             let s: Vec<f64> = dir[..n].iter().map(|d| d * scale).collect();
             let c = coord(&s);
-            // Clear of the limit by more than the input rounding can move it.
-            prop_assume!(c.abs() > limit + 1e-3);
+            // Clear of the limit by more than the input rounding (half an I16F16 LSB per
+            // reading, times its coefficient) can move either state's coordinate.
+            let margin = 1e-3 + row.iter().map(|c| c.abs()).sum::<f64>() * 2f64.powi(-16);
+            prop_assume!(c.abs() > limit + margin);
             let side = c.signum();
-            let target = side * (limit + 1e-3);
+            let target = side * (limit + margin);
             let norm2: f64 = row.iter().map(|c| c * c).sum();
             let edge: Vec<f64> = row.iter().map(|r| r * (target - offset) / norm2).collect();
             prop_assert!((coord(&edge) - target).abs() < 1e-6);
