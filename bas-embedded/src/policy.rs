@@ -236,6 +236,12 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 }
             }
             Features::Poly { terms } => {
+                if !cfg!(feature = "poly") {
+                    return Err(Error::Invalid(
+                        "features.poly: this build leaves polynomial features out \
+                         (bas-embedded feature poly)",
+                    ));
+                }
                 if terms.is_empty() || terms.iter().any(|t| t.len() != axes) {
                     return Err(Error::Invalid("features.terms: one exponent per axis"));
                 }
@@ -427,6 +433,10 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                     }
                 }
             }
+            // A build without the feature refuses polynomial policies (validate).
+            #[cfg(not(feature = "poly"))]
+            Features::Poly { .. } => {}
+            #[cfg(feature = "poly")]
             Features::Poly { terms: monomials } => {
                 let mut all = [A::one(); MAX_AXES];
                 let mut n = 0usize;

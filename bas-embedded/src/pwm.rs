@@ -30,16 +30,10 @@ pub struct DutyScale {
 
 impl DutyScale {
     /// The scale from codes of `dim` to duty cycles of full scale `max_duty` (set-up time:
-    /// this divides once).
+    /// one long division, by shift and subtract).
     pub fn new(max_duty: u16, dim: &Dimension) -> Self {
         let max_code = dim.max_code().max(1);
-        let num = u64::from(max_duty) << 32;
-        let d = u64::from(max_code);
-        // ⌈num / d⌉ without overflow (num < 2^48); d ≥ 1.
-        let m = num
-            .checked_div(d)
-            .unwrap_or(0)
-            .wrapping_add(u64::from(num.checked_rem(d).unwrap_or(0) != 0));
+        let m = div_ceil(u64::from(max_duty) << 32, u64::from(max_code));
         DutyScale {
             m,
             max_code,
@@ -59,6 +53,21 @@ impl DutyScale {
     pub fn max_duty(&self) -> u16 {
         self.max_duty
     }
+}
+
+/// `⌈num / d⌉` for d ≥ 1 by shift and subtract: no division routine in the firmware (on
+/// Cortex-M a 64-bit division links about 1 KiB of library code for a set-up-time step).
+fn div_ceil(num: u64, d: u64) -> u64 {
+    let (mut q, mut r) = (0u64, 0u64);
+    for i in (0..64u32).rev() {
+        // r < d before the shift, so r < 2d ≤ 2^17 after it: no overflow.
+        r = (r << 1) | ((num >> i) & 1);
+        if r >= d {
+            r = r.wrapping_sub(d);
+            q |= 1 << i;
+        }
+    }
+    q.wrapping_add(u64::from(r != 0))
 }
 
 /// A PWM channel driven by the codes of one action dimension.
@@ -130,6 +139,24 @@ mod tests {
             min: -50.0,
             max: 50.0,
             bits,
+        }
+    }
+
+    #[test]
+    fn long_division_rounds_up_exactly() {
+        for num in [
+            0u64,
+            1,
+            2,
+            65535,
+            1 << 32,
+            65535 << 32,
+            (1 << 48) - 1,
+            u64::MAX,
+        ] {
+            for d in [1u64, 2, 3, 255, 4095, 65535, 65536, 1 << 40] {
+                assert_eq!(div_ceil(num, d), num.div_ceil(d), "{num} / {d}");
+            }
         }
     }
 

@@ -319,7 +319,8 @@ impl Drop for DirLock {
     }
 }
 
-/// Cargo features of the firmware for a policy: only the kernel table it uses is linked.
+/// Cargo features of the firmware for a policy: only the kernel table (and the feature family)
+/// it uses is linked.
 fn firmware_features(policy: &AnyPolicy) -> &'static str {
     match &policy.features {
         Features::Rbf {
@@ -331,7 +332,7 @@ fn firmware_features(policy: &AnyPolicy) -> &'static str {
             ..
         } => "kernel-gaussian",
         // Polynomial features read no kernel table; one must be linked all the same.
-        _ => "kernel-thesis",
+        _ => "kernel-thesis,poly",
     }
 }
 
@@ -448,7 +449,8 @@ fn parse_output(text: &str, dims: usize) -> Result<FirmwareOutput> {
     for line in text.lines() {
         let mut f = line.split_whitespace();
         let tag = f.next().unwrap_or("");
-        let nums: Vec<u64> = f.filter_map(|x| x.parse().ok()).collect();
+        // Numbers in hexadecimal (the firmware links no division routine to print decimal).
+        let nums: Vec<u64> = f.filter_map(|x| u64::from_str_radix(x, 16).ok()).collect();
         match tag {
             "cal" if nums.len() == 4 => out.cal = nums,
             "load" if nums.len() == 1 => out.load_ticks = nums[0],

@@ -9,7 +9,7 @@
 //! each on lm3s6965evb); the firmware times two spin loops of known length so that the host
 //! can turn ticks into instructions. Instructions, not cycles.
 //!
-//! Output (one record per line, numbers in decimal):
+//! Output (one record per line, numbers in hexadecimal):
 //! ```text
 //! cal <ticks empty window> <ticks short spin> <ticks long spin> <instructions long - short>
 //! load <ticks of Policy::from_blob>
@@ -144,27 +144,16 @@ impl Line {
             }
         }
     }
-    /// Append ` <x>` in decimal.
+    /// Append ` <x>` in hexadecimal (no division: decimal would link a division routine).
     #[inline(never)]
     fn num(&mut self, x: u32) -> &mut Self {
-        let mut digits = [0u8; 10];
-        let mut n = 0usize;
-        let mut x = x;
-        loop {
-            if let Some(d) = digits.get_mut(n) {
-                *d = b'0'.wrapping_add((x % 10) as u8);
-            }
-            n = n.wrapping_add(1);
-            x /= 10;
-            if x == 0 || n >= digits.len() {
-                break;
-            }
-        }
         self.bytes(b" ");
-        while n > 0 {
-            n = n.wrapping_sub(1);
-            if let Some(&d) = digits.get(n) {
-                self.bytes(&[d]);
+        let mut started = false;
+        for i in (0..8u32).rev() {
+            let d = ((x >> (4 * i)) & 0xF) as u8;
+            if d != 0 || started || i == 0 {
+                started = true;
+                self.bytes(&[if d < 10 { b'0' + d } else { b'a' + d - 10 }]);
             }
         }
         self
