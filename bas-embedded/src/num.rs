@@ -317,12 +317,6 @@ fn clamp_i64(x: i64, lim: i64) -> i64 {
     select_i64(neg_mask_i64(hi.wrapping_sub(lo)), lo, hi)
 }
 
-/// Branch-free `min(x, ceiling)` for non-negative i64 below 2^62.
-#[inline(always)]
-fn min_i64(x: i64, ceiling: i64) -> i64 {
-    select_i64(neg_mask_i64(ceiling.wrapping_sub(x)), ceiling, x)
-}
-
 #[cfg(not(any(feature = "kernel-thesis", feature = "kernel-gaussian")))]
 compile_error!("bas-embedded needs at least one of the features kernel-thesis, kernel-gaussian");
 
@@ -450,8 +444,15 @@ impl Arith for Fixed {
         #[cfg(has_clz)]
         let m = d >> 31;
         let ad = (d ^ m).wrapping_sub(m) as u32;
-        let t = mul_u32(ad, ad) >> 24; // < 2^38
-        I8F24::from_bits(min_i64(t as i64, i64::from(T_MAX_RAW)) as i32)
+        let sq = mul_u32(ad, ad); // ≤ 2^62
+                                  // t = sq >> 24, saturated to 2^31 - 1 in 32-bit masks: it saturates exactly when the
+                                  // high word reaches 2^23 (a 64-bit min becomes a branch on Cortex-M0).
+        let (hi, lo) = ((sq >> 32) as u32, sq as u32);
+        let over = (0u32.wrapping_sub(hi >> 23) as i32 >> 31) as u32; // all ones iff hi ≥ 2^23
+        #[cfg(not(has_clz))]
+        let over = core::hint::black_box(over);
+        let t = ((hi << 8) | (lo >> 24) | over) & (T_MAX_RAW as u32);
+        I8F24::from_bits(t as i32)
     }
     fn coord_ok(c: I8F24) -> bool {
         // 64 in Q8.24 (a constant; COORD_MAX is its f64 twin).
@@ -774,6 +775,26 @@ mod tests {
                 kernel_lookup(table, 127) as i32,
                 a + (((b - a) * (1 << 13)) >> 14)
             );
+        }
+    }
+
+    /// The squared distance equals `min((a - c)² >> 24, 2^31 - 1)` for coordinates in
+    /// [-64, 64], at the extremes and on a pseudo-random sweep.
+    #[test]
+    fn squared_distance_is_exact_and_saturates() {
+        let lim = 1i64 << 30;
+        let mut x = 0x9E37_79B9u64;
+        let mut vals: std::vec::Vec<i64> = vec![-lim, -lim + 1, -1, 0, 1, lim - 1, lim];
+        for _ in 0..2000 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+            vals.push(((x >> 33) as i64 % (2 * lim + 1)) - lim);
+        }
+        for &a in &vals {
+            for &c in vals.iter().step_by(7) {
+                let want = (((a - c) * (a - c)) >> 24).min(i64::from(i32::MAX));
+                let got = Fixed::sq_dist(I8F24::from_bits(a as i32), I8F24::from_bits(c as i32));
+                assert_eq!(i64::from(got.to_bits()), want, "a {a} c {c}");
+            }
         }
     }
 

@@ -163,7 +163,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             .action
             .dims
             .iter()
-            .any(|d| !d.min.is_finite() || !d.max.is_finite() || d.min >= d.max)
+            // In integer operations (a float compare links a library routine on Cortex-M):
+            // total order, and -0 vs +0 is no range either.
+            .any(|d| {
+                !d.min.is_finite()
+                    || !d.max.is_finite()
+                    || d.min.total_cmp(&d.max) != core::cmp::Ordering::Less
+                    || (d.min.to_bits() | d.max.to_bits()) << 1 == 0
+            })
         {
             return Err(Error::Invalid(
                 "action.dims: min must be below max, both finite",
@@ -358,6 +365,10 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             (Features::Rbf { kernel, centres }, None) => {
                 self.rbf_value(*kernel, centres, terms, h, w)
             }
+            // Never reached: validate refuses polynomial features in a build without them
+            // (and the firmware then links no general feature walk).
+            #[cfg(not(feature = "poly"))]
+            (Features::Poly { .. }, None) => A::zero(),
             (features, out) => {
                 let mut ys = [A::Coord::default(); D];
                 let nd = self.action_coords(h, &mut ys);

@@ -66,6 +66,8 @@ fn main() {
     let state_len = usize::from(blob[6]);
     let dims = usize::from(blob[7]);
     let weights = usize::from(u16::from_le_bytes([blob[8], blob[9]]));
+    // Header bytes 10..12: the trailer's length (lattice tables of the Gaussian fast path).
+    let has_lattice = u16::from_le_bytes([blob[10], blob[11]]) != 0;
     if state_len == 0 || dims == 0 || weights == 0 {
         fail(&format!(
             "BAS_POLICY={}: empty header counts",
@@ -80,6 +82,11 @@ fn main() {
     let _ = writeln!(src, "pub const DIMS: usize = {dims};");
     let _ = writeln!(src, "/// Weights of the embedded policy.");
     let _ = writeln!(src, "pub const WEIGHTS: usize = {weights};");
+    let _ = writeln!(
+        src,
+        "/// Whether the blob carries lattice tables (else the fast path is not linked)."
+    );
+    let _ = writeln!(src, "pub const HAS_LATTICE: bool = {has_lattice};");
     let _ = writeln!(src, "/// The policy type, sized exactly for the blob.");
     let _ = writeln!(
         src,

@@ -47,7 +47,7 @@ pub struct Aligned<T: ?Sized>(pub T);
 mod policy {
     include!(concat!(env!("OUT_DIR"), "/policy.rs"));
 }
-use policy::{FwPolicy, BLOB, DIMS, STATE_LEN};
+use policy::{FwPolicy, BLOB, DIMS, HAS_LATTICE, STATE_LEN};
 
 /// The device part of the vector table: one entry (cortex-m-rt wants at least one; no
 /// interrupt is enabled), instead of the 240 default entries (saves 956 bytes of flash).
@@ -268,9 +268,15 @@ fn main() -> ! {
     };
     line.start(b"load").num(elapsed(t0, t1)).send(&mut out);
 
-    let lattice = match Lattice::from_blob(&BLOB.0[..], policy) {
-        Ok(l) => l,
-        Err(_) => fail(&mut out, b"lattice"),
+    // Known when the firmware is built: without tables neither their reader nor the fast
+    // path is linked (nor kept on the stack).
+    let lattice = if HAS_LATTICE {
+        match Lattice::from_blob(&BLOB.0[..], policy) {
+            Ok(l) => l,
+            Err(_) => fail(&mut out, b"lattice"),
+        }
+    } else {
+        None
     };
     let Some(dim0) = policy.action.dims.first().copied() else {
         fail(&mut out, b"dims")
