@@ -51,8 +51,8 @@ struct DimTable<'a> {
     table_at: usize,
     /// The centres' offsets (half-codes), read once.
     offsets: [i32; MAX_CENTRES],
-    /// The table's bytes (`len` entries of 4), in place in the blob.
-    table: &'a [u8],
+    /// The table's `len` entries (4 little-endian bytes each), in place in the blob.
+    table: &'a [[u8; 4]],
 }
 
 /// The action-factor tables of a blob, read in place.
@@ -67,13 +67,6 @@ pub struct Lattice<'a> {
 fn rd16(b: &[u8], at: usize) -> Option<u16> {
     let x = b.get(at..at.checked_add(2)?)?;
     Some(u16::from_le_bytes(<[u8; 2]>::try_from(x).ok()?))
-}
-
-#[inline(always)]
-fn rd32(b: &[u8], at: usize) -> i32 {
-    b.get(at..at.wrapping_add(4))
-        .and_then(|x| <[u8; 4]>::try_from(x).ok())
-        .map_or(0, i32::from_le_bytes)
 }
 
 /// Bits needed for `x`.
@@ -134,7 +127,11 @@ impl<'a> Lattice<'a> {
         for (j, slot) in dims.iter_mut().enumerate().take(nd) {
             slot.table_at = at;
             at = at.saturating_add(slot.len.saturating_mul(4));
-            slot.table = t.get(slot.table_at..at).ok_or(bad)?;
+            let (entries, rest) = t.get(slot.table_at..at).ok_or(bad)?.as_chunks::<4>();
+            if !rest.is_empty() || entries.len() != slot.len {
+                return Err(bad);
+            }
+            slot.table = entries;
             // Every search point of the dimension must find its distance in the table.
             let top = i32::from(policy.action.dims.get(j).ok_or(bad)?.max_code()).saturating_mul(2);
             for c in 0..slot.centres {
@@ -168,14 +165,15 @@ impl<'a> Lattice<'a> {
 
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
     #[inline(always)]
-    fn factor(table: &[u8], o: i32, h: u32) -> i32 {
+    fn factor(table: &[[u8; 4]], o: i32, h: u32) -> i32 {
         let diff = (h as i32).wrapping_sub(o);
         #[cfg(not(has_clz))]
         let m = core::hint::black_box(diff >> 31);
         #[cfg(has_clz)]
         let m = diff >> 31;
         let k = (diff ^ m).wrapping_sub(m) as usize;
-        rd32(table, k.wrapping_mul(4))
+        // In range for every search point (checked when the tables were read).
+        table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
     }
 }
 
@@ -232,12 +230,31 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let g = terms.sums.get(..ns).unwrap_or(&[]);
         let w = self.weights.get(1..).unwrap_or(&[]);
         // c_j into the scratch buffer (raw i32 in the squared-distance slots).
-        for (j, cj) in terms.scratch.iter_mut().enumerate().take(na) {
-            let mut acc = 0i64;
-            for (gi, wi) in g.iter().zip(w.iter().skip(j).step_by(na.max(1))) {
-                acc = Fixed::mac(acc, *wi, fixed::types::I2F30::from_bits(gi.to_bits()));
+        if na <= MAX_CENTRES {
+            // Row by row (one state cell's weights at a time): the same exact sums.
+            let mut acc = [0i64; MAX_CENTRES];
+            let mut start = 0usize;
+            for gi in g {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                    break;
+                };
+                start = start.wrapping_add(na);
+                let gi = fixed::types::I2F30::from_bits(gi.to_bits());
+                for (a, wi) in acc.iter_mut().zip(row) {
+                    *a = Fixed::mac(*a, *wi, gi);
+                }
             }
-            *cj = I8F24::from_bits((acc >> lat.shift) as i32);
+            for (cj, a) in terms.scratch.iter_mut().zip(&acc).take(na) {
+                *cj = I8F24::from_bits((a >> lat.shift) as i32);
+            }
+        } else {
+            for (j, cj) in terms.scratch.iter_mut().enumerate().take(na) {
+                let mut acc = 0i64;
+                for (gi, wi) in g.iter().zip(w.iter().skip(j).step_by(na.max(1))) {
+                    acc = Fixed::mac(acc, *wi, fixed::types::I2F30::from_bits(gi.to_bits()));
+                }
+                *cj = I8F24::from_bits((acc >> lat.shift) as i32);
+            }
         }
         let c = terms.scratch.get(..na).unwrap_or(&[]);
         let mut h = [0u32; D];
@@ -249,18 +266,33 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             for level in 1..=n {
                 let step = 1u32 << (n.wrapping_sub(level) & 31);
                 let here = h.get(j).copied().unwrap_or(0);
-                let mut v = [0i64; 2];
-                for (side, slot) in v.iter_mut().enumerate() {
-                    if let Some(x) = h.get_mut(j) {
-                        *x = if side == 0 {
-                            here.wrapping_sub(step)
-                        } else {
-                            here.wrapping_add(step)
-                        };
+                let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
+                // V(left) - V(right), exact: comparing it with zero is comparing the values.
+                let diff = match (lat.dims.first(), nd) {
+                    // One dimension: both children's factors in one pass over the centres.
+                    (Some(d), 1) => {
+                        let mut acc = 0i64;
+                        let n = d.centres.min(c.len()).min(MAX_CENTRES);
+                        let offsets = d.offsets.get(..n).unwrap_or(&[]);
+                        for (o, cj) in offsets.iter().zip(c.get(..n).unwrap_or(&[])) {
+                            let f = Lattice::factor(d.table, *o, l)
+                                .wrapping_sub(Lattice::factor(d.table, *o, r));
+                            acc = Fixed::mac(acc, cj.to_bits(), fixed::types::I2F30::from_bits(f));
+                        }
+                        acc
                     }
-                    *slot = self.lattice_value(lat, c, h.get(..nd).unwrap_or(&[]));
-                }
-                let mask = Fixed::left_mask(v[0], v[1]);
+                    _ => {
+                        let mut v = [0i64; 2];
+                        for (slot, x) in v.iter_mut().zip([l, r]) {
+                            if let Some(hj) = h.get_mut(j) {
+                                *hj = x;
+                            }
+                            *slot = self.lattice_value(lat, c, h.get(..nd).unwrap_or(&[]));
+                        }
+                        Fixed::diff(v[0], v[1])
+                    }
+                };
+                let mask = Fixed::left_mask(diff, 0);
                 let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
                 if let Some(x) = h.get_mut(j) {
                     *x = next;
