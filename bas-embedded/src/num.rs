@@ -10,9 +10,11 @@
 //! |---|---|---|---|---|
 //! | state reading | `I16F16` | ±32768 | 1.5e-5 | physical units of every built-in plant fit with room |
 //! | projection coefficient | `I12F20` | ±2048 | 9.5e-7 | z-scoring by a small spread (bicycle ω: ~0.01) makes coefficients ~100 |
-//! | coordinate (kernel units) | `I8F24` | ±128 | 6.0e-8 | coordinates are O(1); clamped to the blob's limit (≤ 64) |
+//! | coordinate (kernel units) | `I8F24` | ±128 | 6.0e-8 | coordinates are O(1); within ±64 (validated: state limits, centres, search points), so a difference is exact in 32 bits |
 //! | search-point step | `I24F40` | ±2^23 | 9.1e-13 | 16-bit dimensions step by ~1.5e-5; the product with a 17-bit half-code stays exact to 1 LSB of a coordinate |
-//! | squared distance t | `I8F24`, 0 ≤ t < 128 | [0, 128) | 6.0e-8 | saturates at 128, where the thesis kernel is 0.0035 and the Gaussian 1.6e-28 |
+//! | squared distance | `I8F24`, 0 ≤ t < 128 | [0, 128) | 6.0e-8 | saturates at 128, where the thesis kernel is 0.0035 and the Gaussian 1.6e-28 |
+//! | kernel argument (state cell + action cell) | `u32`, Q8.24 | [0, 256) | 6.0e-8 | the sum of two saturated distances is not saturated again: no instruction for it |
+//! | kernel value | Q10.22 in `u32` | [0, 1] | 2.4e-7 | table nodes exact to 1.2e-7; 23 bits keep the children's small differences (a Q0.16 kernel lost 0.8 % of the closed-loop agreement with f64) |
 //! | feature value | `I2F30` | ±2 | 9.3e-10 | kernels lie in (0, 1]; polynomial terms are kept below 2 by their limit |
 //! | weight | `i32` with a blob-wide exponent | ±2^23 raw | 2^-23 of the largest weight | keeps 23 significant bits whatever the weights' scale |
 //! | node value | `i64` | | | exact sum of up to 512 products (2^54 each) |
