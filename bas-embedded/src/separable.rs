@@ -39,6 +39,8 @@ use fixed::types::I8F24;
 
 /// First bytes of a lattice trailer.
 pub const LATTICE_MAGIC: [u8; 4] = *b"GLAT";
+/// Entries of a lattice table read as a fixed-size array (an 8-bit dimension's).
+const LATTICE_FAST_LEN: usize = 512;
 /// Largest trailer the exporter writes (bytes): beyond it the blob has no fast path.
 pub const MAX_LATTICE_BYTES: usize = 16 * 1024;
 
@@ -46,11 +48,8 @@ pub const MAX_LATTICE_BYTES: usize = 16 * 1024;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct DimTable<'a> {
     centres: usize,
-    len: usize,
-    offsets_at: usize,
-    table_at: usize,
     /// The centres' offsets (half-codes), read once.
-    offsets: [i32; MAX_CENTRES],
+    offsets: [i16; MAX_CENTRES],
     /// The table's `len` entries (4 little-endian bytes each), in place in the blob.
     table: &'a [[u8; 4]],
 }
@@ -105,41 +104,56 @@ impl<'a> Lattice<'a> {
             return Err(bad);
         }
         let action_centres = centres.get(policy.state_axes.len()..).unwrap_or(&[]);
-        let mut dims = [DimTable::default(); MAX_DIMS];
+        // Built in place (a local array moved into the result costs a memcpy routine).
+        let mut lat = Lattice {
+            dims: [DimTable::default(); MAX_DIMS],
+            n_dims: nd,
+            shift: 0,
+        };
+        // Where each dimension's offsets lie and how long its table is (parsing only).
+        let mut offsets_at = [0usize; MAX_DIMS];
+        let mut lens = [0usize; MAX_DIMS];
         let mut at = 8usize;
-        for (j, slot) in dims.iter_mut().enumerate().take(nd) {
+        for (j, ((slot, off), len_slot)) in lat
+            .dims
+            .iter_mut()
+            .zip(offsets_at.iter_mut())
+            .zip(lens.iter_mut())
+            .enumerate()
+            .take(nd)
+        {
             let n = usize::from(rd16(t, at).ok_or(bad)?);
             let len = usize::from(rd16(t, at.saturating_add(2)).ok_or(bad)?);
             let cs = action_centres.get(j).ok_or(bad)?;
-            if n != cs.len() || n == 0 || len == 0 {
+            if n != cs.len() || n == 0 || n > MAX_CENTRES || len == 0 {
                 return Err(bad);
             }
-            *slot = DimTable {
-                centres: n,
-                len,
-                offsets_at: at.saturating_add(4),
-                table_at: 0,
-                offsets: [0; MAX_CENTRES],
-                table: &[],
-            };
+            slot.centres = n;
+            *len_slot = len;
+            *off = at.saturating_add(4);
             at = at.saturating_add(4).saturating_add(n.saturating_mul(2));
         }
-        for (j, slot) in dims.iter_mut().enumerate().take(nd) {
-            slot.table_at = at;
-            at = at.saturating_add(slot.len.saturating_mul(4));
-            let (entries, rest) = t.get(slot.table_at..at).ok_or(bad)?.as_chunks::<4>();
-            if !rest.is_empty() || entries.len() != slot.len {
+        for (j, ((slot, off), len)) in lat
+            .dims
+            .iter_mut()
+            .zip(offsets_at)
+            .zip(lens)
+            .enumerate()
+            .take(nd)
+        {
+            let table_at = at;
+            at = at.saturating_add(len.saturating_mul(4));
+            let (entries, rest) = t.get(table_at..at).ok_or(bad)?.as_chunks::<4>();
+            if !rest.is_empty() || entries.len() != len {
                 return Err(bad);
             }
             slot.table = entries;
             // Every search point of the dimension must find its distance in the table.
             let top = i32::from(policy.action.dims.get(j).ok_or(bad)?.max_code()).saturating_mul(2);
             for c in 0..slot.centres {
-                let o = i32::from(
-                    rd16(t, slot.offsets_at.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16,
-                );
-                let reach = o.max(top.saturating_sub(o));
-                if o < -(1 << 15) || reach < 0 || reach as usize >= slot.len {
+                let o = rd16(t, off.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16;
+                let reach = i32::from(o).max(top.saturating_sub(i32::from(o)));
+                if reach < 0 || reach as usize >= len {
                     return Err(bad);
                 }
                 *slot.offsets.get_mut(c).ok_or(bad)? = o;
@@ -156,23 +170,33 @@ impl<'a> Lattice<'a> {
             .map(|w| u64::from(w.unsigned_abs()))
             .fold(0u64, u64::saturating_add);
         let shift = bit_len(total).saturating_add(30).saturating_sub(31);
-        Ok(Some(Lattice {
-            dims,
-            n_dims: nd,
-            shift,
-        }))
+        lat.shift = shift;
+        Ok(Some(lat))
     }
 
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
     #[inline(always)]
-    fn factor(table: &[[u8; 4]], o: i32, h: u32) -> i32 {
-        let diff = (h as i32).wrapping_sub(o);
+    fn factor(table: &[[u8; 4]], o: i16, h: u32) -> i32 {
+        let diff = (h as i32).wrapping_sub(i32::from(o));
         #[cfg(not(has_clz))]
         let m = core::hint::black_box(diff >> 31);
         #[cfg(has_clz)]
         let m = diff >> 31;
         let k = (diff ^ m).wrapping_sub(m) as usize;
         // In range for every search point (checked when the tables were read).
+        table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
+    }
+
+    /// [`factor`](Self::factor) on a table of [`LATTICE_FAST_LEN`] entries: the index is
+    /// masked into range (the mask never acts for a search point), so no bounds check.
+    #[inline(always)]
+    fn factor512(table: &[[u8; 4]; LATTICE_FAST_LEN], o: i16, h: u32) -> i32 {
+        let diff = (h as i32).wrapping_sub(i32::from(o));
+        #[cfg(not(has_clz))]
+        let m = core::hint::black_box(diff >> 31);
+        #[cfg(has_clz)]
+        let m = diff >> 31;
+        let k = ((diff ^ m).wrapping_sub(m) as usize) & (LATTICE_FAST_LEN - 1);
         table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
     }
 }
@@ -207,6 +231,26 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             });
         }
         let nd = self.action.dims.len().min(D).min(lat.n_dims);
+        if let (Some(d), Some(dim), 1, [axis], Features::Rbf { centres, .. }) = (
+            lat.dims.first(),
+            self.action.dims.first(),
+            nd,
+            self.state_axes.as_slice(),
+            &self.features,
+        ) {
+            if let (Some(state_centres), Ok(table)) = (
+                centres.first(),
+                <&[[u8; 4]; LATTICE_FAST_LEN]>::try_from(d.table),
+            ) {
+                // The thesis's shape: one state coordinate, one 8-bit action dimension.
+                return Ok(self.decide_lattice_1x1(lat, d, table, dim, axis, state_centres, state));
+            }
+        }
+        Ok(self.decide_lattice_general(lat, nd, state))
+    }
+
+    /// [`decide_separable`](Self::decide_separable) for any shape (`nd` dimensions).
+    fn decide_lattice_general(&self, lat: &Lattice<'_>, nd: usize, state: &[I16F16]) -> Action<D> {
         let mut terms = StateTerms::<Fixed, F> {
             coords: [I8F24::ZERO; crate::features::MAX_AXES],
             n_coords: 0,
@@ -303,7 +347,72 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         for x in h.iter().take(nd) {
             let _ = codes.push(((x >> 1) & 0xFFFF) as u16);
         }
-        Ok(Action { codes })
+        Action { codes }
+    }
+
+    /// [`decide_separable`](Self::decide_separable) for one state coordinate and one action
+    /// dimension, with everything in registers and small arrays: the same numbers (the
+    /// state factors of a one-axis grid are its distances' kernels, the `c_j` the same exact
+    /// sums, each level the same exact difference), so the same decisions.
+    #[inline(always)]
+    // The parts the caller already matched out of the policy, passed rather than re-matched.
+    #[allow(clippy::too_many_arguments)]
+    fn decide_lattice_1x1(
+        &self,
+        lat: &Lattice<'_>,
+        d: &DimTable<'_>,
+        table: &[[u8; 4]; LATTICE_FAST_LEN],
+        dim: &crate::action::Dimension,
+        axis: &crate::policy::StateAxis<Fixed, S>,
+        state_centres: &[I8F24],
+        state: &[I16F16],
+    ) -> Action<D> {
+        let x = Fixed::project(&axis.row, state, axis.offset, axis.limit);
+        let ns = state_centres.len().min(MAX_CENTRES);
+        let na = d.centres.min(MAX_CENTRES);
+        let mut g = [0i32; MAX_CENTRES];
+        for (gi, c) in g.iter_mut().zip(state_centres) {
+            *gi = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(x, *c)).to_bits();
+        }
+        // c_j = (Σ_i w_ij g_i) >> shift, row by row.
+        let w = self.weights.get(1..).unwrap_or(&[]);
+        let mut acc = [0i64; MAX_CENTRES];
+        let mut start = 0usize;
+        for gi in g.get(..ns).unwrap_or(&[]) {
+            let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                break;
+            };
+            start = start.wrapping_add(na);
+            let gi = fixed::types::I2F30::from_bits(*gi);
+            for (a, wi) in acc.iter_mut().zip(row) {
+                *a = Fixed::mac(*a, *wi, gi);
+            }
+        }
+        let mut c = [0i32; MAX_CENTRES];
+        for (cj, a) in c.iter_mut().zip(&acc).take(na) {
+            *cj = (a >> lat.shift) as i32;
+        }
+        let (offsets, c) = (
+            d.offsets.get(..na).unwrap_or(&[]),
+            c.get(..na).unwrap_or(&[]),
+        );
+        let n = u32::from(dim.bits);
+        let mut here = dim.middle();
+        for level in 1..=n {
+            let step = 1u32 << (n.wrapping_sub(level) & 31);
+            let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
+            let mut diff = 0i64;
+            for (o, cj) in offsets.iter().zip(c) {
+                let f =
+                    Lattice::factor512(table, *o, l).wrapping_sub(Lattice::factor512(table, *o, r));
+                diff = Fixed::mac(diff, *cj, fixed::types::I2F30::from_bits(f));
+            }
+            let mask = Fixed::left_mask(diff, 0);
+            here = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+        }
+        let mut codes = heapless::Vec::new();
+        let _ = codes.push(((here >> 1) & 0xFFFF) as u16);
+        Action { codes }
     }
 
     /// `Σ_j a_j(h) c_j` over the action cells (last dimension fastest).
@@ -410,7 +519,10 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 let at_o = at.saturating_add(4).saturating_add(k.saturating_mul(2));
                 put(at_o, &(o as i16).to_le_bytes())?;
             }
-            *len_slot = usize::try_from(len).ok()?;
+            // A power of two: an 8-bit dimension's 511 distances become 512 entries, which the
+            // decision reads as a fixed-size array (no bounds check per entry).
+            let len = usize::try_from(len).ok()?.checked_next_power_of_two()?;
+            *len_slot = len;
             put(
                 at.saturating_add(2),
                 &u16::try_from(len).ok()?.to_le_bytes(),
@@ -505,8 +617,9 @@ mod tests {
         buf
     }
 
-    /// The tables: 511 entries of 4 bytes for the pendulum's 8-bit dimension (2 KB), found
-    /// and checked when the blob loads; a blob without them decides as before.
+    /// The tables: 512 entries of 4 bytes for the pendulum's 8-bit dimension (its 511
+    /// distances, padded to a power of two; 2 KB), found and checked when the blob loads; a
+    /// blob without them decides as before.
     #[test]
     fn tables_travel_in_the_blob() {
         let p = policy(1, 1);
@@ -514,7 +627,7 @@ mod tests {
         let loaded = AnyPolicy::from_blob(&b).unwrap();
         assert_eq!(loaded, p);
         let h = Header::read(&b).unwrap();
-        assert_eq!(usize::from(h.trailer_len), 8 + 4 + 2 * 6 + 511 * 4);
+        assert_eq!(usize::from(h.trailer_len), 8 + 4 + 2 * 6 + 512 * 4);
         let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
         assert_eq!(lat.n_dims, 1);
         let mut plain = vec![0u8; 4096];
@@ -538,6 +651,31 @@ mod tests {
             AnyPolicy::from_blob(&bad),
             Err(Error::BadChecksum { .. })
         ));
+    }
+
+    /// The one-state-coordinate, one-dimension path computes what the general one does:
+    /// the same decision for every state of a sweep, on several random policies.
+    #[test]
+    fn the_1x1_path_decides_as_the_general_path() {
+        for seed in 1..=6 {
+            let p = policy(seed, 1);
+            let b = blob(&p);
+            let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+            assert_eq!(
+                lat.dims[0].table.len(),
+                LATTICE_FAST_LEN,
+                "the fast path applies"
+            );
+            for k in 0..2000 {
+                let s = [
+                    I16F16::from_num((k as f64 / 300.0 - 3.3) * 0.9),
+                    I16F16::from_num((k as f64 / 17.0) % 5.0 - 2.5),
+                ];
+                let fast = p.decide_separable(&lat, &s).unwrap();
+                let general = p.decide_lattice_general(&lat, 1, &s);
+                assert_eq!(fast.codes, general.codes, "seed {seed} state {s:?}");
+            }
+        }
     }
 
     /// The fast path's values against f64 (the dequantised policy, V - w_0), on every node

@@ -114,7 +114,14 @@ fn decide(
     lattice: Option<&Lattice<'_>>,
     state: &[I16F16; STATE_LEN],
 ) -> Result<Action<DIMS>, Error> {
-    policy.decide_with_lattice(lattice, state)
+    // What `decide_with_lattice` does (and the host runs), with the choice made when the
+    // firmware is built: only one decision path is linked.
+    match lattice {
+        Some(l) if HAS_LATTICE => policy.decide_separable(l, state),
+        // Not reached: with tables in the blob the lattice was read (or the run failed).
+        _ if HAS_LATTICE => Err(Error::Invalid("lattice")),
+        _ => policy.decide(state),
+    }
 }
 
 /// A line of output built without `core::fmt`.
@@ -270,13 +277,15 @@ fn main() -> ! {
 
     // Known when the firmware is built: without tables neither their reader nor the fast
     // path is linked (nor kept on the stack).
-    let lattice = if HAS_LATTICE {
-        match Lattice::from_blob(&BLOB.0[..], policy) {
-            Ok(l) => l,
-            Err(_) => fail(&mut out, b"lattice"),
-        }
+    // Borrowed where it was made (moving the tables' reader costs a memcpy routine).
+    let read = if HAS_LATTICE {
+        Lattice::from_blob(&BLOB.0[..], policy)
     } else {
-        None
+        Ok(None)
+    };
+    let lattice = match &read {
+        Ok(l) => l.as_ref(),
+        Err(_) => fail(&mut out, b"lattice"),
     };
     let Some(dim0) = policy.action.dims.first().copied() else {
         fail(&mut out, b"dims")
@@ -312,7 +321,7 @@ fn main() -> ! {
         }
         let state = black_box(state);
         let t0 = ticks();
-        let action = decide(policy, lattice.as_ref(), &state);
+        let action = decide(policy, lattice, &state);
         let t1 = ticks();
         let spent = elapsed(t0, t1);
         let Ok(action) = action else {
