@@ -9,7 +9,9 @@
 //!
 //! Both RBF kernels are functions of the squared distance t = r² alone (in kernel units,
 //! i.e. after the coordinates were divided by σ² for the thesis kernel or σ for the
-//! Gaussian): thesis k(t) = exp(-√t / 2), Gaussian k(t) = exp(-t / 2). The argument is the
+//! Gaussian): thesis k(t) = exp(-√t / 2), Gaussian k(t) = exp(-t / 2) (the Gaussian is
+//! evaluated as a power of two, see `EXP2` below; the rest of this is the thesis kernel's
+//! table). The argument is the
 //! raw sum t of two Q8.24 squared distances, a u32 (t < 256). The table is indexed like a
 //! small float: with c = leading zeros of (t | 1) and u = t << c (top bit at 31), entry
 //! `c · 32 + 64 - (u >> 26)` is the node at the start of the segment and the entry before it
@@ -57,7 +59,15 @@ fn main() {
     writeln!(out, "/// Entries of a kernel table.").unwrap();
     writeln!(out, "pub const LEN: usize = {LEN};").unwrap();
     table("THESIS", |t| (-t.sqrt() / 2.0).exp(), &mut out);
-    table("GAUSSIAN", |t| (-t / 2.0).exp(), &mut out);
+    // The Gaussian needs no float-like index (it has no singular slope): exp(-t/2) =
+    // 2^-(t·log2(e)/2), an integer shift and 2^-f for f in [0, 1), 128 interpolated segments.
+    writeln!(out, "/// 2^(-i/128) for i = 0..=128, Q10.22.").unwrap();
+    write!(out, "pub static EXP2: [u32; 129] = [").unwrap();
+    for i in 0..=128u32 {
+        let v = (2f64.powf(-f64::from(i) / 128.0) * f64::from(1u32 << 22)).round() as u64;
+        write!(out, "{v},").unwrap();
+    }
+    writeln!(out, "];").unwrap();
     // Leading zeros of a byte (the last step of the Cortex-M0 bit scan); 7 for 0, so that
     // t = 0 normalises like (0 | 1).leading_zeros() = 31.
     writeln!(

@@ -385,24 +385,50 @@ pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
     a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32
 }
 
-/// The table of a kernel.
+/// log2(e) / 2 in Q0.32: `t · C >> 32` is `t · log2(e) / 2` in the format of t.
+const HALF_LOG2E_Q32: u32 = 3_098_164_010;
+
+/// The Gaussian `exp(-t/2)` at the raw sum t (Q8.24, t < 2^32), Q10.22: as `2^-y` with
+/// `y = t · log2(e)/2`, an integer part n (a shift) and a fraction f whose `2^-f` is
+/// interpolated in `EXP2` (128 segments). Error ≤ 4.5e-6 (tested); fixed instruction count.
 #[inline(always)]
-fn table_of(kernel: Kernel) -> &'static Table {
-    // A kernel left out of the build never gets here: its policies do not validate.
-    #[cfg(all(feature = "kernel-thesis", feature = "kernel-gaussian"))]
+#[cfg_attr(not(feature = "kernel-gaussian"), allow(dead_code))]
+pub(crate) fn gaussian_q22(t: u32) -> u32 {
+    let y = (mul_u32(t, HALF_LOG2E_Q32) >> 32) as u32; // Q8.24, below 185 · 2^24
+    let n = y >> 24;
+    let i = ((y >> 17) & 127) as usize;
+    let (a, b) = match tables::EXP2.get(i..i.wrapping_add(2)) {
+        Some(&[a, b]) => (a as i32, b as i32),
+        _ => (0, 0),
+    };
+    let f = ((y >> 3) & 0x3FFF) as i32;
+    // |b - a| < 2^15, so the product fits an i32.
+    let v = a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32;
+    // Shifts of 32 or more give 0 (a mask: a compare becomes a branch on Cortex-M0).
+    let keep = (n.wrapping_sub(32) as i32 >> 31) as u32;
+    #[cfg(not(has_clz))]
+    let keep = core::hint::black_box(keep);
+    (v >> (n & 31)) & keep
+}
+
+/// The thesis kernel at the raw sum t, Q10.22.
+#[inline(always)]
+#[cfg_attr(not(feature = "kernel-thesis"), allow(dead_code))]
+pub(crate) fn thesis_q22(t: u32) -> u32 {
+    kernel_lookup(&tables::THESIS, t)
+}
+
+/// `kernel` at the raw sum t, Q10.22 (0 for a kernel left out of the build: its policies do
+/// not validate, so no decision gets here).
+#[inline(always)]
+pub(crate) fn kernel_q22(kernel: Kernel, t: u32) -> u32 {
     match kernel {
-        Kernel::Thesis => &tables::THESIS,
-        Kernel::Gaussian => &tables::GAUSSIAN,
-    }
-    #[cfg(all(feature = "kernel-thesis", not(feature = "kernel-gaussian")))]
-    {
-        let _ = kernel;
-        &tables::THESIS
-    }
-    #[cfg(all(feature = "kernel-gaussian", not(feature = "kernel-thesis")))]
-    {
-        let _ = kernel;
-        &tables::GAUSSIAN
+        #[cfg(feature = "kernel-thesis")]
+        Kernel::Thesis => thesis_q22(t),
+        #[cfg(feature = "kernel-gaussian")]
+        Kernel::Gaussian => gaussian_q22(t),
+        #[allow(unreachable_patterns)]
+        _ => 0,
     }
 }
 
@@ -474,7 +500,7 @@ impl Arith for Fixed {
     fn kernel_sum(kernel: Kernel, s: I8F24, a: I8F24) -> I2F30 {
         // Both parts lie in [0, 2^31): their u32 sum does not wrap. Q10.22 << 8 = Q2.30.
         let t = (s.to_bits() as u32).wrapping_add(a.to_bits() as u32);
-        I2F30::from_bits((kernel_lookup(table_of(kernel), t) << 8) as i32)
+        I2F30::from_bits((kernel_q22(kernel, t) << 8) as i32)
     }
     #[inline(always)]
     fn one() -> I2F30 {
@@ -525,129 +551,160 @@ impl Arith for Fixed {
         left: &[I8F24],
         right: &[I8F24],
     ) -> i64 {
-        // Σ w · (k_left - k_right) << 8, the difference of the two rbf_sum values (w_0
-        // cancels), exact; the kernels differ by at most 2^22.
-        let table = table_of(kernel);
-        let w = w.get(1..).unwrap_or(&[]);
-        let na = left.len().min(right.len());
-        let mut start = 0usize;
-        #[cfg(has_clz)]
-        {
-            let mut acc = 0i64;
-            for s in state {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let s = s.to_bits() as u32;
-                for ((l, r), wi) in left.iter().zip(right).zip(row) {
-                    let kl = kernel_lookup(table, s.wrapping_add(l.to_bits() as u32));
-                    let kr = kernel_lookup(table, s.wrapping_add(r.to_bits() as u32));
-                    acc = acc.wrapping_add(mul_i32(*wi, kl.wrapping_sub(kr) as i32));
-                }
-            }
-            acc << 8
-        }
-        #[cfg(not(has_clz))]
-        {
-            // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves:
-            // with w = wh 2^16 + wl and d = dh 2^16 + dl (dh signed),
-            // w·d = (wh·d + wl·dh) 2^16 + wl·dl, the first part below 2^30 in magnitude (an
-            // i64 sum), the second below 2^32 (a u64 sum).
-            let mut hi = 0i64;
-            let mut lo = 0u64;
-            for s in state {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let s = s.to_bits() as u32;
-                // Eight cells at a time: a small buffer is cheap to clear.
-                for ((lc, rc), wc) in left.chunks(8).zip(right.chunks(8)).zip(row.chunks(8)) {
-                    let mut ds = [0i32; 8];
-                    for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
-                        let kl = kernel_lookup(table, s.wrapping_add(l.to_bits() as u32));
-                        let kr = kernel_lookup(table, s.wrapping_add(r.to_bits() as u32));
-                        *d = kl.wrapping_sub(kr) as i32;
-                    }
-                    for (d, wi) in ds.iter().zip(wc) {
-                        let (dh, dl) = (*d >> 16, (*d as u32) & 0xFFFF);
-                        let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
-                        let x = wh
-                            .wrapping_mul(*d)
-                            .wrapping_add((wl as i32).wrapping_mul(dh));
-                        hi = hi.wrapping_add(i64::from(x));
-                        lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
-                    }
-                }
-            }
-            (hi << 16).wrapping_add(lo as i64) << 8
+        // One copy of the loop per kernel linked, the kernel chosen once per call.
+        match kernel {
+            #[cfg(feature = "kernel-thesis")]
+            Kernel::Thesis => rbf_diff_with(thesis_q22, w, state, left, right),
+            #[cfg(feature = "kernel-gaussian")]
+            Kernel::Gaussian => rbf_diff_with(gaussian_q22, w, state, left, right),
+            #[allow(unreachable_patterns)]
+            _ => 0,
         }
     }
 
     #[inline(always)]
     fn rbf_sum(kernel: Kernel, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
-        // The generic definition's value, Σ w · (k << 8) + w_0 · 2^30, computed as
-        // (Σ w · k + w_0 · 2^22) << 8 with the Q10.22 kernel k: exact (|Σ| < 2^54).
-        let table = table_of(kernel);
-        let mut w = w.iter();
-        let Some(w0) = w.next() else {
-            return 0;
-        };
-        let w = w.as_slice();
-        let na = action.len();
-        // One row of weights per state cell (missing ones end the sum, as in the definition;
-        // a valid policy has them all).
-        let mut start = 0usize;
-        #[cfg(has_clz)]
-        {
-            let mut acc = i64::from(*w0) << 22;
-            for s in state {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let s = s.to_bits() as u32;
-                for (a, wi) in action.iter().zip(row) {
-                    let k = kernel_lookup(table, s.wrapping_add(a.to_bits() as u32));
-                    acc = acc.wrapping_add(mul_i32(*wi, k as i32));
+        match kernel {
+            #[cfg(feature = "kernel-thesis")]
+            Kernel::Thesis => rbf_sum_with(thesis_q22, w, state, action),
+            #[cfg(feature = "kernel-gaussian")]
+            Kernel::Gaussian => rbf_sum_with(gaussian_q22, w, state, action),
+            #[allow(unreachable_patterns)]
+            _ => 0,
+        }
+    }
+}
+
+/// [`Fixed`]'s `rbf_diff` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
+#[inline(always)]
+fn rbf_diff_with(
+    kernel: impl Fn(u32) -> u32,
+    w: &[i32],
+    state: &[I8F24],
+    left: &[I8F24],
+    right: &[I8F24],
+) -> i64 {
+    // Σ w · (k_left - k_right) << 8, the difference of the two rbf_sum values (w_0
+    // cancels), exact; the kernels differ by at most 2^22.
+    let w = w.get(1..).unwrap_or(&[]);
+    let na = left.len().min(right.len());
+    let mut start = 0usize;
+    #[cfg(has_clz)]
+    {
+        let mut acc = 0i64;
+        for s in state {
+            let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                break;
+            };
+            start = start.wrapping_add(na);
+            let s = s.to_bits() as u32;
+            for ((l, r), wi) in left.iter().zip(right).zip(row) {
+                let kl = kernel(s.wrapping_add(l.to_bits() as u32));
+                let kr = kernel(s.wrapping_add(r.to_bits() as u32));
+                acc = acc.wrapping_add(mul_i32(*wi, kl.wrapping_sub(kr) as i32));
+            }
+        }
+        acc << 8
+    }
+    #[cfg(not(has_clz))]
+    {
+        // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves:
+        // with w = wh 2^16 + wl and d = dh 2^16 + dl (dh signed),
+        // w·d = (wh·d + wl·dh) 2^16 + wl·dl, the first part below 2^30 in magnitude (an
+        // i64 sum), the second below 2^32 (a u64 sum).
+        let mut hi = 0i64;
+        let mut lo = 0u64;
+        for s in state {
+            let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                break;
+            };
+            start = start.wrapping_add(na);
+            let s = s.to_bits() as u32;
+            // Eight cells at a time: a small buffer is cheap to clear.
+            for ((lc, rc), wc) in left.chunks(8).zip(right.chunks(8)).zip(row.chunks(8)) {
+                let mut ds = [0i32; 8];
+                for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
+                    let kl = kernel(s.wrapping_add(l.to_bits() as u32));
+                    let kr = kernel(s.wrapping_add(r.to_bits() as u32));
+                    *d = kl.wrapping_sub(kr) as i32;
+                }
+                for (d, wi) in ds.iter().zip(wc) {
+                    let (dh, dl) = (*d >> 16, (*d as u32) & 0xFFFF);
+                    let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
+                    let x = wh
+                        .wrapping_mul(*d)
+                        .wrapping_add((wl as i32).wrapping_mul(dh));
+                    hi = hi.wrapping_add(i64::from(x));
+                    lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
                 }
             }
-            acc << 8
         }
-        #[cfg(not(has_clz))]
-        {
-            // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
-            // buffer (few live registers), then Σ w·k by halves. With w = wh 2^16 + wl and
-            // k = kh 2^16 + kl: w·k = (wh·k + wl·kh) 2^16 + wl·kl, the first part below 2^30
-            // (an i64 sum), the second below 2^32 (a u64 sum).
-            let mut hi = 0i64;
-            let mut lo = 0u64;
-            for s in state {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let s = s.to_bits() as u32;
-                // Eight cells at a time: a small buffer is cheap to clear.
-                for (ac, wc) in action.chunks(8).zip(row.chunks(8)) {
-                    let mut ks = [0u32; 8];
-                    for (k, a) in ks.iter_mut().zip(ac) {
-                        *k = kernel_lookup(table, s.wrapping_add(a.to_bits() as u32));
-                    }
-                    for (k, wi) in ks.iter().zip(wc) {
-                        let (kh, kl) = (*k >> 16, *k & 0xFFFF);
-                        let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
-                        let x = wh
-                            .wrapping_mul(*k as i32)
-                            .wrapping_add(wl.wrapping_mul(kh) as i32);
-                        hi = hi.wrapping_add(i64::from(x));
-                        lo = lo.wrapping_add(u64::from(wl.wrapping_mul(kl)));
-                    }
+        (hi << 16).wrapping_add(lo as i64) << 8
+    }
+}
+
+/// [`Fixed`]'s `rbf_sum` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
+#[inline(always)]
+fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
+    // The generic definition's value, Σ w · (k << 8) + w_0 · 2^30, computed as
+    // (Σ w · k + w_0 · 2^22) << 8 with the Q10.22 kernel k: exact (|Σ| < 2^54).
+    let mut w = w.iter();
+    let Some(w0) = w.next() else {
+        return 0;
+    };
+    let w = w.as_slice();
+    let na = action.len();
+    // One row of weights per state cell (missing ones end the sum, as in the definition;
+    // a valid policy has them all).
+    let mut start = 0usize;
+    #[cfg(has_clz)]
+    {
+        let mut acc = i64::from(*w0) << 22;
+        for s in state {
+            let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                break;
+            };
+            start = start.wrapping_add(na);
+            let s = s.to_bits() as u32;
+            for (a, wi) in action.iter().zip(row) {
+                let k = kernel(s.wrapping_add(a.to_bits() as u32));
+                acc = acc.wrapping_add(mul_i32(*wi, k as i32));
+            }
+        }
+        acc << 8
+    }
+    #[cfg(not(has_clz))]
+    {
+        // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
+        // buffer (few live registers), then Σ w·k by halves. With w = wh 2^16 + wl and
+        // k = kh 2^16 + kl: w·k = (wh·k + wl·kh) 2^16 + wl·kl, the first part below 2^30
+        // (an i64 sum), the second below 2^32 (a u64 sum).
+        let mut hi = 0i64;
+        let mut lo = 0u64;
+        for s in state {
+            let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                break;
+            };
+            start = start.wrapping_add(na);
+            let s = s.to_bits() as u32;
+            // Eight cells at a time: a small buffer is cheap to clear.
+            for (ac, wc) in action.chunks(8).zip(row.chunks(8)) {
+                let mut ks = [0u32; 8];
+                for (k, a) in ks.iter_mut().zip(ac) {
+                    *k = kernel(s.wrapping_add(a.to_bits() as u32));
+                }
+                for (k, wi) in ks.iter().zip(wc) {
+                    let (kh, kl) = (*k >> 16, *k & 0xFFFF);
+                    let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
+                    let x = wh
+                        .wrapping_mul(*k as i32)
+                        .wrapping_add(wl.wrapping_mul(kh) as i32);
+                    hi = hi.wrapping_add(i64::from(x));
+                    lo = lo.wrapping_add(u64::from(wl.wrapping_mul(kl)));
                 }
             }
-            ((i64::from(*w0) << 22).wrapping_add(hi << 16)).wrapping_add(lo as i64) << 8
         }
+        ((i64::from(*w0) << 22).wrapping_add(hi << 16)).wrapping_add(lo as i64) << 8
     }
 }
 
@@ -689,17 +746,18 @@ mod tests {
         F64::kernel(k, t)
     }
 
-    /// The tables agree with f64 over a dense grid of t ∈ [0, 256) with the stated bounds:
-    /// thesis kernel |err| ≤ 2.5e-5, Gaussian ≤ 6.5e-5 (the chord of 32 segments per octave;
-    /// the Q10.22 nodes and floor add ≤ 3.6e-7).
+    /// The kernels agree with f64 over a dense grid of t ∈ [0, 256) with the stated bounds:
+    /// thesis kernel |err| ≤ 2.5e-5 (the chord of 32 segments per octave; the Q10.22 nodes and
+    /// floor add ≤ 3.6e-7), Gaussian ≤ 4.5e-6 (the chord of 2^-f over 128 segments, 3.7e-6,
+    /// and the Q10.22 floor).
     #[test]
     fn kernel_tables_match_f64() {
-        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 6.5e-5)] {
+        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 4.5e-6)] {
             let mut worst = 0.0f64;
             let mut raw = 0u32;
             loop {
                 let t = f64::from(raw) / f64::from(1u32 << 24);
-                let fx = f64::from(kernel_lookup(table_of(k), raw)) / f64::from(1u32 << 22);
+                let fx = f64::from(kernel_q22(k, raw)) / f64::from(1u32 << 22);
                 worst = worst.max((fx - kernel_f64(k, t)).abs());
                 if raw == u32::MAX {
                     break;
@@ -708,6 +766,23 @@ mod tests {
                 raw = raw.saturating_add(1 + raw / 20_000);
             }
             assert!(worst <= bound, "{k:?}: worst error {worst:e} > {bound:e}");
+        }
+    }
+
+    /// The Gaussian's shift and mask: exactly 0 once 2^-y underflows, and continuous across
+    /// every integer y (the segment ends meet).
+    #[test]
+    fn gaussian_power_of_two_is_continuous() {
+        assert_eq!(gaussian_q22(0), 1 << 22);
+        assert_eq!(gaussian_q22(u32::MAX), 0);
+        for n in 1..40u64 {
+            // t where y = t·log2(e)/2 crosses n (Q8.24): just below and at the crossing.
+            let t = ((n << 24) << 32).div_ceil(u64::from(HALF_LOG2E_Q32));
+            if t > u64::from(u32::MAX) {
+                break;
+            }
+            let (below, at) = (gaussian_q22(t as u32 - 1), gaussian_q22(t as u32));
+            assert!(below >= at && below - at <= 2, "n {n}: {below} then {at}");
         }
     }
 
@@ -753,17 +828,19 @@ mod tests {
                 assert_eq!(normalise_v6m(t), (c, t << c), "t = {t}");
             }
         }
-        for t in [&tables::THESIS[..], &tables::GAUSSIAN[..]] {
-            assert!(t.windows(2).all(|w| w[0] <= w[1] && w[1] - w[0] < 1 << 16));
-            assert_eq!(t[t.len() - 1], 1 << 22);
-        }
+        let t = &tables::THESIS[..];
+        assert!(t.windows(2).all(|w| w[0] <= w[1] && w[1] - w[0] < 1 << 16));
+        assert_eq!(t[t.len() - 1], 1 << 22);
+        let e = &tables::EXP2[..];
+        assert!(e.windows(2).all(|w| w[1] <= w[0] && w[0] - w[1] < 1 << 15));
+        assert_eq!((e[0], e[128]), (1 << 22, 1 << 21));
     }
 
     /// Between nodes the lookup is the chord: spot checks of the indexing at octave edges.
     #[test]
     fn kernel_lookup_hits_its_nodes() {
-        for k in [Kernel::Thesis, Kernel::Gaussian] {
-            let table = table_of(k);
+        {
+            let table = &tables::THESIS;
             // Entry c·32 + 64 - i: octave e = 31 - c, top 6 bits i.
             let at = |c: usize, i: usize| table[c * 32 + 64 - i];
             assert_eq!(kernel_lookup(table, 0), table[1056]);

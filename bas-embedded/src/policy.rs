@@ -110,6 +110,7 @@ pub(crate) struct StateTerms<A: Arith, const F: usize> {
 impl<A: Arith, const F: usize> StateTerms<A, F> {
     /// The state coordinates in use.
     #[inline(always)]
+    #[cfg_attr(not(feature = "poly"), allow(dead_code))]
     pub(crate) fn coords(&self) -> &[A::Coord] {
         self.coords.get(..self.n_coords).unwrap_or(&[])
     }

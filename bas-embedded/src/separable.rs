@@ -679,8 +679,8 @@ mod tests {
     }
 
     /// The fast path's values against f64 (the dequantised policy, V - w_0), on every node
-    /// of many states: |error| ≤ 1e-4 · Σ|w| — the Gaussian table's 6.5e-5 on the state
-    /// factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
+    /// of many states: |error| ≤ 2e-6 · Σ|w| (measured 1.1e-6) — the Gaussian's 4e-6 on the
+    /// state factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
     /// the f64 search and the generic fixed-point search for information.
     #[test]
     fn fast_values_are_within_the_bound_of_f64() {
@@ -735,7 +735,7 @@ mod tests {
                 }
             }
             println!("seed {seed}, {dims} action dimension(s): worst error {worst:e} of Σ|w|");
-            assert!(worst <= 1e-4, "seed {seed}: worst error {worst:e} of Σ|w|");
+            assert!(worst <= 2e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
         }
     }
 
