@@ -614,15 +614,16 @@ fn rbf_diff_with(
         // i64 sum), the second below 2^32 (a u64 sum).
         let mut hi = 0i64;
         let mut lo = 0u64;
+        // Eight cells at a time through a small buffer, cleared once (every chunk writes the
+        // entries it reads).
+        let mut ds = [0i32; 8];
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
                 break;
             };
             start = start.wrapping_add(na);
             let s = s.to_bits() as u32;
-            // Eight cells at a time: a small buffer is cheap to clear.
             for ((lc, rc), wc) in left.chunks(8).zip(right.chunks(8)).zip(row.chunks(8)) {
-                let mut ds = [0i32; 8];
                 for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
                     let kl = kernel(s.wrapping_add(l.to_bits() as u32));
                     let kr = kernel(s.wrapping_add(r.to_bits() as u32));
@@ -681,15 +682,16 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
         // (an i64 sum), the second below 2^32 (a u64 sum).
         let mut hi = 0i64;
         let mut lo = 0u64;
+        // Eight cells at a time through a small buffer, cleared once (every chunk writes the
+        // entries it reads).
+        let mut ks = [0u32; 8];
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
                 break;
             };
             start = start.wrapping_add(na);
             let s = s.to_bits() as u32;
-            // Eight cells at a time: a small buffer is cheap to clear.
             for (ac, wc) in action.chunks(8).zip(row.chunks(8)) {
-                let mut ks = [0u32; 8];
                 for (k, a) in ks.iter_mut().zip(ac) {
                     *k = kernel(s.wrapping_add(a.to_bits() as u32));
                 }
