@@ -358,8 +358,10 @@ fn normalise_v6m(t: u32) -> (u32, u32) {
     let x = t << m;
     let n = ((x >> 24).wrapping_sub(1) >> 31) << 3; // 8 when the top byte is empty
     let x = x << n;
-    let z = u32::from(tables::CLZ8.get((x >> 24) as usize).copied().unwrap_or(0));
-    (m.wrapping_add(n).wrapping_add(z), x.wrapping_shl(z))
+    // The table's counts are at most 7: the mask only tells the compiler (no shift mask, and
+    // c ≤ 31 needs none either).
+    let z = u32::from(tables::CLZ8.get((x >> 24) as usize).copied().unwrap_or(0)) & 7;
+    (m.wrapping_add(n).wrapping_add(z), x << z)
 }
 
 /// Interpolate a kernel table at `t`, the raw sum of two squared distances (Q8.24 each, so
@@ -380,7 +382,11 @@ pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
         Some(&[b, a]) => (b as i32, a as i32),
         _ => (0, 0),
     };
+    // The 14 bits below the index (on Cortex-M0 by shifts: no mask constant to load).
+    #[cfg(has_clz)]
     let f = ((u >> 12) & 0x3FFF) as i32;
+    #[cfg(not(has_clz))]
+    let f = ((u << 6) >> 18) as i32;
     // |b - a| < 2^16 (tested), so the product fits an i32.
     a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32
 }
