@@ -847,22 +847,20 @@ mod tests {
     /// Between nodes the lookup is the chord: spot checks of the indexing at octave edges.
     #[test]
     fn kernel_lookup_hits_its_nodes() {
-        {
-            let table = &tables::THESIS;
-            // Entry c·32 + 64 - i: octave e = 31 - c, top 6 bits i.
-            let at = |c: usize, i: usize| table[c * 32 + 64 - i];
-            assert_eq!(kernel_lookup(table, 0), table[1056]);
-            assert_eq!(kernel_lookup(table, 1), at(31, 32));
-            assert_eq!(kernel_lookup(table, 63), at(26, 63));
-            assert_eq!(kernel_lookup(table, 64), at(25, 32));
-            assert_eq!(kernel_lookup(table, 1 << 31), at(0, 32));
-            // Halfway along the last segment of octave 6 (nodes 2 LSB apart).
-            let (a, b) = (at(25, 63) as i32, at(24, 32) as i32);
-            assert_eq!(
-                kernel_lookup(table, 127) as i32,
-                a + (((b - a) * (1 << 13)) >> 14)
-            );
-        }
+        let table = &tables::THESIS;
+        // Entry c·32 + 64 - i: octave e = 31 - c, top 6 bits i.
+        let at = |c: usize, i: usize| table[c * 32 + 64 - i];
+        assert_eq!(kernel_lookup(table, 0), table[1056]);
+        assert_eq!(kernel_lookup(table, 1), at(31, 32));
+        assert_eq!(kernel_lookup(table, 63), at(26, 63));
+        assert_eq!(kernel_lookup(table, 64), at(25, 32));
+        assert_eq!(kernel_lookup(table, 1 << 31), at(0, 32));
+        // Halfway along the last segment of octave 6 (nodes 2 LSB apart).
+        let (a, b) = (at(25, 63) as i32, at(24, 32) as i32);
+        assert_eq!(
+            kernel_lookup(table, 127) as i32,
+            a + (((b - a) * (1 << 13)) >> 14)
+        );
     }
 
     /// The squared distance equals `min((a - c)² >> 24, 2^31 - 1)` for coordinates in

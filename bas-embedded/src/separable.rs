@@ -20,7 +20,8 @@
 //! 4   1  action dimensions D (the policy's)
 //! 5   3  reserved, zero
 //! 8      per dimension: u16 centres n, u16 table length K, n × i16 centre offsets o (half-codes)
-//! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1
+//! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1 (the exporter pads K to a
+//!        power of two: an 8-bit dimension's 512 entries are read as a fixed-size array)
 //! ```
 //! Values on this path are `V - w_0` (w_0 cancels in every comparison) in units of
 //! `2^(shift - 60)` weights, with `shift` fixed per blob so that every `c_j` fits an i32:
