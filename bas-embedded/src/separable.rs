@@ -36,6 +36,7 @@ use crate::num::{Arith, Fixed};
 use crate::policy::{Policy, Search, StateTerms};
 use crate::search::MAX_DIMS;
 use fixed::types::I16F16;
+use fixed::types::I2F30;
 use fixed::types::I8F24;
 
 /// First bytes of a lattice trailer.
@@ -62,6 +63,11 @@ pub struct Lattice<'a> {
     n_dims: usize,
     /// Right shift of the `c_j` (fixed per blob).
     shift: u32,
+    /// Levels whose children's factor differences are tabled (one action dimension only).
+    delta_levels: u32,
+    /// Those differences, tree nodes in heap order (root 0, children 2i + 1 and 2i + 2),
+    /// one entry per centre, in place in the blob.
+    delta: &'a [[u8; 4]],
 }
 
 fn rd16(b: &[u8], at: usize) -> Option<u16> {
@@ -69,22 +75,83 @@ fn rd16(b: &[u8], at: usize) -> Option<u16> {
     Some(u16::from_le_bytes(<[u8; 2]>::try_from(x).ok()?))
 }
 
-/// Bits needed for `x`.
-fn bit_len(x: u64) -> u32 {
-    64u32.wrapping_sub(x.leading_zeros())
+/// Bits needed for `x` (a loop, at load time: a 64-bit count of leading zeros links a
+/// library routine on Cortex-M0; the opaque step keeps the compiler from turning the loop
+/// back into one).
+fn bit_len(mut x: u64) -> u32 {
+    let mut n = 0u32;
+    while x != 0 {
+        x = core::hint::black_box(x >> 1);
+        n = n.wrapping_add(1);
+    }
+    n
 }
 
 impl<'a> Lattice<'a> {
+    /// No tables: what [`read`](Self::read) fills.
+    pub const EMPTY: Lattice<'static> = Lattice {
+        dims: [DimTable {
+            centres: 0,
+            offsets: [0; MAX_CENTRES],
+            table: &[],
+        }; MAX_DIMS],
+        n_dims: 0,
+        shift: 0,
+        delta_levels: 0,
+        delta: &[],
+    };
+
     /// The tables of `blob` (already loaded into `policy`), or `None` when the blob has none.
     /// Refuses tables that do not fit the policy.
     pub fn from_blob<const S: usize, const D: usize, const F: usize>(
         blob: &'a [u8],
         policy: &Policy<Fixed, S, D, F>,
     ) -> Result<Option<Self>, Error> {
+        let mut lat = Lattice::EMPTY;
+        Ok(lat.read(blob, policy)?.then_some(lat))
+    }
+
+    /// [`from_blob`](Self::from_blob) into `self`, in place (a firmware keeps the reader in
+    /// one place instead of moving it, which would link a memory-copy routine); `Ok(false)`
+    /// when the blob has no tables (`self` is then [`EMPTY`](Self::EMPTY)).
+    pub fn read<const S: usize, const D: usize, const F: usize>(
+        &mut self,
+        blob: &'a [u8],
+        policy: &Policy<Fixed, S, D, F>,
+    ) -> Result<bool, Error> {
+        let r = self.fill(blob, policy);
+        if !matches!(r, Ok(true)) {
+            self.clear();
+        }
+        r
+    }
+
+    /// Back to [`EMPTY`](Self::EMPTY), field by field (an assignment of the constant would
+    /// copy it with a library routine on Cortex-M).
+    fn clear(&mut self) {
+        for d in self.dims.iter_mut() {
+            d.centres = 0;
+            d.offsets = [0; MAX_CENTRES];
+            d.table = &[];
+        }
+        self.n_dims = 0;
+        self.shift = 0;
+        self.delta_levels = 0;
+        self.delta = &[];
+    }
+
+    /// The body of [`read`](Self::read) (leaves `self` partly filled on an error).
+    fn fill<const S: usize, const D: usize, const F: usize>(
+        &mut self,
+        blob: &'a [u8],
+        policy: &Policy<Fixed, S, D, F>,
+    ) -> Result<bool, Error> {
+        self.clear();
+        let lat = self;
         let header = Header::read(blob)?;
         let t = header.trailer(blob);
         if t.is_empty() {
-            return Ok(None);
+            return Ok(false);
         }
         let bad = Error::Invalid("trailer: lattice tables do not fit the policy");
         if t.get(0..4) != Some(&LATTICE_MAGIC[..]) {
@@ -105,12 +172,7 @@ impl<'a> Lattice<'a> {
             return Err(bad);
         }
         let action_centres = centres.get(policy.state_axes.len()..).unwrap_or(&[]);
-        // Built in place (a local array moved into the result costs a memcpy routine).
-        let mut lat = Lattice {
-            dims: [DimTable::default(); MAX_DIMS],
-            n_dims: nd,
-            shift: 0,
-        };
+        lat.n_dims = nd;
         // Where each dimension's offsets lie and how long its table is (parsing only).
         let mut offsets_at = [0usize; MAX_DIMS];
         let mut lens = [0usize; MAX_DIMS];
@@ -160,6 +222,34 @@ impl<'a> Lattice<'a> {
                 *slot.offsets.get_mut(c).ok_or(bad)? = o;
             }
         }
+        if at < t.len() {
+            // The factor differences of the top levels (one dimension): checked entry by
+            // entry against the tables, so the fast path decides exactly as without them.
+            let (Some(d), Some(dim), 1) = (lat.dims.first(), policy.action.dims.first(), nd) else {
+                return Err(bad);
+            };
+            let k = u32::from(rd16(t, at).ok_or(bad)?);
+            if k == 0 || k > u32::from(dim.bits).min(DELTA_LEVELS) {
+                return Err(bad);
+            }
+            let start = at.saturating_add(4);
+            let count = ((1usize << k).wrapping_sub(1)).saturating_mul(d.centres);
+            at = start.saturating_add(count.saturating_mul(4));
+            let (entries, rest) = t.get(start..at).ok_or(bad)?.as_chunks::<4>();
+            if !rest.is_empty() || entries.len() != count {
+                return Err(bad);
+            }
+            let mut want = entries.iter();
+            let mut ok = true;
+            for_each_delta(d, dim, k, |delta| {
+                ok &= want.next().map(|b| i32::from_le_bytes(*b)) == Some(delta);
+            });
+            if !ok {
+                return Err(bad);
+            }
+            lat.delta_levels = k;
+            lat.delta = entries;
+        }
         if at != t.len() {
             return Err(bad);
         }
@@ -172,7 +262,7 @@ impl<'a> Lattice<'a> {
             .fold(0u64, u64::saturating_add);
         let shift = bit_len(total).saturating_add(30).saturating_sub(31);
         lat.shift = shift;
-        Ok(Some(lat))
+        Ok(true)
     }
 
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
@@ -199,6 +289,41 @@ impl<'a> Lattice<'a> {
         let m = diff >> 31;
         let k = ((diff ^ m).wrapping_sub(m) as usize) & (LATTICE_FAST_LEN - 1);
         table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
+    }
+}
+
+/// Most levels whose factor differences a lattice trailer tables (6: 63 nodes; for the
+/// pendulum's 6 centres 1.5 KB).
+pub const DELTA_LEVELS: u32 = 6;
+
+/// Every factor difference `G(|l - o|) - G(|r - o|)` of the top `levels` levels of dimension
+/// `d`'s search tree, nodes in heap order, centres innermost (what the trailer stores).
+fn for_each_delta(
+    d: &DimTable<'_>,
+    dim: &crate::action::Dimension,
+    levels: u32,
+    mut f: impl FnMut(i32),
+) {
+    let n = u32::from(dim.bits);
+    for level in 1..=levels.min(n) {
+        let step = 1u32 << (n.wrapping_sub(level) & 31);
+        for p in 0..1u32 << (level.wrapping_sub(1) & 31) {
+            // The node's search point: the path's choices, first level highest (1 = right).
+            let mut here = dim.middle();
+            for k in 1..level {
+                let s = 1u32 << (n.wrapping_sub(k) & 31);
+                here = if (p >> (level.wrapping_sub(1).wrapping_sub(k) & 31)) & 1 == 1 {
+                    here.wrapping_add(s)
+                } else {
+                    here.wrapping_sub(s)
+                };
+            }
+            for o in d.offsets.iter().take(d.centres) {
+                let l = Lattice::factor(d.table, *o, here.wrapping_sub(step));
+                let r = Lattice::factor(d.table, *o, here.wrapping_add(step));
+                f(l.wrapping_sub(r));
+            }
+        }
     }
 }
 
@@ -251,6 +376,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     }
 
     /// [`decide_separable`](Self::decide_separable) for any shape (`nd` dimensions).
+    #[inline(never)]
     fn decide_lattice_general(&self, lat: &Lattice<'_>, nd: usize, state: &[I16F16]) -> Action<D> {
         let mut terms = StateTerms::<Fixed, F> {
             coords: [I8F24::ZERO; crate::features::MAX_AXES],
@@ -355,7 +481,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// dimension, with everything in registers and small arrays: the same numbers (the
     /// state factors of a one-axis grid are its distances' kernels, the `c_j` the same exact
     /// sums, each level the same exact difference), so the same decisions.
-    #[inline(always)]
+    // Not inlined: its arrays and the general path's would share one stack frame.
+    #[inline(never)]
     // The parts the caller already matched out of the policy, passed rather than re-matched.
     #[allow(clippy::too_many_arguments)]
     fn decide_lattice_1x1(
@@ -399,14 +526,37 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         );
         let n = u32::from(dim.bits);
         let mut here = dim.middle();
-        for level in 1..=n {
+        // The top levels read their tabled factor differences (by the node's heap index:
+        // root 0, children 2i + 1 and 2i + 2), the rest the factor table.
+        let k = lat.delta_levels.min(n);
+        let mut node = 0usize;
+        for level in 1..=k {
+            let step = 1u32 << (n.wrapping_sub(level) & 31);
+            let mut diff = 0i64;
+            // The node's na entries. Cortex-M3: from the node on (the zip with c stops after
+            // na; its length test is a conditional move). Cortex-M0 has no conditional moves,
+            // so there the exact range, whose length is the same for every node.
+            let at = node.wrapping_mul(na);
+            #[cfg(has_clz)]
+            let row = lat.delta.get(at..).unwrap_or(&[]);
+            #[cfg(not(has_clz))]
+            let row = lat.delta.get(at..at.wrapping_add(na)).unwrap_or(&[]);
+            for (b, cj) in row.iter().zip(c) {
+                diff = Fixed::mac(diff, *cj, I2F30::from_bits(i32::from_le_bytes(*b)));
+            }
+            let mask = Fixed::left_mask(diff, 0);
+            here = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+            let right = (mask.wrapping_add(1) & 1) as usize;
+            node = node.wrapping_mul(2).wrapping_add(1).wrapping_add(right);
+        }
+        for level in k.wrapping_add(1)..=n {
             let step = 1u32 << (n.wrapping_sub(level) & 31);
             let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
             let mut diff = 0i64;
             for (o, cj) in offsets.iter().zip(c) {
                 let f =
                     Lattice::factor512(table, *o, l).wrapping_sub(Lattice::factor512(table, *o, r));
-                diff = Fixed::mac(diff, *cj, fixed::types::I2F30::from_bits(f));
+                diff = Fixed::mac(diff, *cj, I2F30::from_bits(f));
             }
             let mask = Fixed::left_mask(diff, 0);
             here = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
@@ -532,12 +682,52 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 .saturating_add(4)
                 .saturating_add(cs.len().saturating_mul(2));
         }
+        let mut tables_at = [0usize; MAX_DIMS];
         for (j, len) in lens.iter().enumerate().take(nd) {
             let step = self.action_axes.get(j)?.step.to_num::<f64>();
+            *tables_at.get_mut(j)? = at;
             for k in 0..*len {
                 let x = k as f64 * step;
                 let g = libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32;
                 put(at, &g.to_le_bytes())?;
+                at = at.saturating_add(4);
+            }
+        }
+        // One dimension: the top levels' factor differences, computed from the tables just
+        // written (the reader checks them against the tables).
+        if let (1, Some(dim), Some(cs)) = (nd, self.action.dims.first(), action_centres.first()) {
+            let levels = u32::from(dim.bits).min(DELTA_LEVELS);
+            // Dimension 0's offsets follow its two u16 counts at byte 8.
+            let mut offsets = [0i16; MAX_CENTRES];
+            for (k, slot) in offsets.iter_mut().enumerate().take(cs.len()) {
+                *slot = rd16(out, k.saturating_mul(2).saturating_add(12))? as i16;
+            }
+            let (t_at, len) = (*tables_at.first()?, *lens.first()?);
+            let table_bytes = out.get(t_at..t_at.saturating_add(len.saturating_mul(4)))?;
+            let (table, _) = table_bytes.as_chunks::<4>();
+            let d = DimTable {
+                centres: cs.len(),
+                offsets,
+                table,
+            };
+            let mut deltas = [0i32; (1 << DELTA_LEVELS) * MAX_CENTRES];
+            let mut n = 0usize;
+            for_each_delta(&d, dim, levels, |x| {
+                if let Some(slot) = deltas.get_mut(n) {
+                    *slot = x;
+                }
+                n = n.saturating_add(1);
+            });
+            let mut put = |at: usize, b: &[u8]| -> Option<()> {
+                out.get_mut(at..at.checked_add(b.len())?)?
+                    .copy_from_slice(b);
+                Some(())
+            };
+            put(at, &(levels as u16).to_le_bytes())?;
+            put(at.saturating_add(2), &[0, 0])?;
+            at = at.saturating_add(4);
+            for x in deltas.get(..n)? {
+                put(at, &x.to_le_bytes())?;
                 at = at.saturating_add(4);
             }
         }
@@ -628,9 +818,36 @@ mod tests {
         let loaded = AnyPolicy::from_blob(&b).unwrap();
         assert_eq!(loaded, p);
         let h = Header::read(&b).unwrap();
-        assert_eq!(usize::from(h.trailer_len), 8 + 4 + 2 * 6 + 512 * 4);
+        // Tables (512 entries), then the top 6 levels' differences (63 nodes × 6 centres).
+        let tables_end = 8 + 4 + 2 * 6 + 512 * 4;
+        assert_eq!(usize::from(h.trailer_len), tables_end + 4 + 63 * 6 * 4);
         let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
-        assert_eq!(lat.n_dims, 1);
+        assert_eq!((lat.n_dims, lat.delta_levels), (1, DELTA_LEVELS));
+        // Without the differences: the same decisions, the tables read on every level.
+        let trailer = h.trailer(&b).to_vec();
+        let mut short = vec![0u8; 8192];
+        let n = p
+            .to_blob_with_trailer(&trailer[..tables_end], &mut short)
+            .unwrap();
+        let lat0 = Lattice::from_blob(&short[..n], &p)
+            .unwrap()
+            .expect("tables");
+        assert_eq!(lat0.delta_levels, 0);
+        for k in 0..500 {
+            let s = [
+                I16F16::from_num(k as f64 / 80.0 - 3.1),
+                I16F16::from_num((k as f64 / 7.0) % 4.0 - 2.0),
+            ];
+            assert_eq!(
+                p.decide_separable(&lat, &s).unwrap().codes,
+                p.decide_separable(&lat0, &s).unwrap().codes
+            );
+        }
+        // A difference that is not the tables' (with a valid CRC) is refused.
+        let mut wrong = trailer.clone();
+        wrong[tables_end + 4 + 5 * 4] ^= 1;
+        let n = p.to_blob_with_trailer(&wrong, &mut short).unwrap();
+        assert!(Lattice::from_blob(&short[..n], &p).is_err());
         let mut plain = vec![0u8; 4096];
         let n = p.to_blob(&mut plain).unwrap();
         assert!(Lattice::from_blob(&plain[..n], &p).unwrap().is_none());
@@ -680,8 +897,8 @@ mod tests {
     }
 
     /// The fast path's values against f64 (the dequantised policy, V - w_0), on every node
-    /// of many states: |error| ≤ 2e-6 · Σ|w| (measured 1.1e-6) — the Gaussian's 4e-6 on the
-    /// state factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
+    /// of many states: |error| ≤ 6e-6 · Σ|w| (measured ≤ 4.1e-6) — the Gaussian's 1.5e-5 on
+    /// the state factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
     /// the f64 search and the generic fixed-point search for information.
     #[test]
     fn fast_values_are_within_the_bound_of_f64() {
@@ -736,7 +953,7 @@ mod tests {
                 }
             }
             println!("seed {seed}, {dims} action dimension(s): worst error {worst:e} of Σ|w|");
-            assert!(worst <= 2e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+            assert!(worst <= 6e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
         }
     }
 

@@ -77,6 +77,9 @@ extern "C" {
 /// The decoded policy lives in static RAM (its size is part of `static_ram_bytes`).
 static mut POLICY: FwPolicy = FwPolicy::EMPTY;
 
+/// The blob's lattice tables (read in place from flash; this holds where they are).
+static mut TABLES: Lattice<'static> = Lattice::EMPTY;
+
 /// Decode the embedded blob into [`POLICY`] (once, at start-up).
 #[inline(never)]
 fn load() -> Option<&'static FwPolicy> {
@@ -151,17 +154,14 @@ impl Line {
             }
         }
     }
-    /// Append ` <x>` in hexadecimal (no division: decimal would link a division routine).
+    /// Append ` <x>` as 8 hexadecimal digits (no division: decimal would link a division
+    /// routine).
     #[inline(never)]
     fn num(&mut self, x: u32) -> &mut Self {
         self.bytes(b" ");
-        let mut started = false;
         for i in (0..8u32).rev() {
             let d = ((x >> (4 * i)) & 0xF) as u8;
-            if d != 0 || started || i == 0 {
-                started = true;
-                self.bytes(&[if d < 10 { b'0' + d } else { b'a' + d - 10 }]);
-            }
+            self.bytes(&[if d < 10 { b'0' + d } else { b'a' + d - 10 }]);
         }
         self
     }
@@ -277,16 +277,16 @@ fn main() -> ! {
 
     // Known when the firmware is built: without tables neither their reader nor the fast
     // path is linked (nor kept on the stack).
-    // Borrowed where it was made (moving the tables' reader costs a memcpy routine).
-    let read = if HAS_LATTICE {
-        Lattice::from_blob(&BLOB.0[..], policy)
-    } else {
-        Ok(None)
-    };
-    let lattice = match &read {
-        Ok(l) => l.as_ref(),
-        Err(_) => fail(&mut out, b"lattice"),
-    };
+    // Read in place, in static RAM (moving the tables' reader, or initialising a local copy
+    // of it, would link a memory-copy routine).
+    // SAFETY: the only reference to TABLES, taken once here.
+    let tables = unsafe { &mut *core::ptr::addr_of_mut!(TABLES) };
+    let has_tables = HAS_LATTICE
+        && match tables.read(&BLOB.0[..], policy) {
+            Ok(has) => has,
+            Err(_) => fail(&mut out, b"lattice"),
+        };
+    let lattice = has_tables.then_some(&*tables);
     let Some(dim0) = policy.action.dims.first().copied() else {
         fail(&mut out, b"dims")
     };
