@@ -15,9 +15,12 @@
 //! 4 × 2 × 128, host 8 × 4 × 512), by `from_blob` and by the in-place `load_blob`, which
 //! must agree exactly (same policy or same error). Whatever loads must validate, re-encode to a blob that
 //! loads back equal, and decide on probe states (zeros, the I16F16 extremes, states made
-//! from the input) with codes inside each dimension's range. Any broken invariant panics,
-//! which is how the fuzzer reports it.
+//! from the input) with codes inside each dimension's range. The trailer's lattice tables
+//! (the Gaussian fast path) are read by `Lattice::from_blob` and by the in-place
+//! `Lattice::read`, which must agree; tables that load decide the probe states through
+//! them, codes in range. Any broken invariant panics, which is how the fuzzer reports it.
 use bas_embedded::blob::{CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
+use bas_embedded::separable::Lattice;
 use bas_embedded::{Error, Fixed, Policy, Search};
 use fixed::types::I16F16;
 
@@ -39,6 +42,8 @@ pub struct Stats {
     /// Accepted exhaustive-search policies with more than [`MAX_EXHAUSTIVE_LEAVES`] leaves
     /// (their decisions were not run).
     pub slow: u64,
+    /// Accepted lattice tables (each decided the probe states through them).
+    pub lattices: u64,
 }
 
 impl Stats {
@@ -48,6 +53,7 @@ impl Stats {
         self.loaded += o.loaded;
         self.decisions += o.decisions;
         self.slow += o.slow;
+        self.lattices += o.lattices;
     }
 }
 
@@ -176,6 +182,36 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
     }
     // A wrong number of readings is an error, not a panic.
     assert!(p.decide(&vec![I16F16::ZERO; len + 1]).is_err());
+    // The trailer's lattice tables: two readers that must agree, then decisions through them.
+    let lattice = Lattice::from_blob(blob, &p);
+    let mut in_place = Lattice::EMPTY;
+    match (&lattice, in_place.read(blob, &p)) {
+        (Ok(Some(l)), Ok(true)) => assert_eq!(&in_place, l, "read and from_blob differ"),
+        (Ok(None), Ok(false)) => assert_eq!(in_place, Lattice::EMPTY),
+        (Err(a), Err(b)) => {
+            assert_eq!(*a, b, "read and from_blob refuse differently");
+            assert!(!a.to_string().is_empty());
+            assert_eq!(in_place, Lattice::EMPTY, "read left tables behind");
+        }
+        (a, b) => panic!("Lattice::from_blob gives {a:?}, read {b:?}"),
+    }
+    if let Ok(Some(l)) = lattice {
+        stats.lattices += 1;
+        for s in &probes {
+            let a = p
+                .decide_with_lattice(Some(&l), s)
+                .expect("a state of the right length gets a decision");
+            assert_eq!(a.codes.len(), p.action.dims.len());
+            for (c, d) in a.codes.iter().zip(&p.action.dims) {
+                assert!(
+                    *c <= d.max_code(),
+                    "lattice code {c} above {}",
+                    d.max_code()
+                );
+            }
+            stats.decisions += 1;
+        }
+    }
     stats
 }
 

@@ -131,7 +131,8 @@ fn the_same_seed_gives_the_same_bicycle_blob() {
 
 /// 10^5 mutated real blobs (bit flips, byte sets, inserts, deletes, truncations, splices;
 /// three quarters with length and CRC rewritten so the decoder sees them): nothing panics,
-/// whatever loads validates, re-encodes to itself and decides in range.
+/// whatever loads validates, re-encodes to itself and decides in range, and lattice tables
+/// that load decide in range through the fast path.
 #[test]
 fn short_fuzz_run_of_the_loader() {
     let seeds: Vec<Vec<u8>> = blobs().iter().map(|(_, b)| b.clone()).collect();
@@ -149,14 +150,18 @@ fn short_fuzz_run_of_the_loader() {
         total.add(blob_case(&m.case(&seeds)));
     }
     eprintln!(
-        "{n} cases in {:.1} s: {} loads refused, {} accepted, {} decisions, {} slow exhaustive",
+        "{n} cases in {:.1} s: {} loads refused, {} accepted, {} decisions, {} slow exhaustive, \
+         {} lattice tables accepted",
         t0.elapsed().as_secs_f64(),
         total.refused,
         total.loaded,
         total.decisions,
-        total.slow
+        total.slow,
+        total.lattices
     );
-    // The sealed cases reach the decoder: some mutants load (and were checked).
+    // The sealed cases reach the decoder: some mutants load (and were checked), some with
+    // their lattice tables (decided through them).
     assert!(total.loaded > 100, "{total:?}");
+    assert!(total.lattices > 10, "{total:?}");
     assert!(total.refused > total.loaded, "{total:?}");
 }
