@@ -22,10 +22,15 @@
 //! 8      per dimension: u16 centres n, u16 table length K, n × i16 centre offsets o (half-codes)
 //! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1 (the exporter pads K to a
 //!        power of two: an 8-bit dimension's 512 entries are read as a fixed-size array)
+//! ..     optional, one dimension only: u16 levels L (1..=DELTA_LEVELS), u16 reserved, then
+//!        (2^L - 1) × n × i32: for every tree node of the top L levels in heap order (root 0,
+//!        children 2i + 1, 2i + 2), for every centre, G(|h - s - o|) - G(|h + s - o|) — the
+//!        factor difference of the node's two children, checked against the table at load
 //! ```
 //! Values on this path are `V - w_0` (w_0 cancels in every comparison) in units of
 //! `2^(shift - 60)` weights, with `shift` fixed per blob so that every `c_j` fits an i32:
-//! the per-node work is then `a_j · c_j` products, no wide arithmetic. Accuracy against f64 is
+//! a level costs one `c_j · (a_j(left) - a_j(right))` product per action cell, exact, so
+//! comparing with zero is comparing the children's values. Accuracy against f64 is
 //! tested (`tests` below); the decisions can differ from the generic fixed-point path's, which
 //! rounds differently, so the host uses this same path whenever a blob carries the tables.
 use crate::action::Action;
