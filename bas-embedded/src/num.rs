@@ -411,10 +411,12 @@ pub(crate) fn gaussian_q22(t: u32) -> u32 {
     let f = ((y >> 4) & 0x3FFF) as i32;
     // |b - a| < 2^16, so the product fits an i32.
     let v = a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32;
-    // Shifts of 32 or more give 0 (a mask: a compare becomes a branch on Cortex-M0).
-    let keep = (n.wrapping_sub(32) as i32 >> 31) as u32;
+    // Shifts of 32 or more give 0, by a mask (the difference opaque on ARMv6-M: seen
+    // through, "n < 32" becomes a compare and a branch).
+    let below = n.wrapping_sub(32);
     #[cfg(not(has_clz))]
-    let keep = core::hint::black_box(keep);
+    let below = core::hint::black_box(below);
+    let keep = (below as i32 >> 31) as u32;
     (v >> (n & 31)) & keep
 }
 
@@ -483,9 +485,12 @@ impl Arith for Fixed {
                                   // t = sq >> 24, saturated to 2^31 - 1 in 32-bit masks: it saturates exactly when the
                                   // high word reaches 2^23 (a 64-bit min becomes a branch on Cortex-M0).
         let (hi, lo) = ((sq >> 32) as u32, sq as u32);
-        let over = (0u32.wrapping_sub(hi >> 23) as i32 >> 31) as u32; // all ones iff hi ≥ 2^23
+        // All ones iff hi ≥ 2^23. On ARMv6-M the negation is made opaque before the sign is
+        // taken: seen through, "nonzero" becomes a compare and a branch.
+        let neg = 0u32.wrapping_sub(hi >> 23);
         #[cfg(not(has_clz))]
-        let over = core::hint::black_box(over);
+        let neg = core::hint::black_box(neg);
+        let over = (neg as i32 >> 31) as u32;
         let t = ((hi << 8) | (lo >> 24) | over) & (T_MAX_RAW as u32);
         I8F24::from_bits(t as i32)
     }
@@ -630,7 +635,16 @@ fn rbf_diff_with(
             };
             start = start.wrapping_add(na);
             let s = s.to_bits() as u32;
-            for ((lc, rc), wc) in left.chunks(8).zip(right.chunks(8)).zip(row.chunks(8)) {
+            // Chunks by index (slice chunk iterators cost more per row than the row's work).
+            let mut j = 0usize;
+            while j < na {
+                let end = j.wrapping_add(8).min(na);
+                let (Some(lc), Some(rc), Some(wc)) =
+                    (left.get(j..end), right.get(j..end), row.get(j..end))
+                else {
+                    break;
+                };
+                j = end;
                 for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
                     let kl = kernel(s.wrapping_add(l.to_bits() as u32));
                     let kr = kernel(s.wrapping_add(r.to_bits() as u32));
@@ -698,7 +712,14 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
             };
             start = start.wrapping_add(na);
             let s = s.to_bits() as u32;
-            for (ac, wc) in action.chunks(8).zip(row.chunks(8)) {
+            // Chunks by index (slice chunk iterators cost more per row than the row's work).
+            let mut j = 0usize;
+            while j < na {
+                let end = j.wrapping_add(8).min(na);
+                let (Some(ac), Some(wc)) = (action.get(j..end), row.get(j..end)) else {
+                    break;
+                };
+                j = end;
                 for (k, a) in ks.iter_mut().zip(ac) {
                     *k = kernel(s.wrapping_add(a.to_bits() as u32));
                 }

@@ -118,10 +118,9 @@ fn gaussian_pendulum_on_cortex_m0_matches_the_host_in_constant_time() {
     check(&run(pendulum_gaussian(), Target::Thumbv6m));
 }
 
-#[test]
-fn exhaustive_search_on_cortex_m3_matches_the_host() {
-    require_tools(Target::Thumbv7m);
-    let mut opts = QemuOptions::new(pendulum(), Target::Thumbv7m);
+fn exhaustive(target: Target) {
+    require_tools(target);
+    let mut opts = QemuOptions::new(pendulum(), target);
     opts.states = 20;
     opts.search = SearchArg::Exhaustive;
     let r = qemu::run(&opts).unwrap_or_else(|e| panic!("{e:#}"));
@@ -129,6 +128,17 @@ fn exhaustive_search_on_cortex_m3_matches_the_host() {
     assert_eq!(r.decisions, 20);
     assert_eq!(r.mismatches, 0, "{r:?}");
     assert_eq!(r.instructions_min, r.instructions_max, "{r:?}");
+}
+
+#[test]
+fn exhaustive_search_on_cortex_m3_matches_the_host() {
+    exhaustive(Target::Thumbv7m);
+}
+
+/// 256 leaves per decision, about 780,000 instructions: within SysTick's 24-bit window.
+#[test]
+fn exhaustive_search_on_cortex_m0_matches_the_host_in_constant_time() {
+    exhaustive(Target::Thumbv6m);
 }
 
 #[test]
