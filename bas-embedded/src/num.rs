@@ -253,6 +253,17 @@ fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
     (a & m) | (b & !m)
 }
 
+/// `|x|` as u32 (so `i32::MIN` gives 2^31) by masks: on ARMv6-M an abs becomes a branch, so
+/// there the sign mask is opaque.
+#[inline(always)]
+pub(crate) fn abs_masked(x: i32) -> u32 {
+    #[cfg(not(has_clz))]
+    let m = core::hint::black_box(x >> 31);
+    #[cfg(has_clz)]
+    let m = x >> 31;
+    (x ^ m).wrapping_sub(m) as u32
+}
+
 /// All ones if `x < 0` (i64), else zero.
 #[inline(always)]
 fn neg_mask_i64(x: i64) -> u32 {
@@ -474,13 +485,8 @@ impl Arith for Fixed {
     fn sq_dist(a: I8F24, c: I8F24) -> I8F24 {
         // Coordinates and centres lie in [-64, 64] (validate), raw [-2^30, 2^30]: the
         // wrapped i32 difference is the true one except d = 2^31, which wraps to -2^31, of
-        // the same square. |d| as u32 by masks (an abs becomes a branch on Cortex-M0).
-        let d = a.to_bits().wrapping_sub(c.to_bits());
-        #[cfg(not(has_clz))]
-        let m = core::hint::black_box(d >> 31);
-        #[cfg(has_clz)]
-        let m = d >> 31;
-        let ad = (d ^ m).wrapping_sub(m) as u32;
+        // the same square.
+        let ad = abs_masked(a.to_bits().wrapping_sub(c.to_bits()));
         let sq = mul_u32(ad, ad); // ≤ 2^62
                                   // t = sq >> 24, saturated to 2^31 - 1 in 32-bit masks: it saturates exactly when the
                                   // high word reaches 2^23 (a 64-bit min becomes a branch on Cortex-M0).
@@ -620,10 +626,8 @@ fn rbf_diff_with(
     }
     #[cfg(not(has_clz))]
     {
-        // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves:
-        // with w = wh 2^16 + wl and d = dh 2^16 + dl (dh signed),
-        // w·d = (wh·d + wl·dh) 2^16 + wl·dl, the first part below 2^30 in magnitude (an
-        // i64 sum), the second below 2^32 (a u64 sum).
+        // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves
+        // (mac_halves).
         let mut hi = 0i64;
         let mut lo = 0u64;
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
@@ -651,18 +655,28 @@ fn rbf_diff_with(
                     *d = kl.wrapping_sub(kr) as i32;
                 }
                 for (d, wi) in ds.iter().zip(wc) {
-                    let (dh, dl) = (*d >> 16, (*d as u32) & 0xFFFF);
-                    let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
-                    let x = wh
-                        .wrapping_mul(*d)
-                        .wrapping_add((wl as i32).wrapping_mul(dh));
-                    hi = hi.wrapping_add(i64::from(x));
-                    lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
+                    mac_halves(&mut hi, &mut lo, *wi, *d);
                 }
             }
         }
         (hi << 16).wrapping_add(lo as i64) << 8
     }
+}
+
+/// `w·d` added to the split sum `hi · 2^16 + lo` without a long multiply (ARMv6-M): with
+/// w = wh 2^16 + wl and d = dh 2^16 + dl (wh, dh signed), w·d = (wh·d + wl·dh) 2^16 + wl·dl.
+/// For weights (|w| ≤ 2^23) and kernel values or their differences (|d| ≤ 2^22) the first
+/// part is below 2^30 in magnitude (an i64 sum), the second below 2^32 (a u64 sum).
+#[cfg(not(has_clz))]
+#[inline(always)]
+fn mac_halves(hi: &mut i64, lo: &mut u64, w: i32, d: i32) {
+    let (dh, dl) = (d >> 16, (d as u32) & 0xFFFF);
+    let (wh, wl) = (w >> 16, (w as u32) & 0xFFFF);
+    let x = wh
+        .wrapping_mul(d)
+        .wrapping_add((wl as i32).wrapping_mul(dh));
+    *hi = hi.wrapping_add(i64::from(x));
+    *lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
 }
 
 /// [`Fixed`]'s `rbf_sum` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
@@ -698,9 +712,7 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
     #[cfg(not(has_clz))]
     {
         // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
-        // buffer (few live registers), then Σ w·k by halves. With w = wh 2^16 + wl and
-        // k = kh 2^16 + kl: w·k = (wh·k + wl·kh) 2^16 + wl·kl, the first part below 2^30
-        // (an i64 sum), the second below 2^32 (a u64 sum).
+        // buffer (few live registers), then Σ w·k by halves (mac_halves).
         let mut hi = 0i64;
         let mut lo = 0u64;
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
@@ -724,13 +736,8 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
                     *k = kernel(s.wrapping_add(a.to_bits() as u32));
                 }
                 for (k, wi) in ks.iter().zip(wc) {
-                    let (kh, kl) = (*k >> 16, *k & 0xFFFF);
-                    let (wh, wl) = (*wi >> 16, (*wi as u32) & 0xFFFF);
-                    let x = wh
-                        .wrapping_mul(*k as i32)
-                        .wrapping_add(wl.wrapping_mul(kh) as i32);
-                    hi = hi.wrapping_add(i64::from(x));
-                    lo = lo.wrapping_add(u64::from(wl.wrapping_mul(kl)));
+                    // k ≤ 2^22: as an i32 its halves are the unsigned ones.
+                    mac_halves(&mut hi, &mut lo, *wi, *k as i32);
                 }
             }
         }

@@ -37,7 +37,7 @@ use crate::action::Action;
 use crate::blob::Header;
 use crate::error::Error;
 use crate::features::{Features, Kernel, MAX_CENTRES};
-use crate::num::{Arith, Fixed};
+use crate::num::{abs_masked, Arith, Fixed};
 use crate::policy::{Policy, Search, StateTerms};
 use crate::search::MAX_DIMS;
 use fixed::types::I16F16;
@@ -273,12 +273,7 @@ impl<'a> Lattice<'a> {
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
     #[inline(always)]
     fn factor(table: &[[u8; 4]], o: i16, h: u32) -> i32 {
-        let diff = (h as i32).wrapping_sub(i32::from(o));
-        #[cfg(not(has_clz))]
-        let m = core::hint::black_box(diff >> 31);
-        #[cfg(has_clz)]
-        let m = diff >> 31;
-        let k = (diff ^ m).wrapping_sub(m) as usize;
+        let k = abs_masked((h as i32).wrapping_sub(i32::from(o))) as usize;
         // In range for every search point (checked when the tables were read).
         table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
     }
@@ -287,12 +282,7 @@ impl<'a> Lattice<'a> {
     /// masked into range (the mask never acts for a search point), so no bounds check.
     #[inline(always)]
     fn factor512(table: &[[u8; 4]; LATTICE_FAST_LEN], o: i16, h: u32) -> i32 {
-        let diff = (h as i32).wrapping_sub(i32::from(o));
-        #[cfg(not(has_clz))]
-        let m = core::hint::black_box(diff >> 31);
-        #[cfg(has_clz)]
-        let m = diff >> 31;
-        let k = ((diff ^ m).wrapping_sub(m) as usize) & (LATTICE_FAST_LEN - 1);
+        let k = abs_masked((h as i32).wrapping_sub(i32::from(o))) as usize & (LATTICE_FAST_LEN - 1);
         table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
     }
 }
