@@ -287,6 +287,35 @@ impl<'a> Lattice<'a> {
     }
 }
 
+/// `c_j = (Σ_i w_ij g_i) >> shift` for `na ≤ MAX_CENTRES` action cells from the state factors
+/// `g` (Q2.30) and the weights after `w_0`, row by row (one state cell's weights at a time):
+/// exact sums, shifted so that each fits an i32.
+#[inline(always)]
+fn coefficients(
+    w: &[i32],
+    g: impl Iterator<Item = i32>,
+    na: usize,
+    shift: u32,
+) -> [i32; MAX_CENTRES] {
+    let mut acc = [0i64; MAX_CENTRES];
+    let mut start = 0usize;
+    for gi in g {
+        let Some(row) = w.get(start..start.wrapping_add(na)) else {
+            break;
+        };
+        start = start.wrapping_add(na);
+        let gi = fixed::types::I2F30::from_bits(gi);
+        for (a, wi) in acc.iter_mut().zip(row) {
+            *a = Fixed::mac(*a, *wi, gi);
+        }
+    }
+    let mut c = [0i32; MAX_CENTRES];
+    for (cj, a) in c.iter_mut().zip(&acc).take(na) {
+        *cj = (a >> shift) as i32;
+    }
+    c
+}
+
 /// Most levels whose factor differences a lattice trailer tables (6: 63 nodes; for the
 /// pendulum's 6 centres 1.5 KB).
 pub const DELTA_LEVELS: u32 = 6;
@@ -397,21 +426,9 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let w = self.weights.get(1..).unwrap_or(&[]);
         // c_j into the scratch buffer (raw i32 in the squared-distance slots).
         if na <= MAX_CENTRES {
-            // Row by row (one state cell's weights at a time): the same exact sums.
-            let mut acc = [0i64; MAX_CENTRES];
-            let mut start = 0usize;
-            for gi in g {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let gi = fixed::types::I2F30::from_bits(gi.to_bits());
-                for (a, wi) in acc.iter_mut().zip(row) {
-                    *a = Fixed::mac(*a, *wi, gi);
-                }
-            }
-            for (cj, a) in terms.scratch.iter_mut().zip(&acc).take(na) {
-                *cj = I8F24::from_bits((a >> lat.shift) as i32);
+            let cs = coefficients(w, g.iter().map(|x| x.to_bits()), na, lat.shift);
+            for (cj, x) in terms.scratch.iter_mut().zip(cs).take(na) {
+                *cj = I8F24::from_bits(x);
             }
         } else {
             for (j, cj) in terms.scratch.iter_mut().enumerate().take(na) {
@@ -497,24 +514,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         for (gi, c) in g.iter_mut().zip(state_centres) {
             *gi = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(x, *c)).to_bits();
         }
-        // c_j = (Σ_i w_ij g_i) >> shift, row by row.
         let w = self.weights.get(1..).unwrap_or(&[]);
-        let mut acc = [0i64; MAX_CENTRES];
-        let mut start = 0usize;
-        for gi in g.get(..ns).unwrap_or(&[]) {
-            let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                break;
-            };
-            start = start.wrapping_add(na);
-            let gi = fixed::types::I2F30::from_bits(*gi);
-            for (a, wi) in acc.iter_mut().zip(row) {
-                *a = Fixed::mac(*a, *wi, gi);
-            }
-        }
-        let mut c = [0i32; MAX_CENTRES];
-        for (cj, a) in c.iter_mut().zip(&acc).take(na) {
-            *cj = (a >> lat.shift) as i32;
-        }
+        let c = coefficients(w, g.iter().take(ns).copied(), na, lat.shift);
         let (offsets, c) = (
             d.offsets.get(..na).unwrap_or(&[]),
             c.get(..na).unwrap_or(&[]),
