@@ -60,11 +60,11 @@ fn main() {
     writeln!(out, "pub const LEN: usize = {LEN};").unwrap();
     table("THESIS", |t| (-t.sqrt() / 2.0).exp(), &mut out);
     // The Gaussian needs no float-like index (it has no singular slope): exp(-t/2) =
-    // 2^-(t·log2(e)/2), an integer shift and 2^-f for f in [0, 1), 64 interpolated segments.
-    writeln!(out, "/// 2^(-i/64) for i = 0..=64, Q10.22.").unwrap();
-    write!(out, "pub static EXP2: [u32; 65] = [").unwrap();
-    for i in 0..=64u32 {
-        let v = (2f64.powf(-f64::from(i) / 64.0) * f64::from(1u32 << 22)).round() as u64;
+    // 2^-(t·log2(e)/2), an integer shift and 2^-f for f in [0, 1), 128 interpolated segments.
+    writeln!(out, "/// 2^(-i/128) for i = 0..=128, Q10.22.").unwrap();
+    write!(out, "pub static EXP2: [u32; 129] = [").unwrap();
+    for i in 0..=128u32 {
+        let v = (2f64.powf(-f64::from(i) / 128.0) * f64::from(1u32 << 22)).round() as u64;
         write!(out, "{v},").unwrap();
     }
     writeln!(out, "];").unwrap();

@@ -407,20 +407,20 @@ const HALF_LOG2E_Q32: u32 = 3_098_164_010;
 
 /// The Gaussian `exp(-t/2)` at the raw sum t (Q8.24, t < 2^32), Q10.22: as `2^-y` with
 /// `y = t · log2(e)/2`, an integer part n (a shift) and a fraction f whose `2^-f` is
-/// interpolated in `EXP2` (64 segments, 260 bytes). Error ≤ 1.6e-5 (tested); fixed
+/// interpolated in `EXP2` (128 segments, 516 bytes). Error ≤ 5e-6 (tested); fixed
 /// instruction count.
 #[inline(always)]
 #[cfg_attr(not(feature = "kernel-gaussian"), allow(dead_code))]
 pub(crate) fn gaussian_q22(t: u32) -> u32 {
     let y = (mul_u32(t, HALF_LOG2E_Q32) >> 32) as u32; // Q8.24, below 185 · 2^24
     let n = y >> 24;
-    let i = ((y >> 18) & 63) as usize;
+    let i = ((y >> 17) & 127) as usize;
     let (a, b) = match tables::EXP2.get(i..i.wrapping_add(2)) {
         Some(&[a, b]) => (a as i32, b as i32),
         _ => (0, 0),
     };
-    let f = ((y >> 4) & 0x3FFF) as i32;
-    // |b - a| < 2^16, so the product fits an i32.
+    let f = ((y >> 3) & 0x3FFF) as i32;
+    // |b - a| < 2^15, so the product fits an i32.
     let v = a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32;
     // Shifts of 32 or more give 0, by a mask (the difference opaque on ARMv6-M: seen
     // through, "n < 32" becomes a compare and a branch).
@@ -785,11 +785,11 @@ mod tests {
 
     /// The kernels agree with f64 over a dense grid of t ∈ [0, 256) with the stated bounds:
     /// thesis kernel |err| ≤ 2.5e-5 (the chord of 32 segments per octave; the Q10.22 nodes and
-    /// floor add ≤ 3.6e-7), Gaussian ≤ 1.6e-5 (the chord of 2^-f over 64 segments, 1.5e-5,
+    /// floor add ≤ 3.6e-7), Gaussian ≤ 5e-6 (the chord of 2^-f over 128 segments, 3.7e-6,
     /// and the Q10.22 floor).
     #[test]
     fn kernel_tables_match_f64() {
-        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 1.6e-5)] {
+        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 5e-6)] {
             let mut worst = 0.0f64;
             let mut raw = 0u32;
             loop {
@@ -802,6 +802,7 @@ mod tests {
                 // Every small value, then ~20k points per octave, and the last one.
                 raw = raw.saturating_add(1 + raw / 20_000);
             }
+            println!("{k:?}: worst error {worst:e}");
             assert!(worst <= bound, "{k:?}: worst error {worst:e} > {bound:e}");
         }
     }
@@ -869,8 +870,8 @@ mod tests {
         assert!(t.windows(2).all(|w| w[0] <= w[1] && w[1] - w[0] < 1 << 16));
         assert_eq!(t[t.len() - 1], 1 << 22);
         let e = &tables::EXP2[..];
-        assert!(e.windows(2).all(|w| w[1] <= w[0] && w[0] - w[1] < 1 << 16));
-        assert_eq!((e[0], e[64]), (1 << 22, 1 << 21));
+        assert!(e.windows(2).all(|w| w[1] <= w[0] && w[0] - w[1] < 1 << 15));
+        assert_eq!((e[0], e[128]), (1 << 22, 1 << 21));
     }
 
     /// Between nodes the lookup is the chord: spot checks of the indexing at octave edges.

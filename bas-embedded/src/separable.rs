@@ -1,39 +1,53 @@
 //! The Gaussian kernel's fast path: the RBF factorises, the action part is tabled in the blob.
 //!
 //! With the Gaussian, `exp(-(t_s + t_a)/2) = exp(-t_s/2) · exp(-t_a/2)`: a feature is a state
-//! factor `g_i(s)` times an action factor `a_j(p)`. So
-//! `V(s, p) = w_0 + Σ_j a_j(p) c_j(s)` with `c_j(s) = Σ_i w_ij g_i(s)`: the state part costs
-//! one kernel lookup per state cell and one multiply-accumulate per weight, *once per
-//! decision*; a node then costs one multiply-accumulate per action cell.
+//! factor `g_i(s)` times an action factor `a_j(p)`, and
+//! `V(s, p) = w_0 + Σ_i g_i(s) Σ_j w_ij a_j(p)`. The state part costs one kernel lookup per
+//! state cell, *once per decision*; the action part depends only on the search point, which
+//! comes from a finite set, so it is tabled when the blob is made.
 //!
-//! The action factors are tabled when the blob is made. The search points of an N-bit
-//! dimension are the lattice `y(h) = origin + h · step`, h = 0..2^(N+1) - 2 half-codes, and
-//! when every action centre of a dimension lies on that lattice (`c = y(o)`, as the thesis's
-//! equally spaced grids do), `exp(-(y(h) - c)²/2) = G(|h - o|)` with one table
-//! `G(k) = exp(-(k · step)²/2)` shared by the dimension's centres. The exporter writes the
-//! tables as the blob's trailer (header bytes 10..12, covered by the CRC); a decision reads
-//! them in place from the blob (flash on a microcontroller), no copy in RAM.
+//! **Action factors.** The search points of an N-bit dimension are the lattice
+//! `y(h) = origin + h · step`, h = 0..2^(N+1) - 2 half-codes, and when every action centre
+//! of a dimension lies on that lattice (`c = y(o)`, as the thesis's equally spaced grids
+//! do), `exp(-(y(h) - c)²/2) = G(|h - o|)` with one table `G(k) = exp(-(k · step)²/2)`
+//! shared by the dimension's centres.
 //!
-//! Trailer layout (little endian):
+//! **Node tables** (one action dimension). A level of the binary search compares the two
+//! children `l`, `r` of a node; their difference is
+//! `V(s, l) - V(s, r) = Σ_i g_i(s) b_i(node)` with `b_i(node) = Σ_j w_ij (G(|l - o_j|) - G(|r - o_j|))`,
+//! a number per tree node and state cell. Tabled for every node, a level costs one
+//! multiply-accumulate per *state* cell and nothing else: for the pendulum (5 state cells,
+//! 8 bits: 255 nodes) 5.1 KB of tables, 40 products a decision. When the tables of every
+//! level would not fit [`MAX_NODE_TABLE_BYTES`], the top levels are tabled and the deeper
+//! ones compute `c_j(s) = Σ_i w_ij g_i(s)` once and then cost one product per action cell
+//! (`Σ_j c_j (a_j(l) - a_j(r))`, the factors read from `G`).
+//!
+//! The exporter writes the tables as the blob's trailer (header bytes 10..12, covered by the
+//! CRC); a decision reads them in place from the blob (flash on a microcontroller), no copy
+//! in RAM. Trailer layout (little endian):
 //! ```text
 //! 0   4  magic "GLAT"
 //! 4   1  action dimensions D (the policy's)
 //! 5   3  reserved, zero
 //! 8      per dimension: u16 centres n, u16 table length K, n × i16 centre offsets o (half-codes)
-//! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1 (the exporter pads K to a
-//!        power of two: an 8-bit dimension's 512 entries are read as a fixed-size array)
-//! ..     optional, one dimension only: u16 levels L (1..=DELTA_LEVELS), u16 reserved, then
-//!        (2^L - 1) × n × i32: for every tree node of the top L levels in heap order (root 0,
-//!        children 2i + 1, 2i + 2), for every centre, G(|h - s - o|) - G(|h + s - o|) — the
-//!        factor difference of the node's two children, checked against the table at load
+//! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1 (K = 0 when the node tables
+//!        cover every level: the decision never reads a factor then)
+//! ..     optional, one dimension only, the node tables: u16 levels L (1..=N), u16 tag 1,
+//!        u16 state cells m, u8 shift q, u8 reserved zero, then (2^L - 1) × m × i32: for
+//!        every node of the top L levels in heap order (root 0, children 2i + 1 and 2i + 2),
+//!        for every state cell, floor(b_i(node) / 2^q) with b_i summed exactly from the
+//!        weights and the Q2.30 factors
 //! ```
-//! Values on this path are `V - w_0` (w_0 cancels in every comparison) in units of
-//! `2^(shift - 60)` weights, with `shift` fixed per blob so that every `c_j` fits an i32:
-//! a level costs one `c_j · (a_j(left) - a_j(right))` product per action cell, exact, so
-//! comparing with zero is comparing the children's values. Accuracy against f64 is
-//! tested (`tests` below); the decisions can differ from the generic fixed-point path's, which
+//! [`Lattice::read`] checks the layout against the policy (cheap, what a firmware calls);
+//! [`Lattice::verify`] recomputes every entry from the policy's weights and refuses tables
+//! that are not exactly the policy's (what the host tools call, through
+//! [`Lattice::from_blob`]). The CRC covers the trailer either way.
+//!
+//! Values on this path are differences `V(l) - V(r)` (w_0 cancels), in a fixed scale per
+//! blob and per kind of level: only their signs are used. Accuracy against f64 is tested
+//! (`tests` below); the decisions can differ from the generic fixed-point path's, which
 //! rounds differently, so the host uses this same path whenever a blob carries the tables.
-use crate::action::Action;
+use crate::action::{Action, Dimension};
 use crate::blob::Header;
 use crate::error::Error;
 use crate::features::{Features, Kernel, MAX_CENTRES};
@@ -46,10 +60,16 @@ use fixed::types::I8F24;
 
 /// First bytes of a lattice trailer.
 pub const LATTICE_MAGIC: [u8; 4] = *b"GLAT";
-/// Entries of a lattice table read as a fixed-size array (an 8-bit dimension's).
-const LATTICE_FAST_LEN: usize = 512;
 /// Largest trailer the exporter writes (bytes): beyond it the blob has no fast path.
 pub const MAX_LATTICE_BYTES: usize = 16 * 1024;
+/// Most bytes the exporter spends on node tables: the levels beyond are computed from the
+/// factor tables.
+pub const MAX_NODE_TABLE_BYTES: usize = 8 * 1024;
+/// The tag after the node tables' level count (an earlier layout had 0 there).
+const NODE_TAG: u16 = 1;
+/// Largest `Σ_i |entry|` of a node table row: keeps the Cortex-M0's high partial sums in an
+/// i32 (see [`dot_k16_halves`]); the exporter's shift and the reader both hold to it.
+const NODE_ROW_LIMIT: u64 = 1 << 30;
 
 /// Where one dimension's table lies in the trailer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -57,22 +77,26 @@ struct DimTable<'a> {
     centres: usize,
     /// The centres' offsets (half-codes), read once.
     offsets: [i16; MAX_CENTRES],
-    /// The table's `len` entries (4 little-endian bytes each), in place in the blob.
+    /// The table's entries (4 little-endian bytes each), in place in the blob; empty when
+    /// the node tables cover every level.
     table: &'a [[u8; 4]],
 }
 
-/// The action-factor tables of a blob, read in place.
+/// The action-factor and node tables of a blob, read in place.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Lattice<'a> {
     dims: [DimTable<'a>; MAX_DIMS],
     n_dims: usize,
     /// Right shift of the `c_j` (fixed per blob).
     shift: u32,
-    /// Levels whose children's factor differences are tabled (one action dimension only).
-    delta_levels: u32,
-    /// Those differences, tree nodes in heap order (root 0, children 2i + 1 and 2i + 2),
-    /// one entry per centre, in place in the blob.
-    delta: &'a [[u8; 4]],
+    /// Levels of the (one) dimension whose comparisons are tabled per state cell.
+    node_levels: u32,
+    /// State cells per node.
+    node_cells: usize,
+    /// The node tables' shift `q` (what [`verify`](Self::verify) recomputes them with).
+    node_shift: u32,
+    /// The node tables: tree nodes in heap order, `node_cells` entries each, in place.
+    node: &'a [[u8; 4]],
 }
 
 fn rd16(b: &[u8], at: usize) -> Option<u16> {
@@ -92,6 +116,81 @@ fn bit_len(mut x: u64) -> u32 {
     n
 }
 
+/// `G(k) = exp(-(k · step)²/2)` in Q2.30, as the exporter tables it (f64 through `libm`,
+/// which computes the same bits on every platform).
+fn factor_q30(k: usize, step: f64) -> i32 {
+    let x = k as f64 * step;
+    libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32
+}
+
+/// The state cells of an RBF grid (the product of the state axes' centre counts) and its
+/// action cells (the product of the rest).
+fn cells(centres: &[heapless::Vec<I8F24, MAX_CENTRES>], state_axes: usize) -> (usize, usize) {
+    let (s, a) = centres.split_at(state_axes.min(centres.len()));
+    let product = |c: &[heapless::Vec<I8F24, MAX_CENTRES>]| {
+        c.iter().fold(1usize, |n, x| n.saturating_mul(x.len()))
+    };
+    (product(s), product(a))
+}
+
+/// Every node of the top `levels` levels of `dim`'s search tree in heap order (root first,
+/// then its children left before right, level by level): `f(search point, half-step to the
+/// children)`.
+fn for_each_node(dim: &Dimension, levels: u32, mut f: impl FnMut(u32, u32)) {
+    let n = u32::from(dim.bits);
+    for level in 1..=levels.min(n) {
+        let step = 1u32 << (n.wrapping_sub(level) & 31);
+        for p in 0..1u32 << (level.wrapping_sub(1) & 31) {
+            // The node's search point: the path's choices, first level highest (1 = right).
+            let mut here = dim.middle();
+            for k in 1..level {
+                let s = 1u32 << (n.wrapping_sub(k) & 31);
+                here = if (p >> (level.wrapping_sub(1).wrapping_sub(k) & 31)) & 1 == 1 {
+                    here.wrapping_add(s)
+                } else {
+                    here.wrapping_sub(s)
+                };
+            }
+            f(here, step);
+        }
+    }
+}
+
+/// The exact node-table sums `b_i(node) = Σ_j w_ij (G(|l - o_j|) - G(|r - o_j|))` of the
+/// one-dimensional `policy` (nodes in heap order, state cells innermost), with the centre
+/// offsets `offsets` of its dimension. `None` when the policy is not of that shape.
+fn node_sums<const S: usize, const D: usize, const F: usize>(
+    policy: &Policy<Fixed, S, D, F>,
+    offsets: &[i16],
+    levels: u32,
+    mut f: impl FnMut(i128),
+) -> Option<()> {
+    let dim = policy.action.dims.first()?;
+    let step = policy.action_axes.first()?.step.to_num::<f64>();
+    let na = offsets.len();
+    if na == 0 || na > MAX_CENTRES {
+        return None;
+    }
+    let w = policy.weights.get(1..)?;
+    let factor = |h: u32, o: i16| {
+        let k = (i64::from(h).wrapping_sub(i64::from(o))).unsigned_abs() as usize;
+        i128::from(factor_q30(k, step))
+    };
+    for_each_node(dim, levels, |here, s| {
+        let mut d = [0i128; MAX_CENTRES];
+        for (dj, o) in d.iter_mut().zip(offsets) {
+            *dj = factor(here.wrapping_sub(s), *o).wrapping_sub(factor(here.wrapping_add(s), *o));
+        }
+        for row in w.chunks_exact(na) {
+            let x = row.iter().zip(&d).fold(0i128, |acc, (wi, dj)| {
+                acc.wrapping_add(i128::from(*wi).wrapping_mul(*dj))
+            });
+            f(x);
+        }
+    });
+    Some(())
+}
+
 impl<'a> Lattice<'a> {
     /// No tables: what [`read`](Self::read) fills.
     pub const EMPTY: Lattice<'static> = Lattice {
@@ -102,23 +201,30 @@ impl<'a> Lattice<'a> {
         }; MAX_DIMS],
         n_dims: 0,
         shift: 0,
-        delta_levels: 0,
-        delta: &[],
+        node_levels: 0,
+        node_cells: 0,
+        node_shift: 0,
+        node: &[],
     };
 
-    /// The tables of `blob` (already loaded into `policy`), or `None` when the blob has none.
-    /// Refuses tables that do not fit the policy.
+    /// The tables of `blob` (already loaded into `policy`), or `None` when the blob has none:
+    /// [`read`](Self::read), then [`verify`](Self::verify). What the host tools call.
     pub fn from_blob<const S: usize, const D: usize, const F: usize>(
         blob: &'a [u8],
         policy: &Policy<Fixed, S, D, F>,
     ) -> Result<Option<Self>, Error> {
         let mut lat = Lattice::EMPTY;
-        Ok(lat.read(blob, policy)?.then_some(lat))
+        if !lat.read(blob, policy)? {
+            return Ok(None);
+        }
+        lat.verify(policy)?;
+        Ok(Some(lat))
     }
 
-    /// [`from_blob`](Self::from_blob) into `self`, in place (a firmware keeps the reader in
-    /// one place instead of moving it, which would link a memory-copy routine); `Ok(false)`
-    /// when the blob has no tables (`self` is then [`EMPTY`](Self::EMPTY)).
+    /// The tables of `blob` into `self`, in place (a firmware keeps the reader in one place
+    /// instead of moving it, which would link a memory-copy routine); `Ok(false)` when the
+    /// blob has no tables (`self` is then [`EMPTY`](Self::EMPTY)). Checks the layout against
+    /// the policy, not the values (see [`verify`](Self::verify)).
     pub fn read<const S: usize, const D: usize, const F: usize>(
         &mut self,
         blob: &'a [u8],
@@ -141,8 +247,16 @@ impl<'a> Lattice<'a> {
         }
         self.n_dims = 0;
         self.shift = 0;
-        self.delta_levels = 0;
-        self.delta = &[];
+        self.node_levels = 0;
+        self.node_cells = 0;
+        self.node_shift = 0;
+        self.node = &[];
+    }
+
+    /// Whether the node tables cover every level of the policy's (one) dimension: then
+    /// [`Policy::decide_tabled`] applies.
+    pub fn tables_every_level(&self, dim: &Dimension) -> bool {
+        self.n_dims == 1 && self.node_levels == u32::from(dim.bits)
     }
 
     /// The body of [`read`](Self::read) (leaves `self` partly filled on an error).
@@ -193,7 +307,7 @@ impl<'a> Lattice<'a> {
             let n = usize::from(rd16(t, at).ok_or(bad)?);
             let len = usize::from(rd16(t, at.saturating_add(2)).ok_or(bad)?);
             let cs = action_centres.get(j).ok_or(bad)?;
-            if n != cs.len() || n == 0 || n > MAX_CENTRES || len == 0 {
+            if n != cs.len() || n == 0 || n > MAX_CENTRES {
                 return Err(bad);
             }
             slot.centres = n;
@@ -221,41 +335,65 @@ impl<'a> Lattice<'a> {
             for c in 0..slot.centres {
                 let o = rd16(t, off.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16;
                 let reach = i32::from(o).max(top.saturating_sub(i32::from(o)));
-                if reach < 0 || reach as usize >= len {
+                if reach < 0 || (len > 0 && reach as usize >= len) {
                     return Err(bad);
                 }
                 *slot.offsets.get_mut(c).ok_or(bad)? = o;
             }
         }
         if at < t.len() {
-            // The factor differences of the top levels (one dimension): checked entry by
-            // entry against the tables, so the fast path decides exactly as without them.
-            let (Some(d), Some(dim), 1) = (lat.dims.first(), policy.action.dims.first(), nd) else {
+            // The node tables (one dimension).
+            let (Some(dim), 1) = (policy.action.dims.first(), nd) else {
                 return Err(bad);
             };
-            let k = u32::from(rd16(t, at).ok_or(bad)?);
-            if k == 0 || k > u32::from(dim.bits).min(DELTA_LEVELS) {
+            let levels = u32::from(rd16(t, at).ok_or(bad)?);
+            if rd16(t, at.saturating_add(2)) != Some(NODE_TAG) {
+                return Err(Error::Invalid(
+                    "trailer: lattice tables of another layout (export the model again)",
+                ));
+            }
+            let m = usize::from(rd16(t, at.saturating_add(4)).ok_or(bad)?);
+            let q = u32::from(t.get(at.saturating_add(6)).copied().ok_or(bad)?);
+            let (state_cells, _) = cells(centres, policy.state_axes.len());
+            if levels == 0
+                || levels > u32::from(dim.bits)
+                || m != state_cells
+                || q > 64
+                || t.get(at.saturating_add(7)) != Some(&0)
+            {
                 return Err(bad);
             }
-            let start = at.saturating_add(4);
-            let count = ((1usize << k).wrapping_sub(1)).saturating_mul(d.centres);
+            let start = at.saturating_add(8);
+            let count = ((1usize << levels).wrapping_sub(1)).saturating_mul(m);
             at = start.saturating_add(count.saturating_mul(4));
             let (entries, rest) = t.get(start..at).ok_or(bad)?.as_chunks::<4>();
             if !rest.is_empty() || entries.len() != count {
                 return Err(bad);
             }
-            let mut want = entries.iter();
-            let mut ok = true;
-            for_each_delta(d, dim, k, |delta| {
-                ok &= want.next().map(|b| i32::from_le_bytes(*b)) == Some(delta);
-            });
-            if !ok {
-                return Err(bad);
+            for row in entries.chunks(m.max(1)) {
+                let sum = row
+                    .iter()
+                    .map(|b| u64::from(i32::from_le_bytes(*b).unsigned_abs()))
+                    .fold(0u64, u64::saturating_add);
+                if sum > NODE_ROW_LIMIT {
+                    return Err(bad);
+                }
             }
-            lat.delta_levels = k;
-            lat.delta = entries;
+            lat.node_levels = levels;
+            lat.node_cells = m;
+            lat.node_shift = q;
+            lat.node = entries;
         }
         if at != t.len() {
+            return Err(bad);
+        }
+        // A dimension without its factor table needs the node tables of every level.
+        let every = policy
+            .action
+            .dims
+            .first()
+            .is_some_and(|d| lat.tables_every_level(d));
+        if lat.dims.iter().take(nd).any(|d| d.table.is_empty()) && !every {
             return Err(bad);
         }
         // c_j = Σ_i w_ij g_i with g ≤ 2^30: |c_j| ≤ Σ|w| · 2^30; shift so that Σ_j |c_j| < 2^31.
@@ -270,6 +408,42 @@ impl<'a> Lattice<'a> {
         Ok(true)
     }
 
+    /// Check every entry against what the exporter computes from `policy` (the one read
+    /// with): each factor `G(k)`, and each node table entry summed again from the weights.
+    /// Refuses tables that are not exactly the policy's, so that a blob whose tables were
+    /// altered (with a valid CRC) cannot decide otherwise than its weights say. It evaluates
+    /// `exp` in f64 for every entry: cheap on a host, slow on a microcontroller without a
+    /// floating-point unit (a firmware may skip it: the CRC still covers the tables).
+    pub fn verify<const S: usize, const D: usize, const F: usize>(
+        &self,
+        policy: &Policy<Fixed, S, D, F>,
+    ) -> Result<(), Error> {
+        let bad = Error::Invalid("trailer: lattice tables are not the policy's");
+        for (d, axis) in self.dims.iter().zip(&policy.action_axes).take(self.n_dims) {
+            let step = axis.step.to_num::<f64>();
+            for (k, e) in d.table.iter().enumerate() {
+                if i32::from_le_bytes(*e) != factor_q30(k, step) {
+                    return Err(bad);
+                }
+            }
+        }
+        if self.node_levels > 0 {
+            let d = self.dims.first().ok_or(bad)?;
+            let offsets = d.offsets.get(..d.centres).ok_or(bad)?;
+            let mut want = self.node.iter();
+            let mut ok = true;
+            node_sums(policy, offsets, self.node_levels, |x| {
+                let e = want.next().map(|b| i128::from(i32::from_le_bytes(*b)));
+                ok &= e == Some(x >> self.node_shift);
+            })
+            .ok_or(bad)?;
+            if !ok || want.next().is_some() {
+                return Err(bad);
+            }
+        }
+        Ok(())
+    }
+
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
     #[inline(always)]
     fn factor(table: &[[u8; 4]], o: i16, h: u32) -> i32 {
@@ -278,13 +452,71 @@ impl<'a> Lattice<'a> {
         table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
     }
 
-    /// [`factor`](Self::factor) on a table of [`LATTICE_FAST_LEN`] entries: the index is
-    /// masked into range (the mask never acts for a search point), so no bounds check.
+    /// `V(l) - V(r)` of tree node `node` from its node table: `Σ_i k_i b_i(node)` over the
+    /// state factors `k` in Q0.16 (raw bits, 0..=2^16; see [`factor16`]), exact.
     #[inline(always)]
-    fn factor512(table: &[[u8; 4]; LATTICE_FAST_LEN], o: i16, h: u32) -> i32 {
-        let k = abs_masked((h as i32).wrapping_sub(i32::from(o))) as usize & (LATTICE_FAST_LEN - 1);
-        table.get(k).map_or(0, |b| i32::from_le_bytes(*b))
+    fn node_diff(&self, node: usize, k: &[I8F24]) -> i64 {
+        let m = self.node_cells;
+        let at = node.wrapping_mul(m);
+        // Cortex-M3: from the node on (the zip with k stops after m; its length test is a
+        // conditional move). Cortex-M0 has no conditional moves, so there the exact range,
+        // whose length is the same for every node.
+        #[cfg(has_clz)]
+        let row = self.node.get(at..).unwrap_or(&[]);
+        #[cfg(not(has_clz))]
+        let row = self.node.get(at..at.wrapping_add(m)).unwrap_or(&[]);
+        let k = k.get(..m).unwrap_or(&[]);
+        #[cfg(has_clz)]
+        {
+            dot_k16_long(row, k)
+        }
+        #[cfg(not(has_clz))]
+        {
+            dot_k16_halves(row, k)
+        }
     }
+}
+
+/// A state factor for the node tables: the Gaussian's Q10.22 `g` rounded to Q0.16
+/// (0..=2^16; the rounding, ≤ 7.6e-6, is within the Gaussian's own error bound), so that
+/// a product with a table entry takes two 32-bit multiplies on a Cortex-M0.
+#[inline(always)]
+fn factor16(g22: I8F24) -> I8F24 {
+    I8F24::from_bits(g22.to_bits().wrapping_add(32) >> 6)
+}
+
+/// `Σ e_i k_i` over table entries `e` (i32) and factors `k` (raw 0..=2^16), exact, with
+/// long multiplies (Cortex-M3, hosts).
+#[inline(always)]
+#[cfg_attr(not(has_clz), allow(dead_code))]
+fn dot_k16_long(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
+    let mut acc = 0i64;
+    for (b, ki) in row.iter().zip(k) {
+        let p = i64::from(i32::from_le_bytes(*b)).wrapping_mul(i64::from(ki.to_bits()));
+        acc = acc.wrapping_add(p);
+    }
+    acc
+}
+
+/// [`dot_k16_long`] without a long multiply (ARMv6-M): with e = eh · 2^16 + el (eh signed),
+/// e · k = (eh · k) · 2^16 + el · k, two 32-bit products for 0 ≤ k ≤ 2^16 (el · k < 2^32,
+/// a u64 sum). The high products sum in an i32: a row's entries sum to at most
+/// [`NODE_ROW_LIMIT`] in magnitude (checked when the tables are read), so
+/// `Σ |eh · k| ≤ 2^30 + m · 2^16 < 2^31`. Tested equal to the long product on the host.
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn dot_k16_halves(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
+    let (mut hi, mut lo) = (0i32, 0u64);
+    for (b, ki) in row.iter().zip(k) {
+        let e = i32::from_le_bytes(*b);
+        let ki = ki.to_bits();
+        hi = hi.wrapping_add((e >> 16).wrapping_mul(ki));
+        lo = lo.wrapping_add(u64::from((e as u32 & 0xFFFF).wrapping_mul(ki as u32)));
+    }
+    // Opaque: seen through, the shift (and the comparison's negation) becomes a call to the
+    // library's 64-bit multiply.
+    let hi = core::hint::black_box(i64::from(hi) << 16);
+    hi.wrapping_add(lo as i64)
 }
 
 /// `c_j = (Σ_i w_ij g_i) >> shift` for `na ≤ MAX_CENTRES` action cells from the state factors
@@ -316,39 +548,16 @@ fn coefficients(
     c
 }
 
-/// Most levels whose factor differences a lattice trailer tables (6: 63 nodes; for the
-/// pendulum's 6 centres 1.5 KB).
-pub const DELTA_LEVELS: u32 = 6;
-
-/// Every factor difference `G(|l - o|) - G(|r - o|)` of the top `levels` levels of dimension
-/// `d`'s search tree, nodes in heap order, centres innermost (what the trailer stores).
-fn for_each_delta(
-    d: &DimTable<'_>,
-    dim: &crate::action::Dimension,
-    levels: u32,
-    mut f: impl FnMut(i32),
-) {
-    let n = u32::from(dim.bits);
-    for level in 1..=levels.min(n) {
-        let step = 1u32 << (n.wrapping_sub(level) & 31);
-        for p in 0..1u32 << (level.wrapping_sub(1) & 31) {
-            // The node's search point: the path's choices, first level highest (1 = right).
-            let mut here = dim.middle();
-            for k in 1..level {
-                let s = 1u32 << (n.wrapping_sub(k) & 31);
-                here = if (p >> (level.wrapping_sub(1).wrapping_sub(k) & 31)) & 1 == 1 {
-                    here.wrapping_add(s)
-                } else {
-                    here.wrapping_sub(s)
-                };
-            }
-            for o in d.offsets.iter().take(d.centres) {
-                let l = Lattice::factor(d.table, *o, here.wrapping_sub(step));
-                let r = Lattice::factor(d.table, *o, here.wrapping_add(step));
-                f(l.wrapping_sub(r));
-            }
-        }
-    }
+/// The next search point and tree node after a level's comparison: `diff > 0` goes left
+/// (to `here - step`, child `2 node + 1`), else right (ties go right), without a branch.
+#[inline(always)]
+fn descend(here: u32, node: usize, step: u32, diff: i64) -> (u32, usize) {
+    let mask = Fixed::left_mask(diff, 0);
+    let right = (mask.wrapping_add(1) & 1) as usize;
+    (
+        here.wrapping_add(step).wrapping_sub((step << 1) & mask),
+        node.wrapping_mul(2).wrapping_add(1).wrapping_add(right),
+    )
 }
 
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
@@ -367,39 +576,122 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
     }
 
-    /// Binary action search with the factorised Gaussian (see the module docs).
+    /// Binary action search with the factorised Gaussian (see the module docs):
+    /// [`decide_tabled`](Self::decide_tabled) when the node tables cover every level, else
+    /// the path for any shape.
     #[inline(never)]
     pub fn decide_separable(
         &self,
         lat: &Lattice<'_>,
         state: &[I16F16],
     ) -> Result<Action<D>, Error> {
+        if self
+            .action
+            .dims
+            .first()
+            .is_some_and(|d| lat.tables_every_level(d))
+        {
+            return self.decide_tabled(lat, state);
+        }
+        self.check_state_len(state)?;
+        let nd = self.action.dims.len().min(D).min(lat.n_dims);
+        Ok(self.decide_lattice_general(lat, nd, state))
+    }
+
+    fn check_state_len(&self, state: &[I16F16]) -> Result<(), Error> {
         if state.len() != usize::from(self.state_len) {
             return Err(Error::StateLength {
                 expected: self.state_len,
                 got: state.len(),
             });
         }
-        let nd = self.action.dims.len().min(D).min(lat.n_dims);
-        if let (Some(d), Some(dim), 1, [axis], Features::Rbf { centres, .. }) = (
-            lat.dims.first(),
-            self.action.dims.first(),
-            nd,
-            self.state_axes.as_slice(),
-            &self.features,
-        ) {
-            if let (Some(state_centres), Ok(table)) = (
-                centres.first(),
-                <&[[u8; 4]; LATTICE_FAST_LEN]>::try_from(d.table),
-            ) {
-                // The thesis's shape: one state coordinate, one 8-bit action dimension.
-                return Ok(self.decide_lattice_1x1(lat, d, table, dim, axis, state_centres, state));
-            }
-        }
-        Ok(self.decide_lattice_general(lat, nd, state))
+        Ok(())
     }
 
-    /// [`decide_separable`](Self::decide_separable) for any shape (`nd` dimensions).
+    /// The state factors `g_i` of `state` in Q10.22, in the sums of `terms` (raw bits).
+    #[inline(always)]
+    fn state_factors(&self, terms: &mut StateTerms<Fixed, F>, state: &[I16F16]) {
+        self.fill_state_terms(terms, state);
+        let ns = terms.n_sums;
+        for s in terms.sums.iter_mut().take(ns) {
+            // The Gaussian's Q2.30 is its Q10.22 shifted up by 8 (exactly).
+            *s = I8F24::from_bits(Fixed::kernel(Kernel::Gaussian, *s).to_bits() >> 8);
+        }
+    }
+
+    /// The decision when the node tables cover every level of the one action dimension
+    /// (what [`decide_separable`](Self::decide_separable) calls then; a firmware built for
+    /// such a blob calls it directly, so that no other decision path is linked): per level
+    /// one product per state cell, nothing else. Refuses a lattice that does not table
+    /// every level.
+    ///
+    /// ```
+    /// use bas_embedded::separable::Lattice;
+    /// # use bas_embedded::{AnyPolicy, Error};
+    /// # fn run(blob: &[u8], policy: &AnyPolicy, state: &[fixed::types::I16F16]) -> Result<(), Error> {
+    /// if let Some(lattice) = Lattice::from_blob(blob, policy)? {
+    ///     let action = policy.decide_tabled(&lattice, state)?;
+    ///     assert!(action.codes[0] <= policy.action.dims[0].max_code());
+    /// }
+    /// # Ok(()) }
+    /// ```
+    #[inline(never)]
+    pub fn decide_tabled(&self, lat: &Lattice<'_>, state: &[I16F16]) -> Result<Action<D>, Error> {
+        self.check_state_len(state)?;
+        let Some(dim) = self
+            .action
+            .dims
+            .first()
+            .filter(|d| lat.tables_every_level(d))
+        else {
+            return Err(Error::Invalid("lattice: not every level is tabled"));
+        };
+        let n = u32::from(dim.bits);
+        let (mut here, mut node) = (dim.middle(), 0usize);
+        if let ([axis], Features::Rbf { centres, .. }) =
+            (self.state_axes.as_slice(), &self.features)
+        {
+            // One state coordinate (the thesis's shape): its cells are its centres, a few
+            // factors in a small array.
+            let x = Fixed::project(&axis.row, state, axis.offset, axis.limit);
+            let mut k = [I8F24::ZERO; MAX_CENTRES];
+            for (ki, c) in k
+                .iter_mut()
+                .zip(centres.first().map_or(&[][..], |c| c.as_slice()))
+            {
+                let g = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(x, *c)).to_bits() >> 8;
+                *ki = factor16(I8F24::from_bits(g));
+            }
+            for level in 1..=n {
+                let step = 1u32 << (n.wrapping_sub(level) & 31);
+                (here, node) = descend(here, node, step, lat.node_diff(node, &k));
+            }
+        } else {
+            let mut terms = StateTerms::<Fixed, F> {
+                coords: [I8F24::ZERO; crate::features::MAX_AXES],
+                n_coords: 0,
+                sums: [I8F24::ZERO; F],
+                n_sums: 0,
+                scratch: [I8F24::ZERO; F],
+            };
+            self.state_factors(&mut terms, state);
+            let ns = terms.n_sums;
+            for s in terms.sums.iter_mut().take(ns) {
+                *s = factor16(*s);
+            }
+            for level in 1..=n {
+                let step = 1u32 << (n.wrapping_sub(level) & 31);
+                (here, node) = descend(here, node, step, lat.node_diff(node, terms.sums()));
+            }
+        }
+        let mut codes = heapless::Vec::new();
+        let _ = codes.push(((here >> 1) & 0xFFFF) as u16);
+        Ok(Action { codes })
+    }
+
+    /// [`decide_separable`](Self::decide_separable) for any shape (`nd` dimensions): the
+    /// tabled top levels of one dimension from the node tables, every other level from the
+    /// `c_j` and the factor tables.
     #[inline(never)]
     fn decide_lattice_general(&self, lat: &Lattice<'_>, nd: usize, state: &[I16F16]) -> Action<D> {
         let mut terms = StateTerms::<Fixed, F> {
@@ -409,24 +701,20 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             n_sums: 0,
             scratch: [I8F24::ZERO; F],
         };
-        self.fill_state_terms(&mut terms, state);
+        self.state_factors(&mut terms, state);
         // Action cells: the product of the dimensions' centre counts.
         let na = lat
             .dims
             .iter()
             .take(nd)
             .fold(1usize, |n, d| n.saturating_mul(d.centres));
-        // c_j = (Σ_i w_ij g_i) >> shift, into the scratch buffer (as raw i32).
-        // g_i, the state factors, in place of the state cells' sums.
         let ns = terms.n_sums;
-        for s in terms.sums.iter_mut().take(ns) {
-            *s = I8F24::from_bits(Fixed::kernel(Kernel::Gaussian, *s).to_bits());
-        }
         let g = terms.sums.get(..ns).unwrap_or(&[]);
         let w = self.weights.get(1..).unwrap_or(&[]);
-        // c_j into the scratch buffer (raw i32 in the squared-distance slots).
+        // c_j into the scratch buffer (raw i32), from the Q2.30 factors.
+        let g30 = g.iter().map(|x| x.to_bits() << 8);
         if na <= MAX_CENTRES {
-            let cs = coefficients(w, g.iter().map(|x| x.to_bits()), na, lat.shift);
+            let cs = coefficients(w, g30, na, lat.shift);
             for (cj, x) in terms.scratch.iter_mut().zip(cs).take(na) {
                 *cj = I8F24::from_bits(x);
             }
@@ -434,24 +722,31 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             for (j, cj) in terms.scratch.iter_mut().enumerate().take(na) {
                 let mut acc = 0i64;
                 for (gi, wi) in g.iter().zip(w.iter().skip(j).step_by(na.max(1))) {
-                    acc = Fixed::mac(acc, *wi, fixed::types::I2F30::from_bits(gi.to_bits()));
+                    acc = Fixed::mac(acc, *wi, I2F30::from_bits(gi.to_bits() << 8));
                 }
                 *cj = I8F24::from_bits((acc >> lat.shift) as i32);
             }
         }
-        let c = terms.scratch.get(..na).unwrap_or(&[]);
+        // The node tables' factors after the c_j (na + ns ≤ 1 + na · ns ≤ F).
+        for (k, gi) in terms.scratch.iter_mut().skip(na).zip(g) {
+            *k = factor16(*gi);
+        }
+        let (c, k16) = terms.scratch.split_at(na.min(F));
+        let k16 = k16.get(..ns).unwrap_or(&[]);
         let mut h = [0u32; D];
         for (x, dim) in h.iter_mut().zip(&self.action.dims) {
             *x = dim.middle();
         }
+        let mut node = 0usize;
         for j in 0..nd {
             let n = self.action.dims.get(j).map_or(0, |d| u32::from(d.bits));
             for level in 1..=n {
                 let step = 1u32 << (n.wrapping_sub(level) & 31);
                 let here = h.get(j).copied().unwrap_or(0);
                 let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
-                // V(left) - V(right), exact: comparing it with zero is comparing the values.
+                // V(left) - V(right) (in one of two scales; only its sign is used).
                 let diff = match (lat.dims.first(), nd) {
+                    (Some(_), 1) if level <= lat.node_levels => lat.node_diff(node, k16),
                     // One dimension: both children's factors in one pass over the centres.
                     (Some(d), 1) => {
                         let mut acc = 0i64;
@@ -460,7 +755,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                         for (o, cj) in offsets.iter().zip(c.get(..n).unwrap_or(&[])) {
                             let f = Lattice::factor(d.table, *o, l)
                                 .wrapping_sub(Lattice::factor(d.table, *o, r));
-                            acc = Fixed::mac(acc, cj.to_bits(), fixed::types::I2F30::from_bits(f));
+                            acc = Fixed::mac(acc, cj.to_bits(), I2F30::from_bits(f));
                         }
                         acc
                     }
@@ -475,8 +770,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                         Fixed::diff(v[0], v[1])
                     }
                 };
-                let mask = Fixed::left_mask(diff, 0);
-                let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
+                let next;
+                (next, node) = descend(here, node, step, diff);
                 if let Some(x) = h.get_mut(j) {
                     *x = next;
                 }
@@ -488,80 +783,6 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
         Action { codes }
     }
-
-    /// [`decide_separable`](Self::decide_separable) for one state coordinate and one action
-    /// dimension, with everything in registers and small arrays: the same numbers (the
-    /// state factors of a one-axis grid are its distances' kernels, the `c_j` the same exact
-    /// sums, each level the same exact difference), so the same decisions.
-    // Not inlined: its arrays and the general path's would share one stack frame.
-    #[inline(never)]
-    // The parts the caller already matched out of the policy, passed rather than re-matched.
-    #[allow(clippy::too_many_arguments)]
-    fn decide_lattice_1x1(
-        &self,
-        lat: &Lattice<'_>,
-        d: &DimTable<'_>,
-        table: &[[u8; 4]; LATTICE_FAST_LEN],
-        dim: &crate::action::Dimension,
-        axis: &crate::policy::StateAxis<Fixed, S>,
-        state_centres: &[I8F24],
-        state: &[I16F16],
-    ) -> Action<D> {
-        let x = Fixed::project(&axis.row, state, axis.offset, axis.limit);
-        let ns = state_centres.len().min(MAX_CENTRES);
-        let na = d.centres.min(MAX_CENTRES);
-        let mut g = [0i32; MAX_CENTRES];
-        for (gi, c) in g.iter_mut().zip(state_centres) {
-            *gi = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(x, *c)).to_bits();
-        }
-        let w = self.weights.get(1..).unwrap_or(&[]);
-        let c = coefficients(w, g.iter().take(ns).copied(), na, lat.shift);
-        let (offsets, c) = (
-            d.offsets.get(..na).unwrap_or(&[]),
-            c.get(..na).unwrap_or(&[]),
-        );
-        let n = u32::from(dim.bits);
-        let mut here = dim.middle();
-        // The top levels read their tabled factor differences (by the node's heap index:
-        // root 0, children 2i + 1 and 2i + 2), the rest the factor table.
-        let k = lat.delta_levels.min(n);
-        let mut node = 0usize;
-        for level in 1..=k {
-            let step = 1u32 << (n.wrapping_sub(level) & 31);
-            let mut diff = 0i64;
-            // The node's na entries. Cortex-M3: from the node on (the zip with c stops after
-            // na; its length test is a conditional move). Cortex-M0 has no conditional moves,
-            // so there the exact range, whose length is the same for every node.
-            let at = node.wrapping_mul(na);
-            #[cfg(has_clz)]
-            let row = lat.delta.get(at..).unwrap_or(&[]);
-            #[cfg(not(has_clz))]
-            let row = lat.delta.get(at..at.wrapping_add(na)).unwrap_or(&[]);
-            for (b, cj) in row.iter().zip(c) {
-                diff = Fixed::mac(diff, *cj, I2F30::from_bits(i32::from_le_bytes(*b)));
-            }
-            let mask = Fixed::left_mask(diff, 0);
-            here = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
-            let right = (mask.wrapping_add(1) & 1) as usize;
-            node = node.wrapping_mul(2).wrapping_add(1).wrapping_add(right);
-        }
-        for level in k.wrapping_add(1)..=n {
-            let step = 1u32 << (n.wrapping_sub(level) & 31);
-            let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
-            let mut diff = 0i64;
-            for (o, cj) in offsets.iter().zip(c) {
-                let f =
-                    Lattice::factor512(table, *o, l).wrapping_sub(Lattice::factor512(table, *o, r));
-                diff = Fixed::mac(diff, *cj, I2F30::from_bits(f));
-            }
-            let mask = Fixed::left_mask(diff, 0);
-            here = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
-        }
-        let mut codes = heapless::Vec::new();
-        let _ = codes.push(((here >> 1) & 0xFFFF) as u16);
-        Action { codes }
-    }
-
     /// `Σ_j a_j(h) c_j` over the action cells (last dimension fastest).
     #[inline(always)]
     fn lattice_value(&self, lat: &Lattice<'_>, c: &[I8F24], h: &[u32]) -> i64 {
@@ -613,17 +834,23 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// [`to_blob`](Self::to_blob), with the lattice tables as the trailer when the policy has
     /// a Gaussian RBF grid, binary V search and every action centre on its dimension's
     /// search lattice (and the tables take at most [`MAX_LATTICE_BYTES`]); otherwise the
-    /// same blob as `to_blob`. The tables are computed in f64 from the fixed-point policy.
+    /// same blob as `to_blob`. The tables are computed from the fixed-point policy.
     pub fn to_blob_separable(&self, buf: &mut [u8]) -> Result<usize, Error> {
+        self.to_blob_lattice(MAX_NODE_TABLE_BYTES, buf)
+    }
+
+    /// [`to_blob_separable`](Self::to_blob_separable) with at most `node_bytes` of node
+    /// tables (the tests also make blobs with fewer tabled levels).
+    fn to_blob_lattice(&self, node_bytes: usize, buf: &mut [u8]) -> Result<usize, Error> {
         let mut trailer = [0u8; MAX_LATTICE_BYTES];
-        match self.lattice_trailer(&mut trailer) {
+        match self.lattice_trailer(node_bytes, &mut trailer) {
             Some(n) => self.to_blob_with_trailer(trailer.get(..n).unwrap_or(&[]), buf),
             None => self.to_blob(buf),
         }
     }
 
     /// Write the lattice trailer into `out`; its length, or `None` when it does not apply.
-    fn lattice_trailer(&self, out: &mut [u8]) -> Option<usize> {
+    fn lattice_trailer(&self, node_bytes: usize, out: &mut [u8]) -> Option<usize> {
         let Features::Rbf {
             kernel: Kernel::Gaussian,
             centres,
@@ -636,6 +863,21 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             return None;
         }
         let action_centres = centres.get(self.state_axes.len()..)?;
+        let (state_cells, _) = cells(centres, self.state_axes.len());
+        // One dimension: as many levels of node tables as `node_bytes` holds.
+        let levels = match (nd, self.action.dims.first()) {
+            (1, Some(dim)) => (0..=u32::from(dim.bits))
+                .rev()
+                .find(|&l| {
+                    ((1usize << l).wrapping_sub(1))
+                        .saturating_mul(state_cells)
+                        .saturating_mul(4)
+                        <= node_bytes
+                })
+                .unwrap_or(0),
+            _ => 0,
+        };
+        let every = self.action.dims.first().map(|d| u32::from(d.bits)) == Some(levels);
         let mut put = |at: usize, b: &[u8]| -> Option<()> {
             out.get_mut(at..at.checked_add(b.len())?)?
                 .copy_from_slice(b);
@@ -645,7 +887,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         put(4, &[nd as u8, 0, 0, 0])?;
         let mut at = 8usize;
         let mut lens = [0usize; MAX_DIMS];
-        for (j, len_slot) in lens.iter_mut().enumerate().take(nd) {
+        let mut offsets = [[0i16; MAX_CENTRES]; MAX_DIMS];
+        for (j, (len_slot, offs)) in lens.iter_mut().zip(offsets.iter_mut()).enumerate().take(nd) {
             let axis = self.action_axes.get(j)?;
             let cs = action_centres.get(j)?;
             let (origin, step) = (axis.origin.to_num::<f64>(), axis.step.to_num::<f64>());
@@ -663,12 +906,12 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 }
                 let o = o as i64;
                 len = len.max(o.max(top.saturating_sub(o)).saturating_add(1));
+                *offs.get_mut(k)? = o as i16;
                 let at_o = at.saturating_add(4).saturating_add(k.saturating_mul(2));
                 put(at_o, &(o as i16).to_le_bytes())?;
             }
-            // A power of two: an 8-bit dimension's 511 distances become 512 entries, which the
-            // decision reads as a fixed-size array (no bounds check per entry).
-            let len = usize::try_from(len).ok()?.checked_next_power_of_two()?;
+            // With node tables for every level the factors are never read: left out.
+            let len = if every { 0 } else { usize::try_from(len).ok()? };
             *len_slot = len;
             put(
                 at.saturating_add(2),
@@ -678,53 +921,44 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 .saturating_add(4)
                 .saturating_add(cs.len().saturating_mul(2));
         }
-        let mut tables_at = [0usize; MAX_DIMS];
         for (j, len) in lens.iter().enumerate().take(nd) {
             let step = self.action_axes.get(j)?.step.to_num::<f64>();
-            *tables_at.get_mut(j)? = at;
             for k in 0..*len {
-                let x = k as f64 * step;
-                let g = libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32;
-                put(at, &g.to_le_bytes())?;
+                put(at, &factor_q30(k, step).to_le_bytes())?;
                 at = at.saturating_add(4);
             }
         }
-        // One dimension: the top levels' factor differences, computed from the tables just
-        // written (the reader checks them against the tables).
-        if let (1, Some(dim), Some(cs)) = (nd, self.action.dims.first(), action_centres.first()) {
-            let levels = u32::from(dim.bits).min(DELTA_LEVELS);
-            // Dimension 0's offsets follow its two u16 counts at byte 8.
-            let mut offsets = [0i16; MAX_CENTRES];
-            for (k, slot) in offsets.iter_mut().enumerate().take(cs.len()) {
-                *slot = rd16(out, k.saturating_mul(2).saturating_add(12))? as i16;
-            }
-            let (t_at, len) = (*tables_at.first()?, *lens.first()?);
-            let table_bytes = out.get(t_at..t_at.saturating_add(len.saturating_mul(4)))?;
-            let (table, _) = table_bytes.as_chunks::<4>();
-            let d = DimTable {
-                centres: cs.len(),
-                offsets,
-                table,
-            };
-            let mut deltas = [0i32; (1 << DELTA_LEVELS) * MAX_CENTRES];
-            let mut n = 0usize;
-            for_each_delta(&d, dim, levels, |x| {
-                if let Some(slot) = deltas.get_mut(n) {
-                    *slot = x;
+        if levels > 0 {
+            let offs = offsets.first()?.get(..action_centres.first()?.len())?;
+            // The smallest shift that brings every exact sum into an i32.
+            // The smallest shift that brings every node's Σ_i |b_i| / 2^q below
+            // NODE_ROW_LIMIT - m (so that, floored, a row's entries sum to at most the limit).
+            let (mut largest, mut row, mut i) = (0u128, 0u128, 0usize);
+            node_sums(self, offs, levels, |x| {
+                row = row.saturating_add(x.unsigned_abs());
+                i = i.wrapping_add(1);
+                if i == state_cells {
+                    (largest, row, i) = (largest.max(row), 0, 0);
                 }
-                n = n.saturating_add(1);
-            });
-            let mut put = |at: usize, b: &[u8]| -> Option<()> {
-                out.get_mut(at..at.checked_add(b.len())?)?
-                    .copy_from_slice(b);
-                Some(())
-            };
+            })?;
+            let room = u128::from(NODE_ROW_LIMIT).checked_sub(state_cells as u128)?;
+            let q = (0..=64u32).find(|&q| (largest >> q) < room)?;
             put(at, &(levels as u16).to_le_bytes())?;
-            put(at.saturating_add(2), &[0, 0])?;
-            at = at.saturating_add(4);
-            for x in deltas.get(..n)? {
-                put(at, &x.to_le_bytes())?;
+            put(at.saturating_add(2), &NODE_TAG.to_le_bytes())?;
+            put(
+                at.saturating_add(4),
+                &u16::try_from(state_cells).ok()?.to_le_bytes(),
+            )?;
+            put(at.saturating_add(6), &[q as u8, 0])?;
+            at = at.saturating_add(8);
+            let mut fits = true;
+            node_sums(self, offs, levels, |x| {
+                let e = (x >> q) as i32;
+                fits &= put(at, &e.to_le_bytes()).is_some();
                 at = at.saturating_add(4);
+            })?;
+            if !fits {
+                return None;
             }
         }
         Some(at)
@@ -743,6 +977,11 @@ mod tests {
     /// bits on [-1, 1] with 6 centres (on the lattice), weights as LSPI makes them (large,
     /// cancelling).
     fn policy(seed: u64, dims: usize) -> AnyPolicy {
+        policy_scaled(seed, dims, 8_000_000.0)
+    }
+
+    /// [`policy`] with raw weights up to `amplitude` in magnitude.
+    fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
         let mut x = seed;
         let mut rnd = move || {
             x = x
@@ -792,21 +1031,66 @@ mod tests {
                 kernel: Kernel::Gaussian,
                 centres,
             },
-            weights: (0..n_w).map(|_| (rnd() * 8_000_000.0) as i32).collect(),
+            weights: (0..n_w).map(|_| (rnd() * amplitude) as i32).collect(),
             weight_exp: 16,
         }
     }
 
+    /// [`policy`] with an interior maximum over the action that moves with the state
+    /// (w_ij = A (1 - 2 (a_j - 0.6 s_i)²) plus noise), so that the deep levels compare
+    /// nearly equal values, as a learned controller's do.
+    fn policy_peaked(seed: u64) -> AnyPolicy {
+        let mut p = policy(seed, 1);
+        let grid = |n: usize, i: usize| -1.0 + 2.0 * i as f64 / (n - 1) as f64;
+        let noise = p.weights.clone();
+        for i in 0..5 {
+            for j in 0..6 {
+                let (s, a) = (grid(5, i), grid(6, j));
+                let w = 4e8 * (1.0 - 2.0 * (a - 0.6 * s).powi(2));
+                p.weights[1 + i * 6 + j] = w as i32 + noise[1 + i * 6 + j] / 64;
+            }
+        }
+        p
+    }
+
     fn blob(p: &AnyPolicy) -> std::vec::Vec<u8> {
+        blob_with(p, MAX_NODE_TABLE_BYTES)
+    }
+
+    /// A blob with at most `node_bytes` of node tables.
+    fn blob_with(p: &AnyPolicy, node_bytes: usize) -> std::vec::Vec<u8> {
         let mut buf = vec![0u8; 64 * 1024];
-        let n = p.to_blob_separable(&mut buf).unwrap();
+        let n = p.to_blob_lattice(node_bytes, &mut buf).unwrap();
         buf.truncate(n);
         buf
     }
 
-    /// The tables: 512 entries of 4 bytes for the pendulum's 8-bit dimension (its 511
-    /// distances, padded to a power of two; 2 KB), found and checked when the blob loads; a
-    /// blob without them decides as before.
+    /// The states the tests sweep (both coordinates over their ranges and past them).
+    fn states(n: usize) -> impl Iterator<Item = [I16F16; 2]> {
+        (0..n).map(move |k| {
+            [
+                I16F16::from_num((k as f64 / n as f64 * 6.6 - 3.3) * 0.9),
+                I16F16::from_num((k as f64 / 17.0) % 5.0 - 2.5),
+            ]
+        })
+    }
+
+    /// `V(l) - V(r)` of the dequantised policy in f64 at the node `here` (one dimension).
+    fn f64_diff(float: &crate::AnyPolicyF64, s: &[I16F16; 2], here: u32, step: u32) -> f64 {
+        let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+        let v = |h: u32| F64::zero() + float.value_at(&sf, &[h], 0).unwrap();
+        v(here - step) - v(here + step)
+    }
+
+    /// Σ|w| of a policy, w_0 left out (the scale of every error bound here).
+    fn sum_w(float: &crate::AnyPolicyF64) -> f64 {
+        float.weights.iter().skip(1).map(|w| w.abs()).sum()
+    }
+
+    /// The pendulum's shape (1 state axis, 5 cells; 8 bits, 6 action centres): node tables
+    /// for all 255 nodes (5.1 KB, no factor table), found and checked when the blob loads;
+    /// altered entries and an older layout are refused; a blob without tables decides as
+    /// before.
     #[test]
     fn tables_travel_in_the_blob() {
         let p = policy(1, 1);
@@ -814,36 +1098,44 @@ mod tests {
         let loaded = AnyPolicy::from_blob(&b).unwrap();
         assert_eq!(loaded, p);
         let h = Header::read(&b).unwrap();
-        // Tables (512 entries), then the top 6 levels' differences (63 nodes × 6 centres).
-        let tables_end = 8 + 4 + 2 * 6 + 512 * 4;
-        assert_eq!(usize::from(h.trailer_len), tables_end + 4 + 63 * 6 * 4);
+        // Header, dimension 0 (6 offsets, K = 0), node section header, 255 × 5 entries.
+        let node_at = 8 + 4 + 2 * 6 + 8;
+        assert_eq!(usize::from(h.trailer_len), node_at + 255 * 5 * 4);
         let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
-        assert_eq!((lat.n_dims, lat.delta_levels), (1, DELTA_LEVELS));
-        // Without the differences: the same decisions, the tables read on every level.
+        assert_eq!((lat.n_dims, lat.node_levels, lat.node_cells), (1, 8, 5));
+        assert!(lat.dims[0].table.is_empty());
+        assert!(lat.tables_every_level(&p.action.dims[0]));
         let trailer = h.trailer(&b).to_vec();
-        let mut short = vec![0u8; 8192];
-        let n = p
-            .to_blob_with_trailer(&trailer[..tables_end], &mut short)
-            .unwrap();
-        let lat0 = Lattice::from_blob(&short[..n], &p)
-            .unwrap()
-            .expect("tables");
-        assert_eq!(lat0.delta_levels, 0);
-        for k in 0..500 {
-            let s = [
-                I16F16::from_num(k as f64 / 80.0 - 3.1),
-                I16F16::from_num((k as f64 / 7.0) % 4.0 - 2.0),
-            ];
-            assert_eq!(
-                p.decide_separable(&lat, &s).unwrap().codes,
-                p.decide_separable(&lat0, &s).unwrap().codes
-            );
-        }
-        // A difference that is not the tables' (with a valid CRC) is refused.
+        let mut buf = vec![0u8; 16384];
+        // One entry off by one (with a valid CRC): the layout reads, the values do not verify.
         let mut wrong = trailer.clone();
-        wrong[tables_end + 4 + 5 * 4] ^= 1;
-        let n = p.to_blob_with_trailer(&wrong, &mut short).unwrap();
-        assert!(Lattice::from_blob(&short[..n], &p).is_err());
+        wrong[node_at + 4 * 77] ^= 1;
+        let n = p.to_blob_with_trailer(&wrong, &mut buf).unwrap();
+        let mut l = Lattice::EMPTY;
+        assert_eq!(l.read(&buf[..n], &p), Ok(true));
+        assert_eq!(
+            l.verify(&p),
+            Err(Error::Invalid(
+                "trailer: lattice tables are not the policy's"
+            ))
+        );
+        assert!(Lattice::from_blob(&buf[..n], &p).is_err());
+        // The previous layout (tag 0 after the level count) is named as such.
+        let mut old = trailer.clone();
+        old[node_at - 6] = 0;
+        let n = p.to_blob_with_trailer(&old, &mut buf).unwrap();
+        assert_eq!(
+            Lattice::from_blob(&buf[..n], &p),
+            Err(Error::Invalid(
+                "trailer: lattice tables of another layout (export the model again)"
+            ))
+        );
+        // Too few node levels for a dimension without its factor table.
+        let mut short = trailer.clone();
+        short[node_at - 8] = 7;
+        short.truncate(node_at + 127 * 5 * 4);
+        let n = p.to_blob_with_trailer(&short, &mut buf).unwrap();
+        assert!(Lattice::from_blob(&buf[..n], &p).is_err());
         let mut plain = vec![0u8; 4096];
         let n = p.to_blob(&mut plain).unwrap();
         assert!(Lattice::from_blob(&plain[..n], &p).unwrap().is_none());
@@ -867,43 +1159,199 @@ mod tests {
         ));
     }
 
-    /// The one-state-coordinate, one-dimension path computes what the general one does:
-    /// the same decision for every state of a sweep, on several random policies.
+    /// A node table's difference against f64 (the dequantised policy's `V(l) - V(r)`), on
+    /// every node of the top 6 levels for many states, for random weights (LSPI-like and at
+    /// the i32 extremes) and a peaked policy: |error| ≤ 4e-6 · Σ|w| (measured ≤ 2.5e-6) — the
+    /// state factors'
+    /// error (the Gaussian's 3.9e-6 and the rounding to Q0.16, 7.6e-6) dominates, each
+    /// |b_i| ≤ Σ_j |w_ij|; the tables' rounding is 2^-31 of their largest entry.
     #[test]
-    fn the_1x1_path_decides_as_the_general_path() {
-        for seed in 1..=6 {
-            let p = policy(seed, 1);
-            let b = blob(&p);
-            let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
-            assert_eq!(
-                lat.dims[0].table.len(),
-                LATTICE_FAST_LEN,
-                "the fast path applies"
-            );
-            for k in 0..2000 {
-                let s = [
-                    I16F16::from_num((k as f64 / 300.0 - 3.3) * 0.9),
-                    I16F16::from_num((k as f64 / 17.0) % 5.0 - 2.5),
-                ];
-                let fast = p.decide_separable(&lat, &s).unwrap();
-                let general = p.decide_lattice_general(&lat, 1, &s);
-                assert_eq!(fast.codes, general.codes, "seed {seed} state {s:?}");
-            }
-        }
-    }
-
-    /// The fast path's values against f64 (the dequantised policy, V - w_0), on every node
-    /// of many states: |error| ≤ 6e-6 · Σ|w| (measured ≤ 4.1e-6) — the Gaussian's 1.5e-5 on
-    /// the state factors dominates; the lattice tables are exact to 1e-9. Decisions are compared with
-    /// the f64 search and the generic fixed-point search for information.
-    #[test]
-    fn fast_values_are_within_the_bound_of_f64() {
-        for (seed, dims) in [(1, 1), (2, 1), (3, 2)] {
-            let p = policy(seed, dims);
+    fn node_diffs_are_within_the_bound_of_f64() {
+        for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
+            let p = if amplitude == 0.0 {
+                policy_peaked(seed)
+            } else {
+                policy_scaled(seed, 1, amplitude)
+            };
             let b = blob(&p);
             let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
             let float = p.dequantise();
-            let sum_w: f64 = float.weights.iter().skip(1).map(|w| w.abs()).sum();
+            // Entries in units of 2^(q - 30) raw weights, factors in Q0.16.
+            let scale = libm::exp2(f64::from(lat.node_shift) - 46.0 - f64::from(p.weight_exp));
+            let dim = &p.action.dims[0];
+            let mut worst = 0.0f64;
+            for s in states(150) {
+                let mut terms = StateTerms::<Fixed, 512> {
+                    coords: [I8F24::ZERO; crate::features::MAX_AXES],
+                    n_coords: 0,
+                    sums: [I8F24::ZERO; 512],
+                    n_sums: 0,
+                    scratch: [I8F24::ZERO; 512],
+                };
+                p.state_factors(&mut terms, &s);
+                let k: std::vec::Vec<I8F24> = terms.sums().iter().map(|g| factor16(*g)).collect();
+                let mut node = 0;
+                for_each_node(dim, 6, |here, step| {
+                    let fast = lat.node_diff(node, &k) as f64 * scale;
+                    let exact = f64_diff(&float, &s, here, step);
+                    worst = worst.max((fast - exact).abs() / sum_w(&float));
+                    node += 1;
+                });
+            }
+            let what = if amplitude == 0.0 {
+                "peaked".to_string()
+            } else {
+                format!("|w| ≤ {amplitude:e}")
+            };
+            println!("seed {seed}, {what}: worst error {worst:e} of Σ|w|");
+            assert!(worst <= 4e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+        }
+    }
+
+    /// The Cortex-M0 dot product (two 32-bit multiplies a term) equals the long one, on
+    /// rows as the reader admits them (magnitudes summing to at most 2^30: the extremes and
+    /// a pseudo-random sweep) and factors over 0..=2^16.
+    #[test]
+    fn dot_by_halves_is_exact() {
+        let mut x = 7u64;
+        let mut next = move || {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+            (x >> 32) as u32
+        };
+        let edges = [
+            -(1 << 30),
+            -(1 << 30) + 1,
+            -65536,
+            -1,
+            0,
+            1,
+            65535,
+            65536,
+            1 << 30,
+        ];
+        let mut checked = 0;
+        for round in 0..40_000 {
+            let n = 1 + round % 9;
+            let e: std::vec::Vec<[u8; 4]> = (0..n)
+                .map(|i| {
+                    let v = if round < 100 {
+                        edges[(round + i) % 9]
+                    } else {
+                        (next() as i32) >> (1 + round % 5)
+                    };
+                    v.to_le_bytes()
+                })
+                .collect();
+            let k: std::vec::Vec<I8F24> = (0..n)
+                .map(|i| {
+                    let v = match (round + 3 * i) % 4 {
+                        0 => 0,
+                        1 => 1 << 16,
+                        _ => next() % ((1 << 16) + 1),
+                    };
+                    I8F24::from_bits(v as i32)
+                })
+                .collect();
+            let sum: u64 = e
+                .iter()
+                .map(|b| u64::from(i32::from_le_bytes(*b).unsigned_abs()))
+                .sum();
+            if sum <= NODE_ROW_LIMIT {
+                let (h, l) = (dot_k16_halves(&e, &k), dot_k16_long(&e, &k));
+                assert_eq!(h, l, "{e:?} · {k:?}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 10_000, "{checked} rows within the limit");
+        // The rounding to Q0.16 keeps 1 at 1 and never leaves 0..=2^16.
+        assert_eq!(factor16(I8F24::from_bits(1 << 22)).to_bits(), 1 << 16);
+        assert_eq!(factor16(I8F24::from_bits(31)).to_bits(), 0);
+        assert_eq!(factor16(I8F24::from_bits(32)).to_bits(), 1);
+    }
+
+    /// Node tables of every level, of the top 4 levels, or none (factor tables only): the
+    /// three blobs decide alike except at near-ties — wherever two decisions part, the f64
+    /// difference at the node where they part is within twice the bound of
+    /// [`node_diffs_are_within_the_bound_of_f64`] — and the direct path
+    /// ([`Policy::decide_tabled`]) decides exactly as the general one on the same tables.
+    #[test]
+    fn tabled_levels_decide_as_the_factor_path_up_to_near_ties() {
+        for seed in 1..=4 {
+            let p = if seed % 2 == 0 {
+                policy_peaked(seed)
+            } else {
+                policy(seed, 1)
+            };
+            let float = p.dequantise();
+            let tie = 2.0 * 4e-6 * sum_w(&float);
+            let full = blob(&p);
+            let part = blob_with(&p, 15 * 5 * 4);
+            let none = blob_with(&p, 0);
+            let lf = Lattice::from_blob(&full, &p).unwrap().unwrap();
+            let lp = Lattice::from_blob(&part, &p).unwrap().unwrap();
+            let ln = Lattice::from_blob(&none, &p).unwrap().unwrap();
+            assert_eq!((lf.node_levels, lp.node_levels, ln.node_levels), (8, 4, 0));
+            assert_eq!(lp.dims[0].table.len(), 511);
+            assert!(p.decide_tabled(&lp, &[I16F16::ZERO; 2]).is_err());
+            let dim = p.action.dims[0];
+            let (mut parted, mut n) = (0, 0);
+            for s in states(1500) {
+                let a = p.decide_separable(&lf, &s).unwrap().codes[0];
+                assert_eq!(p.decide_lattice_general(&lf, 1, &s).codes[0], a);
+                for other in [&lp, &ln] {
+                    let b = p.decide_separable(other, &s).unwrap().codes[0];
+                    n += 1;
+                    if a == b {
+                        continue;
+                    }
+                    parted += 1;
+                    // Walk down to the node where the two codes part.
+                    let (ha, hb) = (2 * u32::from(a) + 1, 2 * u32::from(b) + 1);
+                    let mut here = dim.middle();
+                    for level in 1..=u32::from(dim.bits) {
+                        let step = 1u32 << (u32::from(dim.bits) - level);
+                        let (ga, gb) = (ha > here, hb > here);
+                        if ga != gb || ha == here || hb == here {
+                            let d = f64_diff(&float, &s, here, step);
+                            assert!(
+                                d.abs() <= tie,
+                                "seed {seed} {s:?}: {a} vs {b}, f64 diff {d:e}"
+                            );
+                            break;
+                        }
+                        here = if ga { here + step } else { here - step };
+                    }
+                }
+            }
+            let mut codes: std::vec::Vec<u16> = states(1500)
+                .map(|s| p.decide_separable(&lf, &s).unwrap().codes[0])
+                .collect();
+            codes.sort_unstable();
+            codes.dedup();
+            // Not a sweep that ends at the range's edges: the deep levels are exercised.
+            assert!(
+                codes.len() > 50,
+                "seed {seed}: {} distinct codes",
+                codes.len()
+            );
+            println!(
+                "seed {seed}: {parted} of {n} decisions part, all at near-ties; {} distinct codes",
+                codes.len()
+            );
+        }
+    }
+
+    /// The factor path's values against f64 (the dequantised policy, V - w_0), on every
+    /// node of many states: |error| ≤ 2e-6 · Σ|w| (measured ≤ 1.1e-6) — the Gaussian's 3.9e-6
+    /// on the state factors dominates; the factor tables are exact to 1e-9.
+    #[test]
+    fn factor_values_are_within_the_bound_of_f64() {
+        for (seed, dims) in [(1, 1), (2, 1), (3, 2)] {
+            let p = policy(seed, dims);
+            let b = blob_with(&p, 0);
+            let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+            assert_eq!(lat.node_levels, 0);
+            let float = p.dequantise();
             let scale = libm::exp2(f64::from(lat.shift) - 60.0 - f64::from(p.weight_exp));
             let mut worst = 0.0f64;
             for k in 0..200 {
@@ -919,7 +1367,7 @@ mod tests {
                     n_sums: 0,
                     scratch: [I8F24::ZERO; 512],
                 };
-                p.fill_state_terms(&mut terms, &s);
+                p.state_factors(&mut terms, &s);
                 let na = lat
                     .dims
                     .iter()
@@ -927,10 +1375,10 @@ mod tests {
                     .map(|d| d.centres)
                     .product::<usize>();
                 let mut c = vec![0i64; na];
-                for (i, st) in terms.sums().iter().enumerate() {
-                    let g = Fixed::kernel(Kernel::Gaussian, *st).to_bits();
+                for (i, g) in terms.sums().iter().enumerate() {
+                    let g = i64::from(g.to_bits()) << 8;
                     for (j, cj) in c.iter_mut().enumerate() {
-                        *cj += i64::from(p.weights[1 + i * na + j]) * i64::from(g);
+                        *cj += i64::from(p.weights[1 + i * na + j]) * g;
                     }
                 }
                 let c: std::vec::Vec<I8F24> = c
@@ -945,11 +1393,11 @@ mod tests {
                     let fast = p.lattice_value(&lat, &c, &h) as f64 * scale;
                     let exact =
                         F64::zero() + float.value_at(&sf, &h, 0).unwrap() - float.weights[0];
-                    worst = worst.max((fast - exact).abs() / sum_w);
+                    worst = worst.max((fast - exact).abs() / sum_w(&float));
                 }
             }
             println!("seed {seed}, {dims} action dimension(s): worst error {worst:e} of Σ|w|");
-            assert!(worst <= 6e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+            assert!(worst <= 2e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
         }
     }
 
@@ -957,27 +1405,29 @@ mod tests {
     /// equal the generic fixed-point path's is printed (they round differently).
     #[test]
     fn fast_decisions_are_codes_in_range() {
-        let p = policy(1, 1);
-        let b = blob(&p);
-        let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
-        let mut same = 0;
-        for k in 0..500 {
-            let s = [
-                I16F16::from_num(k as f64 / 100.0 - 2.5),
-                I16F16::from_num((k * 7 % 300) as f64 / 100.0 - 1.5),
-            ];
-            let a = p.decide_with_lattice(Some(&lat), &s).unwrap();
-            let g = p.decide(&s).unwrap();
-            same += usize::from(a == g);
-            assert!(a.codes[0] <= 255);
+        for dims in [1, 2] {
+            let p = policy(1, dims);
+            let b = blob(&p);
+            let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+            let mut same = 0;
+            for s in states(500) {
+                let a = p.decide_with_lattice(Some(&lat), &s).unwrap();
+                let g = p.decide(&s).unwrap();
+                same += usize::from(a == g);
+                for (c, d) in a.codes.iter().zip(&p.action.dims) {
+                    assert!(*c <= d.max_code());
+                }
+            }
+            println!(
+                "{dims} dimension(s): tables = generic fixed-point path on {same} of 500 states"
+            );
+            assert_eq!(
+                p.decide_with_lattice(Some(&lat), &[I16F16::ZERO]),
+                Err(Error::StateLength {
+                    expected: 2,
+                    got: 1
+                })
+            );
         }
-        println!("fast path = generic fixed-point path on {same} of 500 states");
-        assert_eq!(
-            p.decide_with_lattice(Some(&lat), &[I16F16::ZERO]),
-            Err(Error::StateLength {
-                expected: 2,
-                got: 1
-            })
-        );
     }
 }

@@ -67,7 +67,17 @@ fn main() {
     let dims = usize::from(blob[7]);
     let weights = usize::from(u16::from_le_bytes([blob[8], blob[9]]));
     // Header bytes 10..12: the trailer's length (lattice tables of the Gaussian fast path).
-    let has_lattice = u16::from_le_bytes([blob[10], blob[11]]) != 0;
+    let trailer_len = usize::from(u16::from_le_bytes([blob[10], blob[11]]));
+    let has_lattice = trailer_len != 0;
+    // Node tables for every level (one dimension): its factor table's length K, at trailer
+    // bytes 10..12, is 0 (see bas_embedded::separable). The loader checks it again.
+    let payload_len = u32::from_le_bytes([blob[12], blob[13], blob[14], blob[15]]) as usize;
+    let trailer_at = 16 + payload_len;
+    let all_tabled = has_lattice
+        && dims == 1
+        && blob
+            .get(trailer_at + 10..trailer_at + 12)
+            .is_some_and(|k| k == [0, 0]);
     if state_len == 0 || dims == 0 || weights == 0 {
         fail(&format!(
             "BAS_POLICY={}: empty header counts",
@@ -87,6 +97,11 @@ fn main() {
         "/// Whether the blob carries lattice tables (else the fast path is not linked)."
     );
     let _ = writeln!(src, "pub const HAS_LATTICE: bool = {has_lattice};");
+    let _ = writeln!(
+        src,
+        "/// Whether its node tables cover every level (then only that decision path is linked)."
+    );
+    let _ = writeln!(src, "pub const ALL_TABLED: bool = {all_tabled};");
     let _ = writeln!(src, "/// The policy type, sized exactly for the blob.");
     let _ = writeln!(
         src,

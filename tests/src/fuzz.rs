@@ -16,9 +16,9 @@
 //! must agree exactly (same policy or same error). Whatever loads must validate, re-encode to a blob that
 //! loads back equal, and decide on probe states (zeros, the I16F16 extremes, states made
 //! from the input) with codes inside each dimension's range. The trailer's lattice tables
-//! (the Gaussian fast path) are read by `Lattice::from_blob` and by the in-place
-//! `Lattice::read`, which must agree; tables that load decide the probe states through
-//! them, codes in range. Any broken invariant panics, which is how the fuzzer reports it.
+//! (the Gaussian fast path) are read by the in-place `Lattice::read` (layout) and by
+//! `Lattice::from_blob` (layout and values), which must agree; tables whose layout reads
+//! decide the probe states through them, verified or not, codes in range. Any broken invariant panics, which is how the fuzzer reports it.
 use bas_embedded::blob::{CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
 use bas_embedded::separable::Lattice;
 use bas_embedded::{Error, Fixed, Policy, Search};
@@ -182,24 +182,30 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
     }
     // A wrong number of readings is an error, not a panic.
     assert!(p.decide(&vec![I16F16::ZERO; len + 1]).is_err());
-    // The trailer's lattice tables: two readers that must agree, then decisions through them.
+    // The trailer's lattice tables: `read` checks the layout (what a firmware calls),
+    // `from_blob` also verifies the values; they must agree where both apply.
     let lattice = Lattice::from_blob(blob, &p);
     let mut in_place = Lattice::EMPTY;
-    match (&lattice, in_place.read(blob, &p)) {
+    let read = in_place.read(blob, &p);
+    match (&lattice, &read) {
         (Ok(Some(l)), Ok(true)) => assert_eq!(&in_place, l, "read and from_blob differ"),
         (Ok(None), Ok(false)) => assert_eq!(in_place, Lattice::EMPTY),
         (Err(a), Err(b)) => {
-            assert_eq!(*a, b, "read and from_blob refuse differently");
+            assert_eq!(a, b, "read and from_blob refuse differently");
             assert!(!a.to_string().is_empty());
             assert_eq!(in_place, Lattice::EMPTY, "read left tables behind");
         }
+        // Tables of the right layout whose values are not the policy's.
+        (Err(a), Ok(true)) => assert_eq!(in_place.verify(&p), Err(*a)),
         (a, b) => panic!("Lattice::from_blob gives {a:?}, read {b:?}"),
     }
-    if let Ok(Some(l)) = lattice {
+    // Decisions through whatever `read` accepted, verified or not (a firmware that skips
+    // the check decides through them too): codes in range, never a panic.
+    if read == Ok(true) {
         stats.lattices += 1;
         for s in &probes {
             let a = p
-                .decide_with_lattice(Some(&l), s)
+                .decide_with_lattice(Some(&in_place), s)
                 .expect("a state of the right length gets a decision");
             assert_eq!(a.codes.len(), p.action.dims.len());
             for (c, d) in a.codes.iter().zip(&p.action.dims) {

@@ -47,7 +47,7 @@ pub struct Aligned<T: ?Sized>(pub T);
 mod policy {
     include!(concat!(env!("OUT_DIR"), "/policy.rs"));
 }
-use policy::{FwPolicy, BLOB, DIMS, HAS_LATTICE, STATE_LEN};
+use policy::{FwPolicy, ALL_TABLED, BLOB, DIMS, HAS_LATTICE, STATE_LEN};
 
 /// The device part of the vector table: one entry (cortex-m-rt wants at least one; no
 /// interrupt is enabled), instead of the 240 default entries (saves 956 bytes of flash).
@@ -120,6 +120,7 @@ fn decide(
     // What `decide_with_lattice` does (and the host runs), with the choice made when the
     // firmware is built: only one decision path is linked.
     match lattice {
+        Some(l) if ALL_TABLED => policy.decide_tabled(l, state),
         Some(l) if HAS_LATTICE => policy.decide_separable(l, state),
         // Not reached: with tables in the blob the lattice was read (or the run failed).
         _ if HAS_LATTICE => Err(Error::Invalid("lattice")),
