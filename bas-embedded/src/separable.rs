@@ -519,6 +519,33 @@ fn dot_k16_halves(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
     hi.wrapping_add(lo as i64)
 }
 
+/// What the tables hold, e.g. "node tables for 8 of 8 levels, 5 state cells a node (5100
+/// bytes); dimension 0: 6 centres, no factor table (not needed)".
+impl core::fmt::Display for Lattice<'_> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.node_levels > 0 {
+            write!(
+                f,
+                "node tables for the top {} level(s), {} state cell(s) a node ({} bytes); ",
+                self.node_levels,
+                self.node_cells,
+                self.node.len().saturating_mul(4)
+            )?;
+        }
+        for (j, d) in self.dims.iter().enumerate().take(self.n_dims) {
+            if j > 0 {
+                f.write_str("; ")?;
+            }
+            write!(f, "dimension {j}: {} centres, ", d.centres)?;
+            match d.table.len() {
+                0 => f.write_str("no factor table (not needed)")?,
+                n => write!(f, "factor table of {n} entries")?,
+            }
+        }
+        Ok(())
+    }
+}
+
 /// `c_j = (Σ_i w_ij g_i) >> shift` for `na ≤ MAX_CENTRES` action cells from the state factors
 /// `g` (Q2.30) and the weights after `w_0`, row by row (one state cell's weights at a time):
 /// exact sums, shifted so that each fits an i32.
@@ -1105,6 +1132,11 @@ mod tests {
         assert_eq!((lat.n_dims, lat.node_levels, lat.node_cells), (1, 8, 5));
         assert!(lat.dims[0].table.is_empty());
         assert!(lat.tables_every_level(&p.action.dims[0]));
+        assert_eq!(
+            lat.to_string(),
+            "node tables for the top 8 level(s), 5 state cell(s) a node (5100 bytes); \
+             dimension 0: 6 centres, no factor table (not needed)"
+        );
         let trailer = h.trailer(&b).to_vec();
         let mut buf = vec![0u8; 16384];
         // One entry off by one (with a valid CRC): the layout reads, the values do not verify.

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use bas_embedded::blob::Header;
 use bas_embedded::num::input_from_f64;
+use bas_embedded::separable::Lattice;
 use bas_embedded::{Features, Search};
 use bas_train::eval::{self, evaluate};
 use bas_train::export::{export, load_blob};
@@ -398,6 +399,16 @@ fn inspect_cmd(path: &Path) -> Result<()> {
         policy.weight_exp,
         policy.weight_exp
     );
+    if h.trailer_len > 0 {
+        match Lattice::from_blob(&bytes, &policy) {
+            Ok(Some(l)) => println!(
+                "lattice tables (Gaussian fast path, {} bytes, checked against the weights): {l}",
+                h.trailer_len
+            ),
+            Ok(None) => {}
+            Err(e) => println!("lattice tables: refused ({e})"),
+        }
+    }
     Ok(())
 }
 
