@@ -386,10 +386,17 @@ fn normalise_v6m(t: u32) -> (u32, u32) {
 #[inline(always)]
 pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
     let (c, u) = normalise(t);
-    let e = (((c & 31) as usize) << 5)
-        .wrapping_add(64)
+    // The pair starts at e - 1 = c · 32 + 63 - (u >> 26). Cortex-M3: as written (a shifted-
+    // register add and subtract). Cortex-M0: 63 - (u >> 26) = !u >> 26 (six bits), so no
+    // negation and no offset, and the pair is two loads from one address (the same
+    // entries; tested).
+    #[cfg(has_clz)]
+    let e1 = (((c & 31) as usize) << 5)
+        .wrapping_add(63)
         .wrapping_sub((u >> 26) as usize);
-    let (b, a) = match table.get(e.wrapping_sub(1)..e.wrapping_add(1)) {
+    #[cfg(not(has_clz))]
+    let e1 = (((c & 31) as usize) << 5).wrapping_add((!u >> 26) as usize);
+    let (b, a) = match table.get(e1..e1.wrapping_add(2)) {
         Some(&[b, a]) => (b as i32, a as i32),
         _ => (0, 0),
     };
@@ -864,6 +871,9 @@ mod tests {
             for t in [a, a >> (b & 31)] {
                 let c = (t | 1).leading_zeros();
                 assert_eq!(normalise_v6m(t), (c, t << c), "t = {t}");
+                // The two forms of the table index (Cortex-M3 and M0) agree.
+                let u = t << c;
+                assert_eq!(c * 32 + 63 - (u >> 26), c * 32 + (!u >> 26), "t = {t}");
             }
         }
         let t = &tables::THESIS[..];
