@@ -157,14 +157,18 @@ pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sy
     }
 }
 
-/// Decide with both instances; `Err` if either refuses.
+/// Decide with both instances; `Err` if either refuses. The fixed-point decision is the
+/// microcontroller's: through the blob's lattice tables when it has them.
 pub fn both_codes(
     fixed: &AnyPolicy,
+    lattice: Option<&Lattice<'_>>,
     float: &AnyPolicyF64,
     s: &[f64],
 ) -> Result<(Vec<u16>, Vec<u16>)> {
     let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-    let a = fixed.decide(&input).map_err(|e| anyhow!("{e}"))?;
+    let a = fixed
+        .decide_with_lattice(lattice, &input)
+        .map_err(|e| anyhow!("{e}"))?;
     let b = float.decide(s).map_err(|e| anyhow!("{e}"))?;
     Ok((a.codes.to_vec(), b.codes.to_vec()))
 }

@@ -1,5 +1,6 @@
 //! Quantise a model to the blob bas-embedded loads, and say what the rounding cost.
 use anyhow::{anyhow, Result};
+use bas_embedded::separable::Lattice;
 use bas_embedded::AnyPolicy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -73,10 +74,13 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
             })
             .collect();
     }
+    // The tables as the microcontroller will read them (and checked against the weights).
+    let lattice = Lattice::from_blob(&buf, &fixed)
+        .map_err(|e| anyhow!("the blob's lattice tables do not read back: {e}"))?;
     let probes = states.len();
     let (mut same, mut near) = (0, 0);
     for s in &states {
-        let (a, b) = both_codes(&fixed, &float, s)?;
+        let (a, b) = both_codes(&fixed, lattice.as_ref(), &float, s)?;
         same += usize::from(a == b);
         near += usize::from(a.iter().zip(&b).all(|(x, y)| x.abs_diff(*y) <= 1));
     }

@@ -67,7 +67,7 @@ fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
         "the controller must balance to give 10^4 states"
     );
     let same = states.iter().filter(|s| {
-        let (a, b) = both_codes(&fixed, &float, s).unwrap();
+        let (a, b) = both_codes(&fixed, None, &float, s).unwrap();
         a == b
     });
     let agreement = same.count() as f64 / states.len() as f64;
