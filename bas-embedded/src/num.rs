@@ -253,15 +253,38 @@ fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
     (a & m) | (b & !m)
 }
 
-/// `|x|` as u32 (so `i32::MIN` gives 2^31) by masks: on ARMv6-M an abs becomes a branch, so
-/// there the sign mask is opaque.
+/// `|x|` as u32 (so `i32::MIN` gives 2^31) without a branch: by the sign mask, on ARMv6-M
+/// by [`abs_v6m`] (there the mask form becomes a branch).
 #[inline(always)]
 pub(crate) fn abs_masked(x: i32) -> u32 {
     #[cfg(not(has_clz))]
-    let m = core::hint::black_box(x >> 31);
+    {
+        abs_v6m(x)
+    }
     #[cfg(has_clz)]
-    let m = x >> 31;
-    (x ^ m).wrapping_sub(m) as u32
+    {
+        let m = x >> 31;
+        (x ^ m).wrapping_sub(m) as u32
+    }
+}
+
+/// `|x|` as `x · (±1)`, the sign `(x >> 31) | 1`: one multiply, which the compiler does not
+/// turn into a branch on ARMv6-M (an opaque mask would cost a store and a load). Tested
+/// against `unsigned_abs` on the host.
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn abs_v6m(x: i32) -> u32 {
+    x.wrapping_mul((x >> 31) | 1) as u32
+}
+
+/// All ones iff `hi ≥ 2^23`, for `hi ≤ 2^30` (the high word of a squared distance), on
+/// ARMv6-M: `((hi >> 23) + 127) >> 7` is 1 for `hi >> 23` in 1..=128 and 0 for 0 —
+/// arithmetic the compiler does not read as a comparison (which would become a branch
+/// there), and no opaque value through memory. Tested against the comparison on the host.
+#[inline(always)]
+#[cfg_attr(has_clz, allow(dead_code))]
+fn over_mask_v6m(hi: u32) -> u32 {
+    0u32.wrapping_sub((hi >> 23).wrapping_add(127) >> 7)
 }
 
 /// All ones if `x < 0` (i64), else zero.
@@ -498,12 +521,11 @@ impl Arith for Fixed {
                                   // t = sq >> 24, saturated to 2^31 - 1 in 32-bit masks: it saturates exactly when the
                                   // high word reaches 2^23 (a 64-bit min becomes a branch on Cortex-M0).
         let (hi, lo) = ((sq >> 32) as u32, sq as u32);
-        // All ones iff hi ≥ 2^23. On ARMv6-M the negation is made opaque before the sign is
-        // taken: seen through, "nonzero" becomes a compare and a branch.
-        let neg = 0u32.wrapping_sub(hi >> 23);
+        // All ones iff hi ≥ 2^23 (hi ≤ 2^30).
+        #[cfg(has_clz)]
+        let over = (0u32.wrapping_sub(hi >> 23) as i32 >> 31) as u32;
         #[cfg(not(has_clz))]
-        let neg = core::hint::black_box(neg);
-        let over = (neg as i32 >> 31) as u32;
+        let over = over_mask_v6m(hi);
         let t = ((hi << 8) | (lo >> 24) | over) & (T_MAX_RAW as u32);
         I8F24::from_bits(t as i32)
     }
@@ -640,6 +662,25 @@ fn rbf_diff_with(
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
         // entries it reads).
         let mut ds = [0i32; 8];
+        if let (true, Some(lc), Some(rc)) = (na <= 8, left.get(..na), right.get(..na)) {
+            // Up to eight action cells (the thesis grids): one chunk a row, no chunk loop.
+            for s in state {
+                let Some(row) = w.get(start..start.wrapping_add(na)) else {
+                    break;
+                };
+                start = start.wrapping_add(na);
+                let s = s.to_bits() as u32;
+                for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
+                    let kl = kernel(s.wrapping_add(l.to_bits() as u32));
+                    let kr = kernel(s.wrapping_add(r.to_bits() as u32));
+                    *d = kl.wrapping_sub(kr) as i32;
+                }
+                for (d, wi) in ds.iter().zip(row) {
+                    mac_halves(&mut hi, &mut lo, *wi, *d);
+                }
+            }
+            return (hi << 16).wrapping_add(lo as i64) << 8;
+        }
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
                 break;
@@ -868,6 +909,7 @@ mod tests {
             assert_eq!(mul_u32_halves(a, b), u64::from(a) * u64::from(b));
             let (ia, ib) = (a as i32, b as i32);
             assert_eq!(mul_i32_halves(ia, ib), i64::from(ia) * i64::from(ib));
+            assert_eq!(abs_v6m(ia), ia.unsigned_abs());
             for t in [a, a >> (b & 31)] {
                 let c = (t | 1).leading_zeros();
                 assert_eq!(normalise_v6m(t), (c, t << c), "t = {t}");
@@ -875,6 +917,16 @@ mod tests {
                 let u = t << c;
                 assert_eq!(c * 32 + 63 - (u >> 26), c * 32 + (!u >> 26), "t = {t}");
             }
+        }
+        for &a in &edges {
+            assert_eq!(abs_v6m(a as i32), (a as i32).unsigned_abs(), "a = {a}");
+        }
+        for hi in (0..=1u32 << 30)
+            .step_by(997)
+            .chain([0, (1 << 23) - 1, 1 << 23, 1 << 30])
+        {
+            let want = if hi >= 1 << 23 { u32::MAX } else { 0 };
+            assert_eq!(over_mask_v6m(hi), want, "hi = {hi}");
         }
         let t = &tables::THESIS[..];
         assert!(t.windows(2).all(|w| w[0] <= w[1] && w[1] - w[0] < 1 << 16));
