@@ -1301,6 +1301,46 @@ mod tests {
         assert_eq!(factor16(I8F24::from_bits(32)).to_bits(), 1);
     }
 
+    /// Two state coordinates (a 2 × 2 grid of state cells, the cells a product of both axes'
+    /// distances): the tables still cover every level (255 × 4 entries), `decide_tabled`
+    /// takes its general branch and decides exactly as the general path on the same
+    /// tables, and the tables verify.
+    #[test]
+    fn two_state_axes_decide_through_the_tables() {
+        let mut p = policy(5, 1);
+        let axis = |a: f64, b: f64| StateAxis {
+            row: [a, b].iter().map(|&c| I12F20::from_num(c)).collect(),
+            offset: I8F24::ZERO,
+            limit: I8F24::from_num(8),
+        };
+        p.state_axes = [axis(0.8, 0.2), axis(-0.3, 0.9)].into_iter().collect();
+        let two = |lo: f64, hi: f64| -> heapless::Vec<I8F24, MAX_CENTRES> {
+            [lo, hi].iter().map(|&c| I8F24::from_num(c)).collect()
+        };
+        let action = match &p.features {
+            Features::Rbf { centres, .. } => centres[1].clone(),
+            _ => unreachable!(),
+        };
+        p.features = Features::Rbf {
+            kernel: Kernel::Gaussian,
+            centres: [two(-1.0, 1.0), two(-0.5, 0.5), action]
+                .into_iter()
+                .collect(),
+        };
+        p.weights.truncate(1 + 4 * 6);
+        p.validate().unwrap();
+        let b = blob(&p);
+        let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
+        assert_eq!((lat.node_levels, lat.node_cells), (8, 4));
+        let mut codes = std::collections::BTreeSet::new();
+        for s in states(1000) {
+            let a = p.decide_tabled(&lat, &s).unwrap();
+            assert_eq!(p.decide_lattice_general(&lat, 1, &s), a, "{s:?}");
+            codes.insert(a.codes[0]);
+        }
+        assert!(codes.len() > 20, "{} distinct codes", codes.len());
+    }
+
     /// Node tables of every level, of the top 4 levels, or none (factor tables only): the
     /// three blobs decide alike except at near-ties — wherever two decisions part, the f64
     /// difference at the node where they part is within twice the bound of
