@@ -108,6 +108,17 @@ pub(crate) struct StateTerms<A: Arith, const F: usize> {
 }
 
 impl<A: Arith, const F: usize> StateTerms<A, F> {
+    /// Nothing computed yet (what `fill_state_terms` fills).
+    #[inline(always)]
+    pub(crate) fn new() -> Self {
+        StateTerms {
+            coords: [A::Coord::default(); MAX_AXES],
+            n_coords: 0,
+            sums: [A::sq_zero(); F],
+            n_sums: 0,
+            scratch: [A::sq_zero(); F],
+        }
+    }
     /// The state coordinates in use.
     #[inline(always)]
     #[cfg_attr(not(feature = "poly"), allow(dead_code))]
@@ -277,16 +288,22 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         Ok(())
     }
 
+    /// `Err(StateLength)` unless `len` readings are what the policy takes.
+    #[inline(always)]
+    pub(crate) fn check_state_len(&self, len: usize) -> Result<(), Error> {
+        if len != usize::from(self.state_len) {
+            return Err(Error::StateLength {
+                expected: self.state_len,
+                got: len,
+            });
+        }
+        Ok(())
+    }
+
     /// The state part of every feature, computed once per decision.
     #[inline(always)]
     pub(crate) fn state_terms(&self, state: &[A::Input]) -> StateTerms<A, F> {
-        let mut t = StateTerms {
-            coords: [A::Coord::default(); MAX_AXES],
-            n_coords: 0,
-            sums: [A::sq_zero(); F],
-            n_sums: 0,
-            scratch: [A::sq_zero(); F],
-        };
+        let mut t = StateTerms::new();
         self.fill_state_terms(&mut t, state);
         t
     }

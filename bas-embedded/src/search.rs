@@ -9,7 +9,6 @@ use heapless::Vec;
 
 use crate::action::Action;
 use crate::error::Error;
-use crate::features::MAX_AXES;
 use crate::num::Arith;
 use crate::policy::{Policy, Search, StateTerms};
 
@@ -56,19 +55,8 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         state: &[A::Input],
         mut probe: Option<P>,
     ) -> Result<Action<D>, Error> {
-        if state.len() != usize::from(self.state_len) {
-            return Err(Error::StateLength {
-                expected: self.state_len,
-                got: state.len(),
-            });
-        }
-        let mut terms = StateTerms {
-            coords: [A::Coord::default(); MAX_AXES],
-            n_coords: 0,
-            sums: [A::sq_zero(); F],
-            n_sums: 0,
-            scratch: [A::sq_zero(); F],
-        };
+        self.check_state_len(state.len())?;
+        let mut terms = StateTerms::<A, F>::new();
         self.fill_state_terms(&mut terms, state);
         let nd = self.action.dims.len().min(D);
         // Search points in half-codes; every dimension starts at its middle.
@@ -215,12 +203,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         h: &[u32],
         out: &mut [A::Feat],
     ) -> Result<(), Error> {
-        if state.len() != usize::from(self.state_len) {
-            return Err(Error::StateLength {
-                expected: self.state_len,
-                got: state.len(),
-            });
-        }
+        self.check_state_len(state.len())?;
         if out.len() < self.feature_len() || h.len() != self.action.dims.len() {
             return Err(Error::Invalid(
                 "features_at: buffer or search point of the wrong size",
@@ -233,12 +216,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
 
     /// The value of search point `h` under weight block `block` (0, or 1 = "increase").
     pub fn value_at(&self, state: &[A::Input], h: &[u32], block: usize) -> Result<A::Value, Error> {
-        if state.len() != usize::from(self.state_len) {
-            return Err(Error::StateLength {
-                expected: self.state_len,
-                got: state.len(),
-            });
-        }
+        self.check_state_len(state.len())?;
         let mut terms = self.state_terms(state);
         Ok(self.node_value(&mut terms, h, block, None))
     }

@@ -620,19 +620,9 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         {
             return self.decide_tabled(lat, state);
         }
-        self.check_state_len(state)?;
+        self.check_state_len(state.len())?;
         let nd = self.action.dims.len().min(D).min(lat.n_dims);
         Ok(self.decide_lattice_general(lat, nd, state))
-    }
-
-    fn check_state_len(&self, state: &[I16F16]) -> Result<(), Error> {
-        if state.len() != usize::from(self.state_len) {
-            return Err(Error::StateLength {
-                expected: self.state_len,
-                got: state.len(),
-            });
-        }
-        Ok(())
     }
 
     /// The state factors `g_i` of `state` in Q10.22, in the sums of `terms` (raw bits).
@@ -664,7 +654,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// ```
     #[inline(never)]
     pub fn decide_tabled(&self, lat: &Lattice<'_>, state: &[I16F16]) -> Result<Action<D>, Error> {
-        self.check_state_len(state)?;
+        self.check_state_len(state.len())?;
         let Some(dim) = self
             .action
             .dims
@@ -675,6 +665,9 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         };
         let n = u32::from(dim.bits);
         let (mut here, mut node) = (dim.middle(), 0usize);
+        // The level loop is written out in both branches on purpose: with one loop over a
+        // slice of either, the factors' count is no longer known, which costs 6 % more
+        // instructions a decision (M3 839 → 890, M0 2,404 → 2,479).
         if let ([axis], Features::Rbf { centres, .. }) =
             (self.state_axes.as_slice(), &self.features)
         {
@@ -694,13 +687,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 (here, node) = descend(here, node, step, lat.node_diff(node, &k));
             }
         } else {
-            let mut terms = StateTerms::<Fixed, F> {
-                coords: [I8F24::ZERO; crate::features::MAX_AXES],
-                n_coords: 0,
-                sums: [I8F24::ZERO; F],
-                n_sums: 0,
-                scratch: [I8F24::ZERO; F],
-            };
+            let mut terms = StateTerms::<Fixed, F>::new();
             self.state_factors(&mut terms, state);
             let ns = terms.n_sums;
             for s in terms.sums.iter_mut().take(ns) {
@@ -721,13 +708,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// `c_j` and the factor tables.
     #[inline(never)]
     fn decide_lattice_general(&self, lat: &Lattice<'_>, nd: usize, state: &[I16F16]) -> Action<D> {
-        let mut terms = StateTerms::<Fixed, F> {
-            coords: [I8F24::ZERO; crate::features::MAX_AXES],
-            n_coords: 0,
-            sums: [I8F24::ZERO; F],
-            n_sums: 0,
-            scratch: [I8F24::ZERO; F],
-        };
+        let mut terms = StateTerms::<Fixed, F>::new();
         self.state_factors(&mut terms, state);
         // Action cells: the product of the dimensions' centre counts.
         let na = lat
@@ -1213,13 +1194,7 @@ mod tests {
             let dim = &p.action.dims[0];
             let mut worst = 0.0f64;
             for s in states(150) {
-                let mut terms = StateTerms::<Fixed, 512> {
-                    coords: [I8F24::ZERO; crate::features::MAX_AXES],
-                    n_coords: 0,
-                    sums: [I8F24::ZERO; 512],
-                    n_sums: 0,
-                    scratch: [I8F24::ZERO; 512],
-                };
+                let mut terms = StateTerms::<Fixed, 512>::new();
                 p.state_factors(&mut terms, &s);
                 let k: std::vec::Vec<I8F24> = terms.sums().iter().map(|g| factor16(*g)).collect();
                 let mut node = 0;
@@ -1432,13 +1407,7 @@ mod tests {
                     I16F16::from_num(k as f64 / 23.0 % 3.0 - 1.5),
                 ];
                 let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
-                let mut terms = StateTerms::<Fixed, 512> {
-                    coords: [I8F24::ZERO; crate::features::MAX_AXES],
-                    n_coords: 0,
-                    sums: [I8F24::ZERO; 512],
-                    n_sums: 0,
-                    scratch: [I8F24::ZERO; 512],
-                };
+                let mut terms = StateTerms::<Fixed, 512>::new();
                 p.state_factors(&mut terms, &s);
                 let na = lat
                     .dims
