@@ -65,6 +65,9 @@ pub const MAX_LATTICE_BYTES: usize = 16 * 1024;
 /// Most bytes the exporter spends on node tables: the levels beyond are computed from the
 /// factor tables.
 pub const MAX_NODE_TABLE_BYTES: usize = 8 * 1024;
+/// Trailer flag (byte 5): the action centres lie off the search lattice, so the factors are
+/// not a function of |h - o| and only node tables of every level serve (one dimension).
+const FREE_CENTRES: u8 = 1;
 /// The tag after the node tables' level count (an earlier layout had 0 there).
 const NODE_TAG: u16 = 1;
 /// Largest `Σ_i |entry|` of a node table row: keeps the Cortex-M0's high partial sums in an
@@ -97,6 +100,9 @@ pub struct Lattice<'a> {
     node_shift: u32,
     /// The node tables: tree nodes in heap order, `node_cells` entries each, in place.
     node: &'a [[u8; 4]],
+    /// The action centres are off the search lattice (flag [`FREE_CENTRES`]): every level
+    /// is tabled, the offsets are unused.
+    free: bool,
 }
 
 fn rd16(b: &[u8], at: usize) -> Option<u16> {
@@ -156,30 +162,26 @@ fn for_each_node(dim: &Dimension, levels: u32, mut f: impl FnMut(u32, u32)) {
     }
 }
 
-/// The exact node-table sums `b_i(node) = Σ_j w_ij (G(|l - o_j|) - G(|r - o_j|))` of the
-/// one-dimensional `policy` (nodes in heap order, state cells innermost), with the centre
-/// offsets `offsets` of its dimension. `None` when the policy is not of that shape.
+/// The exact node-table sums `b_i(node) = Σ_j w_ij (a_j(l) - a_j(r))` of the
+/// one-dimensional `policy` (nodes in heap order, state cells innermost), with `na` action
+/// centres whose factor at half-code `h` is `factor(h, j)` (Q2.30). `None` when the policy is
+/// not of that shape.
 fn node_sums<const S: usize, const D: usize, const F: usize>(
     policy: &Policy<Fixed, S, D, F>,
-    offsets: &[i16],
+    na: usize,
+    factor: impl Fn(u32, usize) -> i128,
     levels: u32,
     mut f: impl FnMut(i128),
 ) -> Option<()> {
     let dim = policy.action.dims.first()?;
-    let step = policy.action_axes.first()?.step.to_num::<f64>();
-    let na = offsets.len();
     if na == 0 || na > MAX_CENTRES {
         return None;
     }
     let w = policy.weights.get(1..)?;
-    let factor = |h: u32, o: i16| {
-        let k = (i64::from(h).wrapping_sub(i64::from(o))).unsigned_abs() as usize;
-        i128::from(factor_q30(k, step))
-    };
     for_each_node(dim, levels, |here, s| {
         let mut d = [0i128; MAX_CENTRES];
-        for (dj, o) in d.iter_mut().zip(offsets) {
-            *dj = factor(here.wrapping_sub(s), *o).wrapping_sub(factor(here.wrapping_add(s), *o));
+        for (j, dj) in d.iter_mut().enumerate().take(na) {
+            *dj = factor(here.wrapping_sub(s), j).wrapping_sub(factor(here.wrapping_add(s), j));
         }
         for row in w.chunks_exact(na) {
             let x = row.iter().zip(&d).fold(0i128, |acc, (wi, dj)| {
@@ -189,6 +191,25 @@ fn node_sums<const S: usize, const D: usize, const F: usize>(
         }
     });
     Some(())
+}
+
+/// The action factor `G(|h - o|)` of a centre on the search lattice at offset `o`, Q2.30.
+fn lattice_factor(h: u32, o: i16, step: f64) -> i128 {
+    let k = (i64::from(h).wrapping_sub(i64::from(o))).unsigned_abs() as usize;
+    i128::from(factor_q30(k, step))
+}
+
+/// The action factor `exp(-(y(h) - c)²/2)` of centre `c` anywhere (off the lattice) at
+/// half-code `h` of `axis`, Q2.30, from the fixed-point policy's own numbers (f64 through
+/// `libm`: the same bits on every platform).
+fn free_factor(
+    axis: &crate::policy::ActionAxis<Fixed>,
+    c: I8F24,
+    h: u32,
+) -> i128 {
+    let x = axis.origin.to_num::<f64>() + f64::from(h) * axis.step.to_num::<f64>()
+        - c.to_num::<f64>();
+    i128::from(libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32)
 }
 
 impl<'a> Lattice<'a> {
@@ -205,6 +226,7 @@ impl<'a> Lattice<'a> {
         node_cells: 0,
         node_shift: 0,
         node: &[],
+        free: false,
     };
 
     /// The tables of `blob` (already loaded into `policy`), or `None` when the blob has none:
@@ -251,6 +273,7 @@ impl<'a> Lattice<'a> {
         self.node_cells = 0;
         self.node_shift = 0;
         self.node = &[];
+        self.free = false;
     }
 
     /// Whether the node tables cover every level of the policy's (one) dimension: then
@@ -284,12 +307,16 @@ impl<'a> Lattice<'a> {
             return Err(bad);
         };
         let nd = policy.action.dims.len();
+        let flags = t.get(5).copied().unwrap_or(0);
         if policy.search != Search::BinaryV
             || usize::from(t.get(4).copied().unwrap_or(0)) != nd
             || nd > MAX_DIMS
+            || flags & !FREE_CENTRES != 0
+            || t.get(6..8) != Some(&[0, 0][..])
         {
             return Err(bad);
         }
+        lat.free = flags & FREE_CENTRES != 0;
         let action_centres = centres.get(policy.state_axes.len()..).unwrap_or(&[]);
         lat.n_dims = nd;
         // Where each dimension's offsets lie and how long its table is (parsing only).
@@ -393,7 +420,10 @@ impl<'a> Lattice<'a> {
             .dims
             .first()
             .is_some_and(|d| lat.tables_every_level(d));
-        if lat.dims.iter().take(nd).any(|d| d.table.is_empty()) && !every {
+        if (lat.free || lat.dims.iter().take(nd).any(|d| d.table.is_empty())) && !every {
+            return Err(bad);
+        }
+        if lat.free && lat.dims.iter().take(nd).any(|d| !d.table.is_empty()) {
             return Err(bad);
         }
         // c_j = Σ_i w_ij g_i with g ≤ 2^30: |c_j| ≤ Σ|w| · 2^30; shift so that Σ_j |c_j| < 2^31.
@@ -429,10 +459,10 @@ impl<'a> Lattice<'a> {
         }
         if self.node_levels > 0 {
             let d = self.dims.first().ok_or(bad)?;
-            let offsets = d.offsets.get(..d.centres).ok_or(bad)?;
             let mut want = self.node.iter();
             let mut ok = true;
-            node_sums(policy, offsets, self.node_levels, |x| {
+            let factor = policy.action_factor(self.free, &d.offsets).ok_or(bad)?;
+            node_sums(policy, d.centres, factor, self.node_levels, |x| {
                 let e = want.next().map(|b| i128::from(i32::from_le_bytes(*b)));
                 ok &= e == Some(x >> self.node_shift);
             })
@@ -839,6 +869,43 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
     }
 
+    /// Whether every action centre lies on its dimension's search lattice (`c = y(o)` for an
+    /// integer half-code `o` within ±30,000), so that its factors are `G(|h - o|)`.
+    fn centres_on_lattice(&self, action_centres: &[heapless::Vec<I8F24, MAX_CENTRES>]) -> bool {
+        self.action_axes.iter().zip(action_centres).all(|(axis, cs)| {
+            let (origin, step) = (axis.origin.to_num::<f64>(), axis.step.to_num::<f64>());
+            step != 0.0
+                && cs.iter().all(|c| {
+                    let c = c.to_num::<f64>();
+                    let o = libm::round((c - origin) / step);
+                    libm::fabs(origin + o * step - c) <= 1e-6 && libm::fabs(o) <= 30_000.0
+                })
+        })
+    }
+
+    /// The action factor of dimension 0's centre `j` at half-code `h` (Q2.30) as the node
+    /// tables are summed from it: `G(|h - o_j|)` on the lattice, the kernel at the centre's
+    /// own position off it (`free`). `None` when the policy is not a one-dimensional RBF map.
+    fn action_factor<'p>(
+        &'p self,
+        free: bool,
+        offsets: &'p [i16; MAX_CENTRES],
+    ) -> Option<impl Fn(u32, usize) -> i128 + 'p> {
+        let axis = self.action_axes.first()?;
+        let Features::Rbf { centres, .. } = &self.features else {
+            return None;
+        };
+        let cs = centres.get(self.state_axes.len())?;
+        let step = axis.step.to_num::<f64>();
+        Some(move |h: u32, j: usize| {
+            if free {
+                cs.get(j).map_or(0, |c| free_factor(axis, *c, h))
+            } else {
+                offsets.get(j).map_or(0, |o| lattice_factor(h, *o, step))
+            }
+        })
+    }
+
     /// [`to_blob`](Self::to_blob), with the lattice tables as the trailer when the policy has
     /// a Gaussian RBF grid, binary V search and every action centre on its dimension's
     /// search lattice (and the tables take at most [`MAX_LATTICE_BYTES`]); otherwise the
@@ -891,8 +958,13 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 .copy_from_slice(b);
             Some(())
         };
+        // Centres off the search lattice: only node tables of every level serve them.
+        let free = !self.centres_on_lattice(action_centres);
+        if free && !(nd == 1 && every) {
+            return None;
+        }
         put(0, &LATTICE_MAGIC)?;
-        put(4, &[nd as u8, 0, 0, 0])?;
+        put(4, &[nd as u8, if free { FREE_CENTRES } else { 0 }, 0, 0])?;
         let mut at = 8usize;
         let mut lens = [0usize; MAX_DIMS];
         let mut offsets = [[0i16; MAX_CENTRES]; MAX_DIMS];
@@ -907,12 +979,12 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             put(at, &u16::try_from(cs.len()).ok()?.to_le_bytes())?;
             let mut len = 0i64;
             for (k, c) in cs.iter().enumerate() {
-                let c = c.to_num::<f64>();
-                let o = libm::round((c - origin) / step);
-                if libm::fabs(origin + o * step - c) > 1e-6 || libm::fabs(o) > 30_000.0 {
-                    return None; // not on the lattice
-                }
-                let o = o as i64;
+                // Off the lattice the offsets stay zero (unused).
+                let o = if free {
+                    0
+                } else {
+                    libm::round((c.to_num::<f64>() - origin) / step) as i64
+                };
                 len = len.max(o.max(top.saturating_sub(o)).saturating_add(1));
                 *offs.get_mut(k)? = o as i16;
                 let at_o = at.saturating_add(4).saturating_add(k.saturating_mul(2));
@@ -937,12 +1009,13 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             }
         }
         if levels > 0 {
-            let offs = offsets.first()?.get(..action_centres.first()?.len())?;
+            let na = action_centres.first()?.len();
+            let factor = self.action_factor(free, offsets.first()?)?;
             // The smallest shift that brings every exact sum into an i32.
             // The smallest shift that brings every node's Σ_i |b_i| / 2^q below
             // NODE_ROW_LIMIT - m (so that, floored, a row's entries sum to at most the limit).
             let (mut largest, mut row, mut i) = (0u128, 0u128, 0usize);
-            node_sums(self, offs, levels, |x| {
+            node_sums(self, na, &factor, levels, |x| {
                 row = row.saturating_add(x.unsigned_abs());
                 i = i.wrapping_add(1);
                 if i == state_cells {
@@ -960,7 +1033,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             put(at.saturating_add(6), &[q as u8, 0])?;
             at = at.saturating_add(8);
             let mut fits = true;
-            node_sums(self, offs, levels, |x| {
+            node_sums(self, na, &factor, levels, |x| {
                 let e = (x >> q) as i32;
                 fits &= put(at, &e.to_le_bytes()).is_some();
                 at = at.saturating_add(4);
