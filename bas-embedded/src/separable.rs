@@ -17,7 +17,7 @@
 //! `V(s, l) - V(s, r) = Σ_i g_i(s) b_i(node)` with `b_i(node) = Σ_j w_ij (G(|l - o_j|) - G(|r - o_j|))`,
 //! a number per tree node and state cell. Tabled for every node, a level costs one
 //! multiply-accumulate per *state* cell and nothing else: for the pendulum (5 state cells,
-//! 8 bits: 255 nodes) 5.1 KB of tables, 40 products a decision. When the tables of every
+//! 8 bits: 255 nodes) 3.8 KB of tables, 40 products a decision. When the tables of every
 //! level would not fit [`MAX_NODE_TABLE_BYTES`], the top levels are tabled and the deeper
 //! ones compute `c_j(s) = Σ_i w_ij g_i(s)` once and then cost one product per action cell
 //! (`Σ_j c_j (a_j(l) - a_j(r))`, the factors read from `G`).
@@ -28,15 +28,18 @@
 //! ```text
 //! 0   4  magic "GLAT"
 //! 4   1  action dimensions D (the policy's)
-//! 5   3  reserved, zero
+//! 5   1  flags: 1 = the action centres lie off the search lattice (one dimension, node
+//!        tables of every level, no factor table, offsets zero)
+//! 6   2  reserved, zero
 //! 8      per dimension: u16 centres n, u16 table length K, n × i16 centre offsets o (half-codes)
 //! ..     per dimension: K × i32, G(k) in Q2.30 for k = 0..K-1 (K = 0 when the node tables
 //!        cover every level: the decision never reads a factor then)
-//! ..     optional, one dimension only, the node tables: u16 levels L (1..=N), u16 tag 1,
-//!        u16 state cells m, u8 shift q, u8 reserved zero, then (2^L - 1) × m × i32: for
-//!        every node of the top L levels in heap order (root 0, children 2i + 1 and 2i + 2),
-//!        for every state cell, floor(b_i(node) / 2^q) with b_i summed exactly from the
-//!        weights and the Q2.30 factors
+//! ..     optional, one dimension only, the node tables: u16 levels L (1..=N), u16 tag 2,
+//!        u16 state cells m, u16 reserved zero, L × u8 shifts q_l (one per level), then
+//!        (2^L - 1) × m × i24: for every node of the top L levels in heap order (root 0,
+//!        children 2i + 1 and 2i + 2), for every state cell, floor(b_i(node) / 2^q_l) with
+//!        b_i summed exactly from the weights and the Q2.30 factors; q_l is the smallest
+//!        shift that keeps every row's Σ|entry| of level l within 2^22
 //! ```
 //! [`Lattice::read`] checks the layout against the policy (cheap, what a firmware calls);
 //! [`Lattice::verify`] recomputes every entry from the policy's weights and refuses tables
@@ -68,11 +71,24 @@ pub const MAX_NODE_TABLE_BYTES: usize = 8 * 1024;
 /// Trailer flag (byte 5): the action centres lie off the search lattice, so the factors are
 /// not a function of |h - o| and only node tables of every level serve (one dimension).
 const FREE_CENTRES: u8 = 1;
-/// The tag after the node tables' level count (an earlier layout had 0 there).
-const NODE_TAG: u16 = 1;
-/// Largest `Σ_i |entry|` of a node table row: keeps the Cortex-M0's high partial sums in an
-/// i32 (see [`dot_k16_halves`]); the exporter's shift and the reader both hold to it.
-const NODE_ROW_LIMIT: u64 = 1 << 30;
+/// The tag after the node tables' level count (earlier layouts had 0 and 1 there).
+const NODE_TAG: u16 = 2;
+/// Largest `Σ_i |entry|` of a node table row (entries are 24-bit): the exporter's per-level
+/// shift and the reader both hold to it, so that an entry's rounding is at most 2^-22 of its
+/// level's largest row, far below the state factors' error.
+const NODE_ROW_LIMIT: u64 = 1 << 22;
+/// Bytes of a node table entry: an i24 `e = h · 2^16 + l`, stored as its low half `l` (u16)
+/// and, in a second array, its high byte `h` (i8), so that the entries are read without a
+/// division by 3 and the Cortex-M0's products by halves ([`dot_k16_halves`]) get both halves
+/// as they are.
+const NODE_ENTRY: usize = 3;
+/// A node table entry from its halves.
+#[inline(always)]
+fn entry24(lo: [u8; 2], hi: u8) -> i32 {
+    i32::from(hi as i8)
+        .wrapping_mul(1 << 16)
+        .wrapping_add(i32::from(u16::from_le_bytes(lo)))
+}
 
 /// Where one dimension's table lies in the trailer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -96,10 +112,14 @@ pub struct Lattice<'a> {
     node_levels: u32,
     /// State cells per node.
     node_cells: usize,
-    /// The node tables' shift `q` (what [`verify`](Self::verify) recomputes them with).
-    node_shift: u32,
-    /// The node tables: tree nodes in heap order, `node_cells` entries each, in place.
-    node: &'a [[u8; 4]],
+    /// The node tables' shift `q` per level (what [`verify`](Self::verify) recomputes them
+    /// with).
+    node_shifts: [u8; crate::action::MAX_BITS as usize],
+    /// The node tables' low halves: tree nodes in heap order, `node_cells` entries each, in
+    /// place.
+    node_lo: &'a [[u8; 2]],
+    /// Their high bytes, in the same order.
+    node_hi: &'a [u8],
     /// The action centres are off the search lattice (flag [`FREE_CENTRES`]): every level
     /// is tabled, the offsets are unused.
     free: bool,
@@ -160,6 +180,11 @@ fn for_each_node(dim: &Dimension, levels: u32, mut f: impl FnMut(u32, u32)) {
             f(here, step);
         }
     }
+}
+
+/// The level (0-based) of tree node `node` in heap order.
+fn node_level(node: usize) -> usize {
+    (usize::BITS - node.wrapping_add(1).leading_zeros()).saturating_sub(1) as usize
 }
 
 /// The exact node-table sums `b_i(node) = Σ_j w_ij (a_j(l) - a_j(r))` of the
@@ -224,8 +249,9 @@ impl<'a> Lattice<'a> {
         shift: 0,
         node_levels: 0,
         node_cells: 0,
-        node_shift: 0,
-        node: &[],
+        node_shifts: [0; crate::action::MAX_BITS as usize],
+        node_lo: &[],
+        node_hi: &[],
         free: false,
     };
 
@@ -271,8 +297,9 @@ impl<'a> Lattice<'a> {
         self.shift = 0;
         self.node_levels = 0;
         self.node_cells = 0;
-        self.node_shift = 0;
-        self.node = &[];
+        self.node_shifts = [0; crate::action::MAX_BITS as usize];
+        self.node_lo = &[];
+        self.node_hi = &[];
         self.free = false;
     }
 
@@ -380,27 +407,39 @@ impl<'a> Lattice<'a> {
                 ));
             }
             let m = usize::from(rd16(t, at.saturating_add(4)).ok_or(bad)?);
-            let q = u32::from(t.get(at.saturating_add(6)).copied().ok_or(bad)?);
             let (state_cells, _) = cells(centres, policy.state_axes.len());
             if levels == 0
                 || levels > u32::from(dim.bits)
                 || m != state_cells
-                || q > 64
-                || t.get(at.saturating_add(7)) != Some(&0)
+                || t.get(at.saturating_add(6)..at.saturating_add(8)) != Some(&[0, 0][..])
             {
                 return Err(bad);
             }
-            let start = at.saturating_add(8);
+            let shifts_at = at.saturating_add(8);
+            let start = shifts_at.saturating_add(levels as usize);
+            for (slot, q) in lat
+                .node_shifts
+                .iter_mut()
+                .zip(t.get(shifts_at..start).ok_or(bad)?)
+            {
+                if *q > 100 {
+                    return Err(bad);
+                }
+                *slot = *q;
+            }
             let count = ((1usize << levels).wrapping_sub(1)).saturating_mul(m);
-            at = start.saturating_add(count.saturating_mul(4));
-            let (entries, rest) = t.get(start..at).ok_or(bad)?.as_chunks::<4>();
-            if !rest.is_empty() || entries.len() != count {
+            let hi_at = start.saturating_add(count.saturating_mul(2));
+            at = hi_at.saturating_add(count);
+            let (lo, rest) = t.get(start..hi_at).ok_or(bad)?.as_chunks::<2>();
+            let hi = t.get(hi_at..at).ok_or(bad)?;
+            if !rest.is_empty() || lo.len() != count || hi.len() != count {
                 return Err(bad);
             }
-            for row in entries.chunks(m.max(1)) {
-                let sum = row
+            for (row_lo, row_hi) in lo.chunks(m.max(1)).zip(hi.chunks(m.max(1))) {
+                let sum = row_lo
                     .iter()
-                    .map(|b| u64::from(i32::from_le_bytes(*b).unsigned_abs()))
+                    .zip(row_hi)
+                    .map(|(l, h)| u64::from(entry24(*l, *h).unsigned_abs()))
                     .fold(0u64, u64::saturating_add);
                 if sum > NODE_ROW_LIMIT {
                     return Err(bad);
@@ -408,8 +447,8 @@ impl<'a> Lattice<'a> {
             }
             lat.node_levels = levels;
             lat.node_cells = m;
-            lat.node_shift = q;
-            lat.node = entries;
+            lat.node_lo = lo;
+            lat.node_hi = hi;
         }
         if at != t.len() {
             return Err(bad);
@@ -459,12 +498,15 @@ impl<'a> Lattice<'a> {
         }
         if self.node_levels > 0 {
             let d = self.dims.first().ok_or(bad)?;
-            let mut want = self.node.iter();
+            let mut want = self.node_lo.iter().zip(self.node_hi);
             let mut ok = true;
             let factor = policy.action_factor(self.free, &d.offsets).ok_or(bad)?;
+            let mut k = 0usize;
             node_sums(policy, d.centres, factor, self.node_levels, |x| {
-                let e = want.next().map(|b| i128::from(i32::from_le_bytes(*b)));
-                ok &= e == Some(x >> self.node_shift);
+                let q = self.node_shifts.get(node_level(k / self.node_cells.max(1))).copied();
+                k = k.wrapping_add(1);
+                let e = want.next().map(|(l, h)| i128::from(entry24(*l, *h)));
+                ok &= e.is_some() && e == q.map(|q| x >> q);
             })
             .ok_or(bad)?;
             if !ok || want.next().is_some() {
@@ -492,17 +534,23 @@ impl<'a> Lattice<'a> {
         // conditional move). Cortex-M0 has no conditional moves, so there the exact range,
         // whose length is the same for every node.
         #[cfg(has_clz)]
-        let row = self.node.get(at..).unwrap_or(&[]);
+        let (lo, hi) = (
+            self.node_lo.get(at..).unwrap_or(&[]),
+            self.node_hi.get(at..).unwrap_or(&[]),
+        );
         #[cfg(not(has_clz))]
-        let row = self.node.get(at..at.wrapping_add(m)).unwrap_or(&[]);
+        let (lo, hi) = (
+            self.node_lo.get(at..at.wrapping_add(m)).unwrap_or(&[]),
+            self.node_hi.get(at..at.wrapping_add(m)).unwrap_or(&[]),
+        );
         let k = k.get(..m).unwrap_or(&[]);
         #[cfg(has_clz)]
         {
-            dot_k16_long(row, k)
+            dot_k16_long(lo, hi, k)
         }
         #[cfg(not(has_clz))]
         {
-            dot_k16_halves(row, k)
+            dot_k16_halves(lo, hi, k)
         }
     }
 }
@@ -519,10 +567,10 @@ fn factor16(g22: I8F24) -> I8F24 {
 /// long multiplies (Cortex-M3, hosts).
 #[inline(always)]
 #[cfg_attr(not(has_clz), allow(dead_code))]
-fn dot_k16_long(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
+fn dot_k16_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
     let mut acc = 0i64;
-    for (b, ki) in row.iter().zip(k) {
-        let p = i64::from(i32::from_le_bytes(*b)).wrapping_mul(i64::from(ki.to_bits()));
+    for ((l, h), ki) in lo.iter().zip(hi).zip(k) {
+        let p = i64::from(entry24(*l, *h)).wrapping_mul(i64::from(ki.to_bits()));
         acc = acc.wrapping_add(p);
     }
     acc
@@ -535,21 +583,23 @@ fn dot_k16_long(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
 /// `Σ |eh · k| ≤ 2^30 + m · 2^16 < 2^31`. Tested equal to the long product on the host.
 #[inline(always)]
 #[cfg_attr(has_clz, allow(dead_code))]
-fn dot_k16_halves(row: &[[u8; 4]], k: &[I8F24]) -> i64 {
-    let (mut hi, mut lo) = (0i32, 0u64);
-    for (b, ki) in row.iter().zip(k) {
-        let e = i32::from_le_bytes(*b);
+fn dot_k16_halves(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
+    let (mut acc_hi, mut acc_lo) = (0i32, 0u64);
+    for ((l, h), ki) in lo.iter().zip(hi).zip(k) {
         let ki = ki.to_bits();
-        hi = hi.wrapping_add((e >> 16).wrapping_mul(ki));
-        lo = lo.wrapping_add(u64::from((e as u32 & 0xFFFF).wrapping_mul(ki as u32)));
+        acc_hi = acc_hi.wrapping_add(i32::from(*h as i8).wrapping_mul(ki));
+        acc_lo = acc_lo.wrapping_add(u64::from(
+            u32::from(u16::from_le_bytes(*l)).wrapping_mul(ki as u32),
+        ));
     }
+    let (hi, lo) = (acc_hi, acc_lo);
     // Opaque: seen through, the shift (and the comparison's negation) becomes a call to the
     // library's 64-bit multiply.
     let hi = core::hint::black_box(i64::from(hi) << 16);
     hi.wrapping_add(lo as i64)
 }
 
-/// What the tables hold, e.g. "node tables for 8 of 8 levels, 5 state cells a node (5100
+/// What the tables hold, e.g. "node tables for 8 of 8 levels, 5 state cells a node (3825
 /// bytes); dimension 0: 6 centres, no factor table (not needed)".
 impl core::fmt::Display for Lattice<'_> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
@@ -559,7 +609,7 @@ impl core::fmt::Display for Lattice<'_> {
                 "node tables for the top {} level(s), {} state cell(s) a node ({} bytes); ",
                 self.node_levels,
                 self.node_cells,
-                self.node.len().saturating_mul(4)
+                self.node_lo.len().saturating_mul(NODE_ENTRY)
             )?;
         }
         for (j, d) in self.dims.iter().enumerate().take(self.n_dims) {
@@ -946,7 +996,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 .find(|&l| {
                     ((1usize << l).wrapping_sub(1))
                         .saturating_mul(state_cells)
-                        .saturating_mul(4)
+                        .saturating_mul(NODE_ENTRY)
                         <= node_bytes
                 })
                 .unwrap_or(0),
@@ -1011,33 +1061,48 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         if levels > 0 {
             let na = action_centres.first()?.len();
             let factor = self.action_factor(free, offsets.first()?)?;
-            // The smallest shift that brings every exact sum into an i32.
-            // The smallest shift that brings every node's Σ_i |b_i| / 2^q below
+            // Per level, the smallest shift that brings every node's Σ_i |b_i| / 2^q below
             // NODE_ROW_LIMIT - m (so that, floored, a row's entries sum to at most the limit).
-            let (mut largest, mut row, mut i) = (0u128, 0u128, 0usize);
+            let mut largest = [0u128; crate::action::MAX_BITS as usize];
+            let (mut row, mut k) = (0u128, 0usize);
             node_sums(self, na, &factor, levels, |x| {
                 row = row.saturating_add(x.unsigned_abs());
-                i = i.wrapping_add(1);
-                if i == state_cells {
-                    (largest, row, i) = (largest.max(row), 0, 0);
+                k = k.wrapping_add(1);
+                if k % state_cells.max(1) == 0 {
+                    if let Some(l) = largest.get_mut(node_level(k / state_cells.max(1) - 1)) {
+                        *l = (*l).max(row);
+                    }
+                    row = 0;
                 }
             })?;
             let room = u128::from(NODE_ROW_LIMIT).checked_sub(state_cells as u128)?;
-            let q = (0..=64u32).find(|&q| (largest >> q) < room)?;
+            let mut shifts = [0u8; crate::action::MAX_BITS as usize];
+            for (q, l) in shifts.iter_mut().zip(&largest).take(levels as usize) {
+                *q = (0..=100u8).find(|&q| (l >> q) < room)?;
+            }
             put(at, &(levels as u16).to_le_bytes())?;
             put(at.saturating_add(2), &NODE_TAG.to_le_bytes())?;
             put(
                 at.saturating_add(4),
                 &u16::try_from(state_cells).ok()?.to_le_bytes(),
             )?;
-            put(at.saturating_add(6), &[q as u8, 0])?;
-            at = at.saturating_add(8);
+            put(at.saturating_add(6), &[0, 0])?;
+            put(at.saturating_add(8), shifts.get(..levels as usize)?)?;
+            at = at.saturating_add(8).saturating_add(levels as usize);
             let mut fits = true;
+            let mut k = 0usize;
+            let count = ((1usize << levels).wrapping_sub(1)).saturating_mul(state_cells);
             node_sums(self, na, &factor, levels, |x| {
-                let e = (x >> q) as i32;
-                fits &= put(at, &e.to_le_bytes()).is_some();
-                at = at.saturating_add(4);
+                let q = shifts
+                    .get(node_level(k / state_cells.max(1)))
+                    .copied()
+                    .unwrap_or(0);
+                let [b0, b1, b2, _] = ((x >> q) as i32).to_le_bytes();
+                fits &= put(at.saturating_add(2 * k), &[b0, b1]).is_some();
+                fits &= put(at.saturating_add(2 * count + k), &[b2]).is_some();
+                k = k.wrapping_add(1);
             })?;
+            at = at.saturating_add(count.saturating_mul(NODE_ENTRY));
             if !fits {
                 return None;
             }
@@ -1169,7 +1234,7 @@ mod tests {
     }
 
     /// The pendulum's shape (1 state axis, 5 cells; 8 bits, 6 action centres): node tables
-    /// for all 255 nodes (5.1 KB, no factor table), found and checked when the blob loads;
+    /// for all 255 nodes (3.8 KB, no factor table), found and checked when the blob loads;
     /// altered entries and an older layout are refused; a blob without tables decides as
     /// before.
     #[test]
@@ -1180,22 +1245,23 @@ mod tests {
         assert_eq!(loaded, p);
         let h = Header::read(&b).unwrap();
         // Header, dimension 0 (6 offsets, K = 0), node section header, 255 × 5 entries.
-        let node_at = 8 + 4 + 2 * 6 + 8;
-        assert_eq!(usize::from(h.trailer_len), node_at + 255 * 5 * 4);
+        // (The node section: levels, tag, cells, two zeros, one shift per level.)
+        let node_at = 8 + 4 + 2 * 6 + 8 + 8;
+        assert_eq!(usize::from(h.trailer_len), node_at + 255 * 5 * 3);
         let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
         assert_eq!((lat.n_dims, lat.node_levels, lat.node_cells), (1, 8, 5));
         assert!(lat.dims[0].table.is_empty());
         assert!(lat.tables_every_level(&p.action.dims[0]));
         assert_eq!(
             lat.to_string(),
-            "node tables for the top 8 level(s), 5 state cell(s) a node (5100 bytes); \
+            "node tables for the top 8 level(s), 5 state cell(s) a node (3825 bytes); \
              dimension 0: 6 centres, no factor table (not needed)"
         );
         let trailer = h.trailer(&b).to_vec();
         let mut buf = vec![0u8; 16384];
         // One entry off by one (with a valid CRC): the layout reads, the values do not verify.
         let mut wrong = trailer.clone();
-        wrong[node_at + 4 * 77] ^= 1;
+        wrong[node_at + 3 * 77] ^= 1;
         let n = p.to_blob_with_trailer(&wrong, &mut buf).unwrap();
         let mut l = Lattice::EMPTY;
         assert_eq!(l.read(&buf[..n], &p), Ok(true));
@@ -1208,7 +1274,7 @@ mod tests {
         assert!(Lattice::from_blob(&buf[..n], &p).is_err());
         // The previous layout (tag 0 after the level count) is named as such.
         let mut old = trailer.clone();
-        old[node_at - 6] = 0;
+        old[node_at - 14] = 1;
         let n = p.to_blob_with_trailer(&old, &mut buf).unwrap();
         assert_eq!(
             Lattice::from_blob(&buf[..n], &p),
@@ -1218,8 +1284,9 @@ mod tests {
         );
         // Too few node levels for a dimension without its factor table.
         let mut short = trailer.clone();
-        short[node_at - 8] = 7;
-        short.truncate(node_at + 127 * 5 * 4);
+        short[node_at - 16] = 7;
+        short.remove(node_at - 1);
+        short.truncate(node_at - 1 + 127 * 5 * 3);
         let n = p.to_blob_with_trailer(&short, &mut buf).unwrap();
         assert!(Lattice::from_blob(&buf[..n], &p).is_err());
         let mut plain = vec![0u8; 4096];
@@ -1250,7 +1317,7 @@ mod tests {
     /// the i32 extremes) and a peaked policy: |error| ≤ 4e-6 · Σ|w| (measured ≤ 2.5e-6) — the
     /// state factors'
     /// error (the Gaussian's 3.9e-6 and the rounding to Q0.16, 7.6e-6) dominates, each
-    /// |b_i| ≤ Σ_j |w_ij|; the tables' rounding is 2^-31 of their largest entry.
+    /// |b_i| ≤ Σ_j |w_ij|; the tables' rounding is 2^-22 of their level's largest row.
     #[test]
     fn node_diffs_are_within_the_bound_of_f64() {
         for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
@@ -1262,8 +1329,11 @@ mod tests {
             let b = blob(&p);
             let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
             let float = p.dequantise();
-            // Entries in units of 2^(q - 30) raw weights, factors in Q0.16.
-            let scale = libm::exp2(f64::from(lat.node_shift) - 46.0 - f64::from(p.weight_exp));
+            // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q0.16.
+            let scale = |node: usize| {
+                let q = lat.node_shifts[node_level(node)];
+                libm::exp2(f64::from(q) - 46.0 - f64::from(p.weight_exp))
+            };
             let dim = &p.action.dims[0];
             let mut worst = 0.0f64;
             for s in states(150) {
@@ -1272,7 +1342,7 @@ mod tests {
                 let k: std::vec::Vec<I8F24> = terms.sums().iter().map(|g| factor16(*g)).collect();
                 let mut node = 0;
                 for_each_node(dim, 6, |here, step| {
-                    let fast = lat.node_diff(node, &k) as f64 * scale;
+                    let fast = lat.node_diff(node, &k) as f64 * scale(node);
                     let exact = f64_diff(&float, &s, here, step);
                     worst = worst.max((fast - exact).abs() / sum_w(&float));
                     node += 1;
@@ -1299,29 +1369,33 @@ mod tests {
             (x >> 32) as u32
         };
         let edges = [
-            -(1 << 30),
-            -(1 << 30) + 1,
+            -(1 << 22),
+            -(1 << 22) + 1,
             -65536,
             -1,
             0,
             1,
             65535,
             65536,
-            1 << 30,
+            1 << 22,
         ];
         let mut checked = 0;
         for round in 0..40_000 {
             let n = 1 + round % 9;
-            let e: std::vec::Vec<[u8; 4]> = (0..n)
+            let e: std::vec::Vec<([u8; 2], u8)> = (0..n)
                 .map(|i| {
                     let v = if round < 100 {
                         edges[(round + i) % 9]
                     } else {
-                        (next() as i32) >> (1 + round % 5)
+                        (next() as i32) >> (9 + round % 5)
                     };
-                    v.to_le_bytes()
+                    let b = v.to_le_bytes();
+                    assert_eq!(entry24([b[0], b[1]], b[2]), v);
+                    ([b[0], b[1]], b[2])
                 })
                 .collect();
+            let lo: std::vec::Vec<[u8; 2]> = e.iter().map(|x| x.0).collect();
+            let hi: std::vec::Vec<u8> = e.iter().map(|x| x.1).collect();
             let k: std::vec::Vec<I8F24> = (0..n)
                 .map(|i| {
                     let v = match (round + 3 * i) % 4 {
@@ -1334,10 +1408,10 @@ mod tests {
                 .collect();
             let sum: u64 = e
                 .iter()
-                .map(|b| u64::from(i32::from_le_bytes(*b).unsigned_abs()))
+                .map(|b| u64::from(entry24(b.0, b.1).unsigned_abs()))
                 .sum();
             if sum <= NODE_ROW_LIMIT {
-                let (h, l) = (dot_k16_halves(&e, &k), dot_k16_long(&e, &k));
+                let (h, l) = (dot_k16_halves(&lo, &hi, &k), dot_k16_long(&lo, &hi, &k));
                 assert_eq!(h, l, "{e:?} · {k:?}");
                 checked += 1;
             }
