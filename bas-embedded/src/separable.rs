@@ -53,7 +53,7 @@
 use crate::action::{Action, Dimension};
 use crate::blob::Header;
 use crate::error::Error;
-use crate::features::{Features, Kernel, MAX_CENTRES};
+use crate::features::{grid_sums, Features, Kernel, MAX_AXES, MAX_CELLS, MAX_CENTRES};
 use crate::num::{abs_masked, Arith, Fixed};
 use crate::policy::{Policy, Search, StateTerms};
 use crate::search::MAX_DIMS;
@@ -435,14 +435,17 @@ impl<'a> Lattice<'a> {
             if !rest.is_empty() || lo.len() != count || hi.len() != count {
                 return Err(bad);
             }
-            for (row_lo, row_hi) in lo.chunks(m.max(1)).zip(hi.chunks(m.max(1))) {
-                let sum = row_lo
-                    .iter()
-                    .zip(row_hi)
-                    .map(|(l, h)| u64::from(entry24(*l, *h).unsigned_abs()))
-                    .fold(0u64, u64::saturating_add);
+            // Every row's Σ|entry| within the limit (a running sum, reset every m entries: a
+            // zip of two `chunks` would divide, a library call on Cortex-M0).
+            let (mut sum, mut i) = (0u64, 0usize);
+            for (l, h) in lo.iter().zip(hi) {
+                sum = sum.saturating_add(u64::from(entry24(*l, *h).unsigned_abs()));
+                i = i.wrapping_add(1);
                 if sum > NODE_ROW_LIMIT {
                     return Err(bad);
+                }
+                if i == m {
+                    (sum, i) = (0, 0);
                 }
             }
             lat.node_levels = levels;
@@ -745,38 +748,32 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         };
         let n = u32::from(dim.bits);
         let (mut here, mut node) = (dim.middle(), 0usize);
-        // The level loop is written out in both branches on purpose: with one loop over a
-        // slice of either, the factors' count is no longer known, which costs 6 % more
-        // instructions a decision (M3 839 → 890, M0 2,404 → 2,479).
-        if let ([axis], Features::Rbf { centres, .. }) =
-            (self.state_axes.as_slice(), &self.features)
-        {
-            // One state coordinate (the thesis's shape): its cells are its centres, a few
-            // factors in a small array.
-            let x = Fixed::project(&axis.row, state, axis.offset, axis.limit);
-            let mut k = [I8F24::ZERO; MAX_CENTRES];
-            for (ki, c) in k
-                .iter_mut()
-                .zip(centres.first().map_or(&[][..], |c| c.as_slice()))
-            {
-                let g = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(x, *c)).to_bits() >> 8;
-                *ki = factor16(I8F24::from_bits(g));
-            }
-            for level in 1..=n {
-                let step = 1u32 << (n.wrapping_sub(level) & 31);
-                (here, node) = descend(here, node, step, lat.node_diff(node, &k));
-            }
-        } else {
-            let mut terms = StateTerms::<Fixed, F>::new();
-            self.state_factors(&mut terms, state);
-            let ns = terms.n_sums;
-            for s in terms.sums.iter_mut().take(ns) {
-                *s = factor16(*s);
-            }
-            for level in 1..=n {
-                let step = 1u32 << (n.wrapping_sub(level) & 31);
-                (here, node) = descend(here, node, step, lat.node_diff(node, terms.sums()));
-            }
+        // The state cells' factors, in a buffer of the grid's largest size (not the policy's
+        // scratch, which holds twice the weights: a firmware's stack is small).
+        let mut coords = [I8F24::ZERO; MAX_AXES];
+        let mut n_coords = 0usize;
+        for (x, axis) in coords.iter_mut().zip(&self.state_axes) {
+            *x = Fixed::project(&axis.row, state, axis.offset, axis.limit);
+            n_coords = n_coords.wrapping_add(1);
+        }
+        let centres = match &self.features {
+            Features::Rbf { centres, .. } => centres.as_slice(),
+            Features::Poly { .. } => &[],
+        };
+        let mut k = [I8F24::ZERO; MAX_CELLS];
+        let m = grid_sums::<Fixed>(
+            coords.get(..n_coords).unwrap_or(&[]),
+            centres.get(..n_coords).unwrap_or(&[]),
+            &mut k,
+        );
+        for ki in k.iter_mut().take(m) {
+            let g = Fixed::kernel(Kernel::Gaussian, *ki).to_bits() >> 8;
+            *ki = factor16(I8F24::from_bits(g));
+        }
+        let k = k.get(..m).unwrap_or(&[]);
+        for level in 1..=n {
+            let step = 1u32 << (n.wrapping_sub(level) & 31);
+            (here, node) = descend(here, node, step, lat.node_diff(node, k));
         }
         let mut codes = heapless::Vec::new();
         let _ = codes.push(((here >> 1) & 0xFFFF) as u16);
