@@ -761,15 +761,29 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             Features::Poly { .. } => &[],
         };
         let mut k = [I8F24::ZERO; MAX_CELLS];
-        let m = grid_sums::<Fixed>(
-            coords.get(..n_coords).unwrap_or(&[]),
-            centres.get(..n_coords).unwrap_or(&[]),
-            &mut k,
-        );
-        for ki in k.iter_mut().take(m) {
-            let g = Fixed::kernel(Kernel::Gaussian, *ki).to_bits() >> 8;
-            *ki = factor16(I8F24::from_bits(g));
-        }
+        let m = match (coords.get(..n_coords), centres.first()) {
+            // One state coordinate (the thesis's shape): its cells are its centres, distance
+            // and kernel in one pass.
+            (Some([x]), Some(cs)) => {
+                for (ki, c) in k.iter_mut().zip(cs) {
+                    let g = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(*x, *c)).to_bits() >> 8;
+                    *ki = factor16(I8F24::from_bits(g));
+                }
+                cs.len()
+            }
+            _ => {
+                let m = grid_sums::<Fixed>(
+                    coords.get(..n_coords).unwrap_or(&[]),
+                    centres.get(..n_coords).unwrap_or(&[]),
+                    &mut k,
+                );
+                for ki in k.iter_mut().take(m) {
+                    let g = Fixed::kernel(Kernel::Gaussian, *ki).to_bits() >> 8;
+                    *ki = factor16(I8F24::from_bits(g));
+                }
+                m
+            }
+        };
         let k = k.get(..m).unwrap_or(&[]);
         for level in 1..=n {
             let step = 1u32 << (n.wrapping_sub(level) & 31);
