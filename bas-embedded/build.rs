@@ -82,11 +82,16 @@ fn main() {
     writeln!(out, "];").unwrap();
     let dest = Path::new(&env::var("OUT_DIR").unwrap()).join("kernel_tables.rs");
     fs::write(dest, out).unwrap();
-    // Cortex-M0 (ARMv6-M) has no CLZ instruction: use the branch-free bit scan there.
-    println!("cargo:rustc-check-cfg=cfg(has_clz)");
+    // The architecture, named as the cortex-m crate names it: ARMv6-M (Cortex-M0/M0+/M1)
+    // and ARMv8-M Baseline (Cortex-M23) have no CLZ, no long multiply and no conditional
+    // execution, so they take the branch-free forms written for them.
+    println!("cargo:rustc-check-cfg=cfg(armv6m)");
+    println!("cargo:rustc-check-cfg=cfg(armv8m_base)");
     let target = env::var("TARGET").unwrap_or_default();
-    if !target.starts_with("thumbv6m") {
-        println!("cargo:rustc-cfg=has_clz");
+    if target.starts_with("thumbv6m") {
+        println!("cargo:rustc-cfg=armv6m");
+    } else if target.starts_with("thumbv8m.base") {
+        println!("cargo:rustc-cfg=armv8m_base");
     }
     println!("cargo:rerun-if-changed=build.rs");
 }

@@ -117,7 +117,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         result
     }
 
-    fn clear(&mut self) {
+    /// Back to [`EMPTY`](Self::EMPTY), in place.
+    pub(crate) fn clear(&mut self) {
         self.action.dims.clear();
         self.search = Search::BinaryV;
         self.state_len = 0;

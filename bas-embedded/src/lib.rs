@@ -58,6 +58,7 @@
 
 pub mod action;
 pub mod blob;
+mod controller;
 mod decode;
 mod error;
 pub mod features;
@@ -74,11 +75,19 @@ pub mod separable;
 mod tables;
 
 pub use action::{Action, ActionSpace, Dimension};
+pub use controller::{Controller, DecisionPath};
 pub use error::Error;
 pub use features::{Features, Kernel};
 pub use num::{Arith, Fixed, F64};
 pub use policy::{Policy, Search};
 
+/// A controller for the pendulum: 2 state variables, 1 action dimension, 64 weights.
+pub type PendulumController<'a> = Controller<'a, 2, 1, 64>;
+/// A controller for the bicycle: 4 state variables, 2 action dimensions, 128 weights.
+pub type BicycleController<'a> = Controller<'a, 4, 2, 128>;
+/// A controller of generous capacity for any built-in plant (host tools): 8 state
+/// variables, 4 action dimensions, 512 weights.
+pub type AnyController<'a> = Controller<'a, 8, 4, 512>;
 /// Capacity for the pendulum: 2 state variables, 1 action dimension, 64 weights.
 pub type PendulumPolicy = Policy<Fixed, 2, 1, 64>;
 /// Capacity for the bicycle: 4 state variables, 2 action dimensions, 128 weights.

@@ -247,7 +247,7 @@ const T_MAX_RAW: i32 = i32::MAX;
 fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
     // On ARMv6-M (no conditional execution) a compiler that sees through the mask makes a
     // branch of it, and the instruction count would depend on the data: hide the mask.
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     let mask = core::hint::black_box(mask);
     let m = i64::from(mask as i32); // 0 or -1
     (a & m) | (b & !m)
@@ -257,11 +257,11 @@ fn select_i64(mask: u32, a: i64, b: i64) -> i64 {
 /// by [`abs_v6m`] (there the mask form becomes a branch).
 #[inline(always)]
 pub(crate) fn abs_masked(x: i32) -> u32 {
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         abs_v6m(x)
     }
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         let m = x >> 31;
         (x ^ m).wrapping_sub(m) as u32
@@ -272,7 +272,7 @@ pub(crate) fn abs_masked(x: i32) -> u32 {
 /// turn into a branch on ARMv6-M (an opaque mask would cost a store and a load). Tested
 /// against `unsigned_abs` on the host.
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn abs_v6m(x: i32) -> u32 {
     x.wrapping_mul((x >> 31) | 1) as u32
 }
@@ -282,7 +282,7 @@ fn abs_v6m(x: i32) -> u32 {
 /// arithmetic the compiler does not read as a comparison (which would become a branch
 /// there), and no opaque value through memory. Tested against the comparison on the host.
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn over_mask_v6m(hi: u32) -> u32 {
     0u32.wrapping_sub((hi >> 23).wrapping_add(127) >> 7)
 }
@@ -293,15 +293,15 @@ fn neg_mask_i64(x: i64) -> u32 {
     (x >> 63) as u32
 }
 
-/// `a · b` as u64. ARMv6-M (Cortex-M0, no `has_clz`) has no long multiply and would call a
+/// `a · b` as u64. ARMv6-M (Cortex-M0) and ARMv8-M Baseline have no long multiply and would call a
 /// library routine: there, four 16-bit products, a fixed instruction sequence.
 #[inline(always)]
 fn mul_u32(a: u32, b: u32) -> u64 {
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         u64::from(a).wrapping_mul(u64::from(b))
     }
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         mul_u32_halves(a, b)
     }
@@ -309,7 +309,7 @@ fn mul_u32(a: u32, b: u32) -> u64 {
 
 /// [`mul_u32`] by 16-bit halves (what ARMv6-M runs; tested against u64 on the host).
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn mul_u32_halves(a: u32, b: u32) -> u64 {
     let (al, ah) = (a & 0xFFFF, a >> 16);
     let (bl, bh) = (b & 0xFFFF, b >> 16);
@@ -323,11 +323,11 @@ fn mul_u32_halves(a: u32, b: u32) -> u64 {
 /// `a·b ≡ ua·ub - 2^32 (ua·[b<0] + ub·[a<0])  (mod 2^64)`.
 #[inline(always)]
 fn mul_i32(a: i32, b: i32) -> i64 {
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         i64::from(a).wrapping_mul(i64::from(b))
     }
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         mul_i32_halves(a, b)
     }
@@ -335,7 +335,7 @@ fn mul_i32(a: i32, b: i32) -> i64 {
 
 /// [`mul_i32`] from the unsigned halves product (ARMv6-M; tested against i64 on the host).
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn mul_i32_halves(a: i32, b: i32) -> i64 {
     let p = mul_u32_halves(a as u32, b as u32);
     // The sign masks go through black_box: seen through, `mask & x` becomes a branch on
@@ -371,12 +371,12 @@ pub const fn kernel_available(kernel: Kernel) -> bool {
 /// The leading zeros `c` of `t | 1` (so c ≤ 31) and `t << c` (its top bit at 31; 0 for t = 0).
 #[inline(always)]
 fn normalise(t: u32) -> (u32, u32) {
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         let c = (t | 1).leading_zeros();
         (c, t.wrapping_shl(c))
     }
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         normalise_v6m(t)
     }
@@ -386,7 +386,7 @@ fn normalise(t: u32) -> (u32, u32) {
 /// top half is empty, by 8 if the top byte still is, then by the byte table's count. Masks,
 /// not branches; `CLZ8[0]` is 7 so that t = 0 gives c = 31 like `(0 | 1).leading_zeros()`.
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn normalise_v6m(t: u32) -> (u32, u32) {
     let m = ((t >> 16).wrapping_sub(1) >> 31) << 4; // 16 when t < 2^16
     let x = t << m;
@@ -413,20 +413,20 @@ pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
     // register add and subtract). Cortex-M0: 63 - (u >> 26) = !u >> 26 (six bits), so no
     // negation and no offset, and the pair is two loads from one address (the same
     // entries; tested).
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     let e1 = (((c & 31) as usize) << 5)
         .wrapping_add(63)
         .wrapping_sub((u >> 26) as usize);
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     let e1 = (((c & 31) as usize) << 5).wrapping_add((!u >> 26) as usize);
     let (b, a) = match table.get(e1..e1.wrapping_add(2)) {
         Some(&[b, a]) => (b as i32, a as i32),
         _ => (0, 0),
     };
     // The 14 bits below the index (on Cortex-M0 by shifts: no mask constant to load).
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     let f = ((u >> 12) & 0x3FFF) as i32;
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     let f = ((u << 6) >> 18) as i32;
     // |b - a| < 2^16 (tested), so the product fits an i32.
     a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32
@@ -455,7 +455,7 @@ pub(crate) fn gaussian_q22(t: u32) -> u32 {
     // Shifts of 32 or more give 0, by a mask (the difference opaque on ARMv6-M: seen
     // through, "n < 32" becomes a compare and a branch).
     let below = n.wrapping_sub(32);
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     let below = core::hint::black_box(below);
     let keep = (below as i32 >> 31) as u32;
     (v >> (n & 31)) & keep
@@ -522,9 +522,9 @@ impl Arith for Fixed {
                                   // high word reaches 2^23 (a 64-bit min becomes a branch on Cortex-M0).
         let (hi, lo) = ((sq >> 32) as u32, sq as u32);
         // All ones iff hi ≥ 2^23 (hi ≤ 2^30).
-        #[cfg(has_clz)]
+        #[cfg(not(any(armv6m, armv8m_base)))]
         let over = (0u32.wrapping_sub(hi >> 23) as i32 >> 31) as u32;
-        #[cfg(not(has_clz))]
+        #[cfg(any(armv6m, armv8m_base))]
         let over = over_mask_v6m(hi);
         let t = ((hi << 8) | (lo >> 24) | over) & (T_MAX_RAW as u32);
         I8F24::from_bits(t as i32)
@@ -636,7 +636,7 @@ fn rbf_diff_with(
     let w = w.get(1..).unwrap_or(&[]);
     let na = left.len().min(right.len());
     let mut start = 0usize;
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         let mut acc = 0i64;
         for s in state {
@@ -653,7 +653,7 @@ fn rbf_diff_with(
         }
         acc << 8
     }
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves
         // (mac_halves).
@@ -717,7 +717,7 @@ fn rbf_diff_with(
 /// w = wh 2^16 + wl and d = dh 2^16 + dl (wh, dh signed), w·d = (wh·d + wl·dh) 2^16 + wl·dl.
 /// For weights (|w| ≤ 2^23) and kernel values or their differences (|d| ≤ 2^22) the first
 /// part is below 2^30 in magnitude (an i64 sum), the second below 2^32 (a u64 sum).
-#[cfg(not(has_clz))]
+#[cfg(any(armv6m, armv8m_base))]
 #[inline(always)]
 fn mac_halves(hi: &mut i64, lo: &mut u64, w: i32, d: i32) {
     let (dh, dl) = (d >> 16, (d as u32) & 0xFFFF);
@@ -743,7 +743,7 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
     // One row of weights per state cell (missing ones end the sum, as in the definition;
     // a valid policy has them all).
     let mut start = 0usize;
-    #[cfg(has_clz)]
+    #[cfg(not(any(armv6m, armv8m_base)))]
     {
         let mut acc = i64::from(*w0) << 22;
         for s in state {
@@ -759,7 +759,7 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
         }
         acc << 8
     }
-    #[cfg(not(has_clz))]
+    #[cfg(any(armv6m, armv8m_base))]
     {
         // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
         // buffer (few live registers), then Σ w·k by halves (mac_halves).

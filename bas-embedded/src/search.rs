@@ -139,7 +139,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                     // The first action is taken unconditionally (an index test, not data).
                     let take = A::ge_mask(v, best_value) | if k == 0 { u32::MAX } else { 0 };
                     // Opaque on ARMv6-M: seen through, a mask select becomes a branch there.
-                    #[cfg(not(has_clz))]
+                    #[cfg(any(armv6m, armv8m_base))]
                     let take = core::hint::black_box(take);
                     best = (k & take) | (best & !take);
                     best_value = A::select_value(take, v, best_value);
@@ -159,7 +159,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 loop {
                     let v = self.node_value(&mut terms, leaf.get(..nd).unwrap_or(&[]), 0, None);
                     let take = A::ge_mask(v, best_value) | first;
-                    #[cfg(not(has_clz))]
+                    #[cfg(any(armv6m, armv8m_base))]
                     let take = core::hint::black_box(take);
                     first = 0;
                     for (b, x) in best.iter_mut().zip(leaf.iter()) {

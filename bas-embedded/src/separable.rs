@@ -287,7 +287,7 @@ impl<'a> Lattice<'a> {
 
     /// Back to [`EMPTY`](Self::EMPTY), field by field (an assignment of the constant would
     /// copy it with a library routine on Cortex-M).
-    fn clear(&mut self) {
+    pub(crate) fn clear(&mut self) {
         for d in self.dims.iter_mut() {
             d.centres = 0;
             d.offsets = [0; MAX_CENTRES];
@@ -536,22 +536,22 @@ impl<'a> Lattice<'a> {
         // Cortex-M3: from the node on (the zip with k stops after m; its length test is a
         // conditional move). Cortex-M0 has no conditional moves, so there the exact range,
         // whose length is the same for every node.
-        #[cfg(has_clz)]
+        #[cfg(not(any(armv6m, armv8m_base)))]
         let (lo, hi) = (
             self.node_lo.get(at..).unwrap_or(&[]),
             self.node_hi.get(at..).unwrap_or(&[]),
         );
-        #[cfg(not(has_clz))]
+        #[cfg(any(armv6m, armv8m_base))]
         let (lo, hi) = (
             self.node_lo.get(at..at.wrapping_add(m)).unwrap_or(&[]),
             self.node_hi.get(at..at.wrapping_add(m)).unwrap_or(&[]),
         );
         let k = k.get(..m).unwrap_or(&[]);
-        #[cfg(has_clz)]
+        #[cfg(not(any(armv6m, armv8m_base)))]
         {
             dot_k16_long(lo, hi, k)
         }
-        #[cfg(not(has_clz))]
+        #[cfg(any(armv6m, armv8m_base))]
         {
             dot_k16_halves(lo, hi, k)
         }
@@ -569,7 +569,7 @@ fn factor16(g22: I8F24) -> I8F24 {
 /// `Σ e_i k_i` over table entries `e` (i32) and factors `k` (raw 0..=2^16), exact, with
 /// long multiplies (Cortex-M3, hosts).
 #[inline(always)]
-#[cfg_attr(not(has_clz), allow(dead_code))]
+#[cfg_attr(any(armv6m, armv8m_base), allow(dead_code))]
 fn dot_k16_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
     let mut acc = 0i64;
     for ((l, h), ki) in lo.iter().zip(hi).zip(k) {
@@ -585,7 +585,7 @@ fn dot_k16_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
 /// [`NODE_ROW_LIMIT`] in magnitude (checked when the tables are read), so
 /// `Σ |eh · k| ≤ 2^30 + m · 2^16 < 2^31`. Tested equal to the long product on the host.
 #[inline(always)]
-#[cfg_attr(has_clz, allow(dead_code))]
+#[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
 fn dot_k16_halves(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
     let (mut acc_hi, mut acc_lo) = (0i32, 0u64);
     for ((l, h), ki) in lo.iter().zip(hi).zip(k) {

@@ -1,0 +1,213 @@
+//! The controller: a blob loaded once, and the one way to decide.
+//!
+//! A blob says how its decisions are computed: a Gaussian policy whose node tables cover
+//! every level of the tree decides through them (one product per state cell and level), a
+//! Gaussian policy with factor tables through those, any other policy by the general search
+//! that evaluates the feature map at both children of every node. [`Controller::load`] reads
+//! which, and [`Controller::decide`] takes that path and no other, so every tool that
+//! decides through a `Controller` — the firmware, `bas-train act`, `firmware-sim run`, the
+//! experiments, the export report — gives the same codes for the same readings.
+use crate::action::{Action, ActionSpace};
+use crate::error::Error;
+use crate::num::Fixed;
+use crate::policy::Policy;
+use crate::separable::Lattice;
+use fixed::types::I16F16;
+
+/// How a blob's decisions are computed (what [`Controller::load`] found in it).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum DecisionPath {
+    /// Nothing loaded: [`Controller::decide`] refuses.
+    Unloaded,
+    /// The general search: the feature map at both children of every node (the thesis
+    /// kernel, polynomial features, the Q formulation, the baselines).
+    General,
+    /// Node tables for every level of the one action dimension (the Gaussian fast path).
+    NodeTables,
+    /// Factor tables (and node tables for the top levels, if any) of a Gaussian grid on the
+    /// search lattice.
+    Factored,
+}
+
+impl DecisionPath {
+    /// The bas-embedded cargo feature a build needs to take this path (a firmware built
+    /// for one blob enables only that one): `general-search` for
+    /// [`General`](Self::General), `kernel-gaussian` for the tabled paths.
+    pub fn cargo_feature(self) -> &'static str {
+        match self {
+            DecisionPath::General | DecisionPath::Unloaded => "general-search",
+            DecisionPath::NodeTables | DecisionPath::Factored => "kernel-gaussian",
+        }
+    }
+}
+
+/// A policy loaded from a blob, with the tables it carries (read in place from the blob:
+/// flash on a microcontroller). `S` state variables, `D` action dimensions, `F` weights at
+/// most: capacities, checked against the blob's header when it loads.
+///
+/// Load it once, into a `static` on a microcontroller ([`new`](Self::new) is `const`, and
+/// [`load`](Self::load) fills it in place, with no copy of the policy on the stack), then
+/// call [`decide`](Self::decide) at every control step:
+///
+/// ```
+/// use bas_embedded::{num::input_from_f32, Controller};
+/// # fn blob() -> &'static [u8] { &[] }
+/// let mut controller = Controller::<2, 1, 64>::new();
+/// match controller.load(blob()) {
+///     Ok(()) => {
+///         let readings = [input_from_f32(0.05), input_from_f32(-0.2)];
+///         let codes = controller.decide(&readings).map(|a| a.codes).unwrap_or_default();
+///         let _pwm = codes.first().copied().unwrap_or(128);
+///     }
+///     Err(e) => { let _ = e; /* refuse to run on a corrupted blob */ }
+/// }
+/// ```
+#[derive(Debug)]
+pub struct Controller<'a, const S: usize, const D: usize, const F: usize> {
+    policy: Policy<Fixed, S, D, F>,
+    tables: Lattice<'a>,
+    path: DecisionPath,
+}
+
+impl<const S: usize, const D: usize, const F: usize> Default for Controller<'_, S, D, F> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F> {
+    /// A controller with nothing loaded ([`decide`](Self::decide) refuses until
+    /// [`load`](Self::load) succeeds).
+    pub const fn new() -> Self {
+        Controller {
+            policy: Policy::EMPTY,
+            tables: Lattice::EMPTY,
+            path: DecisionPath::Unloaded,
+        }
+    }
+
+    /// Load `blob` (made by `bas-train export`) in place: header, CRC, capacities, the
+    /// policy, its consistency, and the layout of its tables. On `Err` the controller is
+    /// left unloaded. Allocates nothing; the tables stay in `blob`.
+    ///
+    /// ```
+    /// use bas_embedded::{AnyController, Error};
+    /// let mut c = AnyController::new();
+    /// assert_eq!(c.load(b"not a blob at all"), Err(Error::BadMagic));
+    /// assert!(c.decide(&[]).is_err());
+    /// ```
+    pub fn load(&mut self, blob: &'a [u8]) -> Result<(), Error> {
+        self.path = DecisionPath::Unloaded;
+        let loaded = match self.policy.load_blob(blob) {
+            Ok(()) => self.read_tables(blob),
+            Err(e) => Err(e),
+        };
+        match loaded {
+            Ok(p) => self.path = p,
+            Err(_) => {
+                self.policy.clear();
+                self.tables.clear();
+            }
+        }
+        loaded.map(|_| ())
+    }
+
+    /// Which tables the blob carries, and so which path its decisions take; refuses a blob
+    /// whose path this build leaves out.
+    fn read_tables(&mut self, blob: &'a [u8]) -> Result<DecisionPath, Error> {
+        #[cfg(feature = "kernel-gaussian")]
+        if self.tables.read(blob, &self.policy)? {
+            let every = self
+                .policy
+                .action
+                .dims
+                .first()
+                .is_some_and(|d| self.tables.tables_every_level(d));
+            return Ok(if every {
+                DecisionPath::NodeTables
+            } else {
+                DecisionPath::Factored
+            });
+        }
+        #[cfg(not(feature = "kernel-gaussian"))]
+        if crate::blob::Header::read(blob)?.trailer_len != 0 {
+            return Err(Error::Invalid(
+                "trailer: this build leaves the tabled paths out (feature kernel-gaussian)",
+            ));
+        }
+        if cfg!(feature = "general-search") {
+            Ok(DecisionPath::General)
+        } else {
+            Err(Error::Invalid(
+                "blob: needs the general search, which this build leaves out \
+                 (feature general-search)",
+            ))
+        }
+    }
+
+    /// The controller loaded from `blob` (by value: on a host; a microcontroller loads into
+    /// a `static` with [`load`](Self::load)).
+    pub fn from_blob(blob: &'a [u8]) -> Result<Self, Error> {
+        let mut c = Self::new();
+        c.load(blob)?;
+        Ok(c)
+    }
+
+    /// The action for one set of readings (`state_len` of them, I16F16 in the plant's units:
+    /// [`input_from_f32`](crate::num::input_from_f32) converts a reading by the crate's rule
+    /// for readings out of range): one code per action dimension, each within
+    /// `0..=max_code`. Every call executes the same instructions whatever the readings.
+    ///
+    /// `Err(StateLength)` when the count is wrong, `Err(Invalid)` when nothing is loaded.
+    #[inline(never)]
+    pub fn decide(&self, readings: &[I16F16]) -> Result<Action<D>, Error> {
+        match self.path {
+            #[cfg(feature = "kernel-gaussian")]
+            DecisionPath::NodeTables => self.policy.decide_tabled(&self.tables, readings),
+            #[cfg(feature = "kernel-gaussian")]
+            DecisionPath::Factored => self.policy.decide_separable(&self.tables, readings),
+            #[cfg(feature = "general-search")]
+            DecisionPath::General => self.policy.decide(readings),
+            _ => Err(Error::Invalid("controller: no blob loaded")),
+        }
+    }
+
+    /// The path [`decide`](Self::decide) takes.
+    pub fn path(&self) -> DecisionPath {
+        self.path
+    }
+
+    /// The action space (ranges and resolution of the codes [`decide`](Self::decide) returns).
+    pub fn action_space(&self) -> &ActionSpace<D> {
+        &self.policy.action
+    }
+
+    /// Number of readings a decision takes.
+    pub fn state_len(&self) -> usize {
+        usize::from(self.policy.state_len)
+    }
+
+    /// The loaded policy (for inspection; decisions go through [`decide`](Self::decide)).
+    pub fn policy(&self) -> &Policy<Fixed, S, D, F> {
+        &self.policy
+    }
+
+    /// What the blob's tables hold, e.g. "node tables for the top 8 level(s), …" (empty
+    /// when it has none).
+    pub fn tables(&self) -> impl core::fmt::Display + '_ {
+        &self.tables
+    }
+
+    /// Recompute every table entry from the policy's weights and refuse tables that are not
+    /// exactly the policy's (a blob altered with a valid CRC). Evaluates `exp` in f64 for
+    /// every entry: what host tools do after [`load`](Self::load); a firmware relies on the
+    /// CRC.
+    #[cfg(feature = "host")]
+    pub fn verify(&self) -> Result<(), Error> {
+        match self.path {
+            DecisionPath::NodeTables | DecisionPath::Factored => self.tables.verify(&self.policy),
+            _ => Ok(()),
+        }
+    }
+}
