@@ -1,8 +1,7 @@
 //! Closed-loop evaluation: a controller against a plant, repeated, with a 95 % interval.
 use anyhow::{anyhow, Result};
 use bas_embedded::num::input_from_f64;
-use bas_embedded::separable::Lattice;
-use bas_embedded::{AnyPolicy, AnyPolicyF64};
+use bas_embedded::{AnyController, AnyPolicyF64};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -120,33 +119,32 @@ pub fn codes_to_values<A: bas_embedded::Arith, const S: usize, const D: usize, c
         .collect()
 }
 
-/// The fixed-point controller of a policy without lattice tables: readings saturate into
-/// I16F16, the search runs in bas-embedded's fixed point. For a blob, prefer
-/// [`blob_controller`], which also reads a Gaussian blob's lattice tables as the firmware does.
-pub fn fixed_controller(policy: &AnyPolicy) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
-    blob_controller(policy, None)
+/// A blob loaded as the microcontroller loads it ([`AnyController::load`]), its tables also
+/// verified against its weights (what only a host can afford).
+pub fn load_controller(bytes: &[u8]) -> Result<AnyController<'_>> {
+    let c = AnyController::from_blob(bytes).map_err(|e| anyhow!("{e}"))?;
+    c.verify().map_err(|e| anyhow!("lattice tables: {e}"))?;
+    Ok(c)
 }
 
-/// The controller exactly as the firmware runs a blob: through its lattice tables when it has
-/// them (the factorised Gaussian), else the generic search.
+/// The controller exactly as the firmware runs it: readings saturate into I16F16 by the
+/// crate's rule, [`AnyController::decide`] takes the path the blob says, and the codes become
+/// physical values.
 pub fn blob_controller<'a>(
-    policy: &'a AnyPolicy,
-    lattice: Option<Lattice<'a>>,
+    controller: &'a AnyController<'a>,
 ) -> impl Fn(&[f64]) -> Vec<f64> + Sync + 'a {
-    move |s: &[f64]| {
-        let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-        match policy.decide_with_lattice(lattice.as_ref(), &input) {
-            Ok(a) => codes_to_values(policy, &a.codes),
-            Err(_) => vec![f64::NAN; policy.action.dims.len()],
-        }
+    move |s: &[f64]| match decide_codes(controller, s) {
+        Ok(codes) => codes_to_values(controller.policy(), &codes),
+        Err(_) => vec![f64::NAN; controller.action_space().dims.len()],
     }
 }
 
-/// A blob's policy and, if it carries them, its lattice tables (borrowing the bytes).
-pub fn load_with_lattice(bytes: &[u8]) -> Result<(AnyPolicy, Option<Lattice<'_>>)> {
-    let policy = AnyPolicy::from_blob(bytes).map_err(|e| anyhow!("{e}"))?;
-    let lattice = Lattice::from_blob(bytes, &policy).map_err(|e| anyhow!("lattice tables: {e}"))?;
-    Ok((policy, lattice))
+/// The codes the firmware answers for readings `s` in the plant's units (any f64: NaN reads
+/// as 0, values beyond the I16F16 range saturate, as on the microcontroller).
+pub fn decide_codes(controller: &AnyController<'_>, s: &[f64]) -> Result<Vec<u16>> {
+    let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+    let a = controller.decide(&input).map_err(|e| anyhow!("{e}"))?;
+    Ok(a.codes.to_vec())
 }
 
 /// The f64 controller of a compiled model.
@@ -158,17 +156,13 @@ pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sy
 }
 
 /// Decide with both instances; `Err` if either refuses. The fixed-point decision is the
-/// microcontroller's: through the blob's lattice tables when it has them.
+/// microcontroller's ([`decide_codes`]).
 pub fn both_codes(
-    fixed: &AnyPolicy,
-    lattice: Option<&Lattice<'_>>,
+    controller: &AnyController<'_>,
     float: &AnyPolicyF64,
     s: &[f64],
 ) -> Result<(Vec<u16>, Vec<u16>)> {
-    let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-    let a = fixed
-        .decide_with_lattice(lattice, &input)
-        .map_err(|e| anyhow!("{e}"))?;
+    let a = decide_codes(controller, s)?;
     let b = float.decide(s).map_err(|e| anyhow!("{e}"))?;
-    Ok((a.codes.to_vec(), b.codes.to_vec()))
+    Ok((a, b.codes.to_vec()))
 }
