@@ -3,6 +3,7 @@ use anyhow::{anyhow, Result};
 use bas_embedded::num::input_from_f64;
 use bas_embedded::separable::Lattice;
 use bas_embedded::{AnyPolicy, AnyPolicyF64};
+use fixed::types::I16F16;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -133,13 +134,41 @@ pub fn blob_controller<'a>(
     policy: &'a AnyPolicy,
     lattice: Option<Lattice<'a>>,
 ) -> impl Fn(&[f64]) -> Vec<f64> + Sync + 'a {
-    move |s: &[f64]| {
-        let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-        match policy.decide_with_lattice(lattice.as_ref(), &input) {
-            Ok(a) => codes_to_values(policy, &a.codes),
-            Err(_) => vec![f64::NAN; policy.action.dims.len()],
-        }
+    move |s: &[f64]| match decide_readings(policy, lattice.as_ref(), s) {
+        Ok(codes) => codes_to_values(policy, &codes),
+        Err(_) => vec![f64::NAN; policy.action.dims.len()],
     }
+}
+
+/// The host's one decision as the firmware makes it: the blob's policy through its lattice
+/// tables when it has them, else the generic search. `act`, `firmware-sim run` and `qemu`,
+/// the experiments and the export report all decide through this function (and
+/// [`decide_readings`]), so a change of the bas-embedded API underneath is made here alone.
+pub fn decide_codes(
+    policy: &AnyPolicy,
+    lattice: Option<&Lattice<'_>>,
+    input: &[I16F16],
+) -> Result<Vec<u16>> {
+    policy
+        .decide_with_lattice(lattice, input)
+        .map(|a| a.codes.to_vec())
+        .map_err(|e| anyhow!("{e}"))
+}
+
+/// [`decide_codes`] on readings in the plant's units, converted as the firmware's documented
+/// rule says (`bas_embedded::num::input_from_f64`: saturation to I16F16, NaN reads as 0), so
+/// every reading, finite or not, gets the firmware's action.
+pub fn decide_readings(
+    policy: &AnyPolicy,
+    lattice: Option<&Lattice<'_>>,
+    readings: &[f64],
+) -> Result<Vec<u16>> {
+    decide_codes(policy, lattice, &readings_to_input(readings))
+}
+
+/// Readings in the plant's units as the firmware's I16F16 inputs (see [`decide_readings`]).
+pub fn readings_to_input(readings: &[f64]) -> Vec<I16F16> {
+    readings.iter().map(|&x| input_from_f64(x)).collect()
 }
 
 /// A blob's policy and, if it carries them, its lattice tables (borrowing the bytes).
@@ -165,10 +194,7 @@ pub fn both_codes(
     float: &AnyPolicyF64,
     s: &[f64],
 ) -> Result<(Vec<u16>, Vec<u16>)> {
-    let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-    let a = fixed
-        .decide_with_lattice(lattice, &input)
-        .map_err(|e| anyhow!("{e}"))?;
+    let a = decide_readings(fixed, lattice, s)?;
     let b = float.decide(s).map_err(|e| anyhow!("{e}"))?;
-    Ok((a.codes.to_vec(), b.codes.to_vec()))
+    Ok((a, b.codes.to_vec()))
 }

@@ -4,8 +4,10 @@
 //! level) → [`learn`] (LSPI, FQI) → [`model`] (f64, JSON) → [`export`] (the blob that
 //! `bas-embedded` loads). [`eval`] runs any controller in closed loop against a plant.
 //! The feature map and the search themselves live in `bas-embedded` and are used here
-//! with `f64`, so trainer and controller cannot drift apart.
+//! with `f64`, so trainer and controller cannot drift apart. [`act`] is the line format of
+//! the hardware-in-the-loop interface (`bas-train act`, `firmware-sim qemu --trace`).
 
+pub mod act;
 pub mod baseline;
 pub mod bench;
 pub mod data;

@@ -1,11 +1,9 @@
 //! `bas-train`: train, export, inspect and run binary-action-search controllers.
-use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use bas_embedded::blob::Header;
-use bas_embedded::num::input_from_f64;
 use bas_embedded::separable::Lattice;
 use bas_embedded::{Features, Search};
 use bas_train::eval::{self, evaluate};
@@ -412,67 +410,16 @@ fn inspect_cmd(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Parse one line of numbers separated by spaces and/or commas.
-fn parse_state(line: &str, expected: usize) -> std::result::Result<Vec<f64>, String> {
-    let fields: Vec<&str> = line
-        .split(|c: char| c == ',' || c.is_whitespace())
-        .filter(|f| !f.is_empty())
-        .collect();
-    if fields.len() != expected {
-        return Err(format!("expected {expected} numbers, got {}", fields.len()));
-    }
-    fields
-        .iter()
-        .enumerate()
-        .map(|(i, f)| {
-            let x: f64 = f
-                .parse()
-                .map_err(|_| format!("field {}: {f:?} is not a number", i + 1))?;
-            if x.is_finite() {
-                Ok(x)
-            } else {
-                Err(format!("field {}: {f:?} is not finite", i + 1))
-            }
-        })
-        .collect()
-}
-
 fn act_cmd(path: &Path) -> Result<bool> {
-    let (policy, _) = load_blob(path)?;
-    let n = usize::from(policy.state_len);
-    let stdin = std::io::stdin();
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
-    let mut all_good = true;
-    for (i, line) in stdin.lock().lines().enumerate() {
-        let line = line.context("cannot read stdin")?;
-        let reply = match parse_state(&line, n) {
-            Ok(s) => {
-                let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
-                match policy.decide(&input) {
-                    Ok(a) => {
-                        let codes: Vec<String> = a.codes.iter().map(u16::to_string).collect();
-                        let values: Vec<String> = eval::codes_to_values(&policy, &a.codes)
-                            .iter()
-                            .map(|v| format!("{v:.6}"))
-                            .collect();
-                        format!("{} {}", codes.join(" "), values.join(" "))
-                    }
-                    Err(e) => {
-                        all_good = false;
-                        format!("error line {}: {e}", i + 1)
-                    }
-                }
-            }
-            Err(e) => {
-                all_good = false;
-                format!("error line {}: {e}", i + 1)
-            }
-        };
-        writeln!(out, "{reply}")?;
-        out.flush()?;
-    }
-    Ok(all_good)
+    let (_, bytes) = load_blob(path)?;
+    // The firmware's decision: through the blob's lattice tables when it has them.
+    let (policy, lattice) = eval::load_with_lattice(&bytes)?;
+    bas_train::act::act(
+        &policy,
+        lattice.as_ref(),
+        std::io::stdin().lock(),
+        std::io::stdout().lock(),
+    )
 }
 
 fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
@@ -619,22 +566,5 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(2)
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::parse_state;
-
-    #[test]
-    fn state_lines_parse_or_say_why() {
-        assert_eq!(parse_state("0.1 -0.2", 2), Ok(vec![0.1, -0.2]));
-        assert_eq!(parse_state(" 0.1, -0.2 ", 2), Ok(vec![0.1, -0.2]));
-        assert_eq!(parse_state("0.1,,-0.2", 2), Ok(vec![0.1, -0.2]));
-        assert!(parse_state("0.1", 2)
-            .unwrap_err()
-            .contains("expected 2 numbers, got 1"));
-        assert!(parse_state("0.1 x", 2).unwrap_err().contains("field 2"));
-        assert!(parse_state("nan 1", 2).unwrap_err().contains("not finite"));
     }
 }

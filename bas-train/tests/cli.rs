@@ -118,6 +118,68 @@ fn train_export_inspect_act() {
             .unwrap()
     };
     assert!(push(&lines[1]) > 0.0 && push(&lines[5]) < 0.0, "{lines:?}");
+
+    // Every number is a reading, as on the firmware: NaN reads as 0, ±inf and anything beyond
+    // ±32768 saturate to the I16F16 extremes, subnormals round to 0; each gets an action.
+    let (status, lines) = act(
+        &blob,
+        "NaN nan\n0 0\ninf -inf\n1e308 -1e308\n40000, -40000\n32767.9999847412109375 -32768\n\
+         5e-324 -5e-324\ninfinity 1e400\n32768 32768\nnan 0.3\n0 0.3\n-inf NaN\n-32768 0\n",
+    );
+    assert!(status, "non-finite readings are not errors: {lines:?}");
+    assert_eq!(lines.len(), 13, "{lines:?}");
+    for l in &lines {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        assert!(f.len() == 2 && f[0].parse::<u16>().unwrap() <= 255, "{l}");
+    }
+    for (a, b, why) in [
+        (0, 1, "NaN reads as 0"),
+        (2, 5, "±inf saturate"),
+        (3, 5, "±1e308 saturate"),
+        (4, 5, "beyond ±32768 saturates"),
+        (6, 1, "subnormals round to 0"),
+        (7, 8, "infinity and 1e400 saturate"),
+        (9, 10, "NaN reads as 0 beside a finite reading"),
+        (11, 12, "-inf saturates, NaN reads as 0"),
+    ] {
+        assert_eq!(lines[a], lines[b], "{why}: {lines:?}");
+    }
+    // Still an error: a field that is not a number, or the wrong count, and only that line.
+    let (status, lines) = act(&blob, "nan\n0 0\nnan x\n");
+    assert!(!status);
+    assert!(
+        lines[0].starts_with("error line 1: expected 2 numbers, got 1"),
+        "{lines:?}"
+    );
+    assert!(!lines[1].starts_with("error"), "{lines:?}");
+    assert!(
+        lines[2].starts_with("error line 3: field 2: \"x\" is not a number"),
+        "{lines:?}"
+    );
+}
+
+/// `bas-train act --policy BLOB` on `input`: whether it succeeded, and its answer lines.
+fn act(blob: &Path, input: &str) -> (bool, Vec<String>) {
+    let mut child = bin()
+        .args(["act", "--policy"])
+        .arg(blob)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let lines = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
+    (out.status.success(), lines)
 }
 
 #[test]
