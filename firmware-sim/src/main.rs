@@ -39,8 +39,9 @@ enum Command {
         #[command(flatten)]
         plant: bas_train::plant::options::PlantOptions,
     },
-    /// Build the Cortex-M firmware with a blob, run it on QEMU over a golden trace and
-    /// compare every decision with the host's (instructions, not cycles).
+    /// Build the Cortex-M firmware with a blob, run it on QEMU over a golden trace (or your
+    /// own states, --trace) and compare every decision with the host's (instructions, not
+    /// cycles).
     Qemu {
         /// The policy blob (from `bas-train export`).
         #[arg(long)]
@@ -53,11 +54,20 @@ enum Command {
         #[arg(long, value_enum)]
         domain: Option<Domain>,
         /// States in the golden trace.
-        #[arg(long, default_value_t = 1200)]
+        #[arg(long, default_value_t = 1200, conflicts_with = "trace")]
         states: usize,
         /// Seed of the closed-loop runs that make the trace.
-        #[arg(long, default_value_t = 7)]
+        #[arg(long, default_value_t = 7, conflicts_with = "trace")]
         seed: u64,
+        /// Your states instead of the golden trace: one per line, as `bas-train act` reads
+        /// them (numbers separated by spaces or commas; NaN, ±inf and out-of-range readings
+        /// follow the firmware's rule).
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// Write the firmware's answer for every state of --trace, one line per state in
+        /// `bas-train act`'s format (codes, then physical values).
+        #[arg(long, requires = "trace")]
+        codes_out: Option<PathBuf>,
         /// The search the firmware runs: the blob's, or exhaustive over every action.
         #[arg(long, value_enum, default_value = "blob")]
         search: firmware_sim::qemu::SearchArg,
@@ -102,6 +112,8 @@ fn run() -> Result<()> {
             states,
             seed,
             search,
+            trace,
+            codes_out,
             json,
         } => {
             let mut opts = firmware_sim::qemu::QemuOptions::new(policy, target);
@@ -109,12 +121,14 @@ fn run() -> Result<()> {
             opts.states = states;
             opts.seed = seed;
             opts.search = search;
+            opts.trace = trace;
+            opts.codes_out = codes_out.clone();
             let r = firmware_sim::qemu::run(&opts)?;
             println!(
                 "{} on {} ({}), {} kernel, {} search: {} decisions, {} differ from the host; \
                  {}..{} instructions per decision (mean {:.1}; QEMU instructions, not cycles); \
                  flash {} B, static RAM {} B, stack {} B (decisions alone {} B); blob {} B",
-                r.domain,
+                r.trace_file.as_deref().unwrap_or(&r.domain),
                 r.target.triple(),
                 r.machine,
                 r.kernel,
@@ -130,6 +144,13 @@ fn run() -> Result<()> {
                 r.stack_decide_bytes,
                 r.blob_bytes
             );
+            if let (Some(path), Some(file)) = (&codes_out, &r.trace_file) {
+                println!(
+                    "wrote the firmware's answers to the {} states of {file} to {}",
+                    r.decisions,
+                    path.display()
+                );
+            }
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             }

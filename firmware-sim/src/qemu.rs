@@ -3,9 +3,12 @@
 //! [`run`] does what `firmware-sim qemu` does:
 //! 1. loads the blob and records a golden trace of states from closed-loop host runs of its
 //!    plant (bas-train's `episode` with the blob's fixed-point controller), plus a few edge
-//!    states (zero, saturated readings);
-//! 2. computes the host's fixed-point decision for every state of the trace (bas-embedded,
-//!    the same code the firmware runs);
+//!    states (zero, saturated readings) — or, with [`QemuOptions::trace`], reads the user's
+//!    states from a file in `bas-train act`'s line format and converts them as the firmware's
+//!    rule says (saturation, NaN reads as 0);
+//! 2. computes the host's fixed-point decision for every state of the trace
+//!    (`bas_train::eval::decide_codes`, the decision `act` makes; bas-embedded, the same code
+//!    the firmware runs);
 //! 3. builds the firmware crate (`firmware-sim/firmware`, its own workspace) in release for
 //!    the target with the blob embedded (`BAS_POLICY`), in the shared target directory
 //!    `target/firmware`;
@@ -14,7 +17,10 @@
 //!    codes, PWM duty and SysTick ticks;
 //! 5. turns ticks into instructions (the firmware times two spin loops of known length), and
 //!    reads flash and static RAM from the ELF's program headers; the stack high-water mark
-//!    comes from the firmware (painted stack).
+//!    comes from the firmware (painted stack);
+//! 6. with [`QemuOptions::codes_out`], writes the firmware's answer for every state in `act`'s
+//!    answer format (the firmware's codes, then their physical values), so that
+//!    `bas-train act --policy X < FILE` and the file are the same, line for line.
 //!
 //! Instruction counts are QEMU instructions, not cycles.
 use std::io::Read;
@@ -28,7 +34,8 @@ use bas_embedded::num::input_from_f64;
 use bas_embedded::pwm::DutyScale;
 use bas_embedded::separable::Lattice;
 use bas_embedded::{AnyPolicy, Features, Kernel, Search};
-use bas_train::eval::{episode, episode_rng, fixed_controller};
+use bas_train::act::{answer_line, read_states};
+use bas_train::eval::{decide_codes, episode, episode_rng, fixed_controller, readings_to_input};
 use bas_train::plant::Domain;
 use fixed::types::I16F16;
 use serde::Serialize;
@@ -90,6 +97,11 @@ pub struct QemuOptions {
     pub search: SearchArg,
     /// Give up on QEMU after this long.
     pub timeout: Duration,
+    /// The user's states (one per line, as `bas-train act` reads them) instead of the golden
+    /// trace; `states` and `seed` are then unused.
+    pub trace: Option<PathBuf>,
+    /// Where to write the firmware's answers, one line per state in `act`'s format.
+    pub codes_out: Option<PathBuf>,
 }
 
 impl QemuOptions {
@@ -103,6 +115,8 @@ impl QemuOptions {
             seed: 7,
             search: SearchArg::Blob,
             timeout: Duration::from_secs(300),
+            trace: None,
+            codes_out: None,
         }
     }
 }
@@ -114,8 +128,11 @@ pub struct QemuReport {
     pub target: Target,
     /// QEMU machine.
     pub machine: &'static str,
-    /// Plant of the trace.
+    /// Plant of the golden trace (with a user's trace: the `--domain` the blob's shape was
+    /// checked against, if one was given).
     pub domain: String,
+    /// The user's trace file, or none for the golden trace.
+    pub trace_file: Option<String>,
     /// Kernel of the RBF features (or "poly").
     pub kernel: String,
     /// Search the firmware ran.
@@ -549,26 +566,43 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         .with_context(|| format!("cannot read policy blob {}", opts.policy.display()))?;
     let mut policy =
         AnyPolicy::from_blob(&bytes).map_err(|e| anyhow!("{}: {e}", opts.policy.display()))?;
-    let domain = opts.domain.unwrap_or_else(|| infer_domain(&policy));
-    let plant = domain.plant();
-    if usize::from(policy.state_len) != plant.state_names().len()
-        || policy.action.dims.len() != plant.action_variables().len()
-    {
-        bail!(
-            "{}: the blob takes {} state variables and {} action dimensions, the {} plant has {} and {}",
-            opts.policy.display(),
-            policy.state_len,
-            policy.action.dims.len(),
-            plant.name(),
-            plant.state_names().len(),
-            plant.action_variables().len()
-        );
+    // A user's trace needs no plant (the blob may be for their own); the golden trace does.
+    let domain = match (opts.domain, &opts.trace) {
+        (Some(d), _) => Some(d),
+        (None, None) => Some(infer_domain(&policy)),
+        (None, Some(_)) => None,
+    };
+    if let Some(plant) = domain.map(|d| d.plant()) {
+        if usize::from(policy.state_len) != plant.state_names().len()
+            || policy.action.dims.len() != plant.action_variables().len()
+        {
+            bail!(
+                "{}: the blob takes {} state variables and {} action dimensions, the {} plant has {} and {}",
+                opts.policy.display(),
+                policy.state_len,
+                policy.action.dims.len(),
+                plant.name(),
+                plant.state_names().len(),
+                plant.action_variables().len()
+            );
+        }
     }
-    if opts.states < 1 {
-        bail!("--states must be at least 1");
-    }
-    // The trace comes from the blob's own closed loop, whatever search the firmware runs.
-    let trace = golden_trace(&policy, domain, opts.states, opts.seed);
+    let trace = match (&opts.trace, domain) {
+        // The user's readings, converted as the firmware's rule says.
+        (Some(path), _) => read_states(path, usize::from(policy.state_len))?
+            .iter()
+            .map(|s| readings_to_input(s))
+            .collect(),
+        (None, Some(domain)) => {
+            if opts.states < 1 {
+                bail!("--states must be at least 1");
+            }
+            // The trace comes from the blob's own closed loop, whatever search the firmware
+            // runs.
+            golden_trace(&policy, domain, opts.states, opts.seed)
+        }
+        (None, None) => bail!("no trace: give a plant or a trace file"),
+    };
     prune_old_runs(&firmware_target_dir().join("runs"));
     let run_dir = firmware_target_dir().join("runs").join(format!(
         "{}-{}-{}",
@@ -610,9 +644,8 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     let expected: Vec<Vec<u16>> = trace
         .iter()
         .map(|s| {
-            host.decide_with_lattice(lattice.as_ref(), s)
-                .map(|a| a.codes.to_vec())
-                .map_err(|e| anyhow!("the host refuses a trace state: {e}"))
+            decide_codes(&host, lattice.as_ref(), s)
+                .with_context(|| "the host refuses a trace state".to_string())
         })
         .collect::<Result<_>>()?;
 
@@ -635,6 +668,14 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             out.end
         );
     }
+    if let Some(path) = &opts.codes_out {
+        let mut text = String::new();
+        for (codes, _, _) in &out.decisions {
+            text.push_str(&answer_line(&host, codes));
+            text.push('\n');
+        }
+        bas_train::write_atomic(path, text.as_bytes())?;
+    }
     let ratio = ticks_per_instruction(&out.cal)?;
     let empty = out.cal[0] as f64;
     let instr = |ticks: u64| ((ticks as f64 - empty) / ratio).round().max(0.0) as u64;
@@ -651,7 +692,10 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     Ok(QemuReport {
         target: opts.target,
         machine: opts.target.machine().0,
-        domain: plant.name().to_string(),
+        domain: domain
+            .map_or("(none: the user's trace)", |d| d.plant().name())
+            .to_string(),
+        trace_file: opts.trace.as_ref().map(|p| p.display().to_string()),
         kernel: match &host.features {
             Features::Rbf { kernel, .. } => format!("{kernel:?}").to_lowercase(),
             Features::Poly { .. } => "poly".into(),

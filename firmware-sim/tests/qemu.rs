@@ -1,18 +1,24 @@
 //! The controller as Cortex-M firmware under QEMU: the same decisions as the host for every
 //! state of a golden trace, the same instruction count for every state, on Cortex-M3
-//! (thumbv7m-none-eabi, lm3s6965evb) and Cortex-M0 (thumbv6m-none-eabi, microbit).
+//! (thumbv7m-none-eabi, lm3s6965evb) and Cortex-M0 (thumbv6m-none-eabi, microbit); and, for
+//! every kind of blob the exporter writes (thesis-kernel, Gaussian-kernel and `--features
+//! full` pendulum, bicycle, double integrator), `bas-train act`'s answers equal the
+//! firmware's (`firmware-sim qemu --trace --codes-out`) bit for bit on a trace of closed-loop
+//! states, saturated and non-finite readings.
 //!
 //! These tests need `qemu-system-arm` and the two rustup targets; without them they fail and
 //! say how to install them (`firmware-sim/setup-embedded.sh`). Every firmware build is a
 //! release build whose panic handler is an undefined symbol, so a build that links is a
 //! build with no panic path left.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::sync::OnceLock;
 
 use bas_embedded::Kernel;
+use bas_train::eval::{blob_controller, episode, episode_rng, load_with_lattice};
 use bas_train::export::export;
 use bas_train::plant::Domain;
-use bas_train::train::{train_domain, Method, TrainConfig};
+use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
 use firmware_sim::qemu::{self, QemuOptions, QemuReport, SearchArg, Target};
 
 /// States per trace in these tests (the CLI's default is 1200).
@@ -26,18 +32,25 @@ fn require_tools(target: Target) {
 
 /// A blob trained and exported once per test run.
 fn blob(domain: Domain, kernel: Kernel, episodes: usize) -> PathBuf {
+    blob_with(domain, kernel, FeatureSet::Thesis, episodes)
+}
+
+/// [`blob`] with a feature set.
+fn blob_with(domain: Domain, kernel: Kernel, features: FeatureSet, episodes: usize) -> PathBuf {
     let dir = qemu::firmware_target_dir().join("test-blobs");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!(
-        "{:?}-{:?}-{episodes}-{}.bas",
+        "{:?}-{:?}-{:?}-{episodes}-{}.bas",
         domain,
         kernel,
+        features,
         std::process::id()
     ));
     if !path.exists() {
         let plant = domain.plant();
         let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
         cfg.kernel = kernel;
+        cfg.features = features;
         let model = train_domain(domain, plant.as_ref(), episodes, 1, &cfg, vec![], |_| {})
             .expect("training");
         let (bytes, _) = export(&model).expect("export");
@@ -54,6 +67,16 @@ fn pendulum() -> &'static PathBuf {
 fn pendulum_gaussian() -> &'static PathBuf {
     static B: OnceLock<PathBuf> = OnceLock::new();
     B.get_or_init(|| blob(Domain::Pendulum, Kernel::Gaussian, 300))
+}
+
+fn pendulum_full() -> &'static PathBuf {
+    static B: OnceLock<PathBuf> = OnceLock::new();
+    B.get_or_init(|| blob_with(Domain::Pendulum, Kernel::Gaussian, FeatureSet::Full, 300))
+}
+
+fn double_integrator() -> &'static PathBuf {
+    static B: OnceLock<PathBuf> = OnceLock::new();
+    B.get_or_init(|| blob(Domain::DoubleIntegrator, Kernel::Thesis, 300))
 }
 
 fn bicycle() -> &'static PathBuf {
@@ -160,4 +183,279 @@ fn footprint_is_read_from_the_elf() {
     ph(&mut elf, 84, 0x2000_0000, 0x2000_0000, 0, 40);
     assert_eq!(qemu::elf_footprint(&elf).unwrap(), (100, 40));
     assert!(qemu::elf_footprint(b"not an elf").is_err());
+}
+
+/// Readings a sensor may give that the controller was not trained on, spelt as a user might.
+const ODD_READINGS: [&str; 16] = [
+    "NaN",
+    "nan",
+    "inf",
+    "-inf",
+    "infinity",
+    "-Infinity",
+    "1e308",
+    "-1e308",
+    "1e400",
+    "5e-324",
+    "-5e-324",
+    "32768",
+    "-32768.0001",
+    "32768.5",
+    "-32769",
+    "32767.99999",
+];
+
+/// Closed-loop states in the plant's units: test episodes of the blob's controller as the
+/// firmware runs it (lattice tables and all), at most a quarter of `n` from each episode.
+fn closed_loop_states(blob: &Path, domain: Domain, n: usize) -> Vec<Vec<f64>> {
+    let bytes = std::fs::read(blob).unwrap();
+    let (policy, lattice) = load_with_lattice(&bytes).unwrap();
+    let ctl = blob_controller(&policy, lattice);
+    let plant = domain.plant();
+    let mut states = Vec::new();
+    let mut i = 0;
+    while states.len() < n && i < 1000 {
+        let horizon = plant.test_horizon().min(n.div_ceil(4));
+        let _ = episode(plant.as_ref(), &ctl, &mut episode_rng(7, i), horizon, |s| {
+            if states.len() < n {
+                states.push(s.to_vec());
+            }
+        });
+        i += 1;
+    }
+    states
+}
+
+/// A trace file (once per blob and test run): `CLOSED_LOOP` closed-loop states, then every
+/// odd reading in every coordinate (the others from a closed-loop state) and in all of them;
+/// spaces and commas, as `act` reads them.
+const CLOSED_LOOP: usize = 240;
+
+fn trace_file(blob: &Path, domain: Domain) -> PathBuf {
+    let path = blob.with_extension("trace.txt");
+    if path.exists() {
+        return path;
+    }
+    let states = closed_loop_states(blob, domain, CLOSED_LOOP);
+    assert_eq!(
+        states.len(),
+        CLOSED_LOOP,
+        "{domain:?}: too few closed-loop states"
+    );
+    let mut lines: Vec<String> = states
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let f: Vec<String> = s.iter().map(|x| x.to_string()).collect();
+            f.join(if k % 3 == 0 { ", " } else { " " })
+        })
+        .collect();
+    let base = &states[CLOSED_LOOP / 2];
+    for odd in ODD_READINGS {
+        for i in 0..base.len() {
+            let f: Vec<String> = (0..base.len())
+                .map(|j| {
+                    if j == i {
+                        odd.to_string()
+                    } else {
+                        base[j].to_string()
+                    }
+                })
+                .collect();
+            lines.push(f.join(" "));
+        }
+        lines.push(vec![odd; base.len()].join(","));
+    }
+    let tmp = path
+        .with_extension(format!("tmp{:?}", std::thread::current().id()).replace(['(', ')'], ""));
+    std::fs::write(&tmp, lines.join("\n") + "\n").unwrap();
+    std::fs::rename(&tmp, &path).unwrap();
+    path
+}
+
+/// What `bas-train act --policy BLOB < TRACE` prints (the very function the command runs).
+fn act_output(blob: &Path, trace: &Path) -> String {
+    let bytes = std::fs::read(blob).unwrap();
+    let (policy, lattice) = load_with_lattice(&bytes).unwrap();
+    let input = std::io::BufReader::new(std::fs::File::open(trace).unwrap());
+    let mut out = Vec::new();
+    let ok = bas_train::act::act(&policy, lattice.as_ref(), input, &mut out).unwrap();
+    assert!(ok, "act refused a line of {}", trace.display());
+    String::from_utf8(out).unwrap()
+}
+
+/// The firmware over the trace with `--codes-out`: its answers equal `act`'s, bit for bit.
+fn act_equals_firmware(blob: &Path, domain: Domain, target: Target) -> QemuReport {
+    require_tools(target);
+    let trace = trace_file(blob, domain);
+    let codes_out = trace.with_extension(format!("{}.codes", target.triple()));
+    let mut opts = QemuOptions::new(blob, target);
+    opts.trace = Some(trace.clone());
+    opts.codes_out = Some(codes_out.clone());
+    let r = qemu::run(&opts).unwrap_or_else(|e| panic!("firmware-sim qemu on {target:?}: {e:#}"));
+    check_act(&r, blob, &trace, &codes_out);
+    r
+}
+
+fn check_act(r: &QemuReport, blob: &Path, trace: &Path, codes_out: &Path) {
+    let want = act_output(blob, trace);
+    let got = std::fs::read_to_string(codes_out).unwrap();
+    let states = want.lines().count();
+    println!(
+        "{} {} ({} kernel, separable {}): {} states, {} mismatches, {}..{} instructions",
+        r.domain,
+        r.target.triple(),
+        r.kernel,
+        r.separable,
+        r.decisions,
+        r.mismatches,
+        r.instructions_min,
+        r.instructions_max
+    );
+    assert_eq!(r.decisions, states, "{r:?}");
+    assert_eq!(got.lines().count(), states, "one answer per state");
+    for (k, (a, b)) in want.lines().zip(got.lines()).enumerate() {
+        assert_eq!(
+            a,
+            b,
+            "state {} of {}: act and the firmware differ",
+            k + 1,
+            trace.display()
+        );
+    }
+    assert_eq!(want, got);
+    assert_eq!(r.mismatches, 0, "{r:?}");
+    assert_eq!(r.pwm_mismatches, 0, "{r:?}");
+}
+
+/// Through the command line: `firmware-sim qemu --trace --codes-out --json`.
+#[test]
+fn act_equals_the_firmware_thesis_pendulum_on_cortex_m3_via_the_cli() {
+    require_tools(Target::Thumbv7m);
+    let blob = pendulum();
+    let trace = trace_file(blob, Domain::Pendulum);
+    let codes_out = trace.with_extension("cli.codes");
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args([
+            "qemu",
+            "--target",
+            "thumbv7m-none-eabi",
+            "--json",
+            "--policy",
+        ])
+        .arg(blob)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--codes-out")
+        .arg(&codes_out)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(v["mismatches"], 0, "{text}");
+    assert_eq!(v["trace_file"], trace.display().to_string(), "{text}");
+    let want = act_output(blob, &trace);
+    assert_eq!(v["decisions"], want.lines().count(), "{text}");
+    assert_eq!(want, std::fs::read_to_string(&codes_out).unwrap());
+}
+
+#[test]
+fn act_equals_the_firmware_thesis_pendulum_on_cortex_m0() {
+    act_equals_firmware(pendulum(), Domain::Pendulum, Target::Thumbv6m);
+}
+
+#[test]
+fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m3() {
+    let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv7m);
+    assert!(r.separable, "the lattice fast path ran: {r:?}");
+}
+
+#[test]
+fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m0() {
+    let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv6m);
+    assert!(r.separable, "the lattice fast path ran: {r:?}");
+}
+
+#[test]
+fn act_equals_the_firmware_full_pendulum_on_cortex_m3() {
+    act_equals_firmware(pendulum_full(), Domain::Pendulum, Target::Thumbv7m);
+}
+
+#[test]
+fn act_equals_the_firmware_full_pendulum_on_cortex_m0() {
+    act_equals_firmware(pendulum_full(), Domain::Pendulum, Target::Thumbv6m);
+}
+
+#[test]
+fn act_equals_the_firmware_bicycle_on_cortex_m3() {
+    act_equals_firmware(bicycle(), Domain::Bicycle, Target::Thumbv7m);
+}
+
+#[test]
+fn act_equals_the_firmware_bicycle_on_cortex_m0() {
+    act_equals_firmware(bicycle(), Domain::Bicycle, Target::Thumbv6m);
+}
+
+#[test]
+fn act_equals_the_firmware_double_integrator_on_cortex_m3() {
+    act_equals_firmware(
+        double_integrator(),
+        Domain::DoubleIntegrator,
+        Target::Thumbv7m,
+    );
+}
+
+#[test]
+fn act_equals_the_firmware_double_integrator_on_cortex_m0() {
+    act_equals_firmware(
+        double_integrator(),
+        Domain::DoubleIntegrator,
+        Target::Thumbv6m,
+    );
+}
+
+/// A line `act` would refuse: an error naming file:line and the field, nothing run or written.
+#[test]
+fn a_bad_trace_line_is_an_error_naming_file_line_and_field() {
+    require_tools(Target::Thumbv7m);
+    let blob = pendulum();
+    let trace = blob.with_extension("bad-trace.txt");
+    std::fs::write(&trace, "0 0\nnan -inf\n0.1 banana\n").unwrap();
+    let codes_out = blob.with_extension("bad.codes");
+    let _ = std::fs::remove_file(&codes_out);
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["qemu", "--target", "thumbv7m-none-eabi", "--policy"])
+        .arg(blob)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--codes-out")
+        .arg(&codes_out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let at = format!("{}:3: field 2: \"banana\" is not a number", trace.display());
+    assert!(
+        !out.status.success() && err.contains(&at) && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(!codes_out.exists(), "a codes file was written");
+    std::fs::write(&trace, "0 0\n0 0 0\n").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+        .args(["qemu", "--target", "thumbv7m-none-eabi", "--policy"])
+        .arg(blob)
+        .arg("--trace")
+        .arg(&trace)
+        .arg("--codes-out")
+        .arg(&codes_out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let at = format!("{}:2: expected 2 numbers, got 3", trace.display());
+    assert!(!out.status.success() && err.contains(&at), "{err}");
+    assert!(!codes_out.exists(), "a codes file was written");
 }
