@@ -226,11 +226,13 @@ fn closed_loop_states(blob: &Path, domain: Domain, n: usize) -> Vec<Vec<f64>> {
     states
 }
 
-/// A trace file (once per blob and test run): `CLOSED_LOOP` closed-loop states, then every
-/// odd reading in every coordinate (the others from a closed-loop state) and in all of them;
-/// spaces and commas, as `act` reads them.
+/// Closed-loop states per trace file.
 const CLOSED_LOOP: usize = 240;
 
+/// A trace file (once per blob and test run): `CLOSED_LOOP` closed-loop states, then every
+/// odd reading in every coordinate (the others from a closed-loop state) and in all of them;
+/// spaces and commas, as `act` reads them. Both targets' tests of a blob may write it at
+/// once: each writes its own temporary file and renames it (the contents are the same).
 fn trace_file(blob: &Path, domain: Domain) -> PathBuf {
     let path = blob.with_extension("trace.txt");
     if path.exists() {
@@ -266,8 +268,9 @@ fn trace_file(blob: &Path, domain: Domain) -> PathBuf {
         }
         lines.push(vec![odd; base.len()].join(","));
     }
-    let tmp = path
-        .with_extension(format!("tmp{:?}", std::thread::current().id()).replace(['(', ')'], ""));
+    static WRITERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = WRITERS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = path.with_extension(format!("trace.tmp{n}"));
     std::fs::write(&tmp, lines.join("\n") + "\n").unwrap();
     std::fs::rename(&tmp, &path).unwrap();
     path
