@@ -13,29 +13,23 @@ use std::io::{BufRead, Write};
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use bas_embedded::separable::Lattice;
-use bas_embedded::AnyPolicy;
+use bas_embedded::AnyController;
 
-use crate::eval::{codes_to_values, decide_readings};
+use crate::eval::{codes_to_values, decide_codes};
 
 /// What `bas-train act` does: for every line of `input`, the answer of the blob's policy
-/// (decided as the firmware decides, through its lattice tables when it has them), or
+/// (decided as the firmware decides, by [`AnyController::decide`]), or
 /// `error line N: ...` for a line that is not `state_len` numbers. Flushes after every line
 /// (an external simulator waits for each answer). `Ok(false)` if any line was bad.
-pub fn act(
-    policy: &AnyPolicy,
-    lattice: Option<&Lattice<'_>>,
-    input: impl BufRead,
-    mut out: impl Write,
-) -> Result<bool> {
-    let n = usize::from(policy.state_len);
+pub fn act(controller: &AnyController<'_>, input: impl BufRead, mut out: impl Write) -> Result<bool> {
+    let n = controller.state_len();
     let mut all_good = true;
     for (i, line) in input.lines().enumerate() {
         let line = line.context("cannot read the input")?;
         let reply = parse_state(&line, n)
             .map_err(anyhow::Error::msg)
-            .and_then(|s| decide_readings(policy, lattice, &s))
-            .map(|codes| answer_line(policy, &codes));
+            .and_then(|s| decide_codes(controller, &s))
+            .map(|codes| answer_line(controller, &codes));
         match reply {
             Ok(answer) => writeln!(out, "{answer}")?,
             Err(e) => {
@@ -88,9 +82,9 @@ pub fn read_states(path: &Path, expected: usize) -> Result<Vec<Vec<f64>>> {
 }
 
 /// The answer line of a decision: the codes, then their physical values with 6 decimals.
-pub fn answer_line(policy: &AnyPolicy, codes: &[u16]) -> String {
+pub fn answer_line(controller: &AnyController<'_>, codes: &[u16]) -> String {
     let codes_text: Vec<String> = codes.iter().map(u16::to_string).collect();
-    let values: Vec<String> = codes_to_values(policy, codes)
+    let values: Vec<String> = codes_to_values(controller.policy(), codes)
         .iter()
         .map(|v| format!("{v:.6}"))
         .collect();

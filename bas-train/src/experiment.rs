@@ -13,7 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::eval::{blob_controller, evaluate, f64_controller, load_with_lattice, mean_ci95};
+use crate::eval::{blob_controller, evaluate, f64_controller, load_controller, mean_ci95};
 use crate::plant::Domain;
 use crate::plot::{learning_curves, Curve};
 use crate::reference::{evaluate_reference, reference};
@@ -190,11 +190,11 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
             let n = fixed
                 .to_blob_separable(&mut buf)
                 .map_err(|e| anyhow!("blob: {e}"))?;
-            let (fixed, lattice) = load_with_lattice(&buf[..n])?;
+            let controller = load_controller(&buf[..n])?;
             let test_seed = 7_000_000 + rep as u64;
             let rf = evaluate(
                 plant.as_ref(),
-                &blob_controller(&fixed, lattice),
+                &blob_controller(&controller),
                 cfg.eval_episodes,
                 test_seed,
             );

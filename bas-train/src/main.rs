@@ -4,7 +4,6 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use bas_embedded::blob::Header;
-use bas_embedded::separable::Lattice;
 use bas_embedded::{Features, Search};
 use bas_train::eval::{self, evaluate};
 use bas_train::export::{export, load_blob};
@@ -99,6 +98,9 @@ enum Command {
         /// Where to write the blob.
         #[arg(long)]
         out: PathBuf,
+        /// Also print the quantisation report as one JSON object, the last line.
+        #[arg(long)]
+        json: bool,
     },
     /// Show what is inside a blob.
     Inspect {
@@ -318,22 +320,43 @@ fn sample_cmd(
     Ok(())
 }
 
-fn export_cmd(model_path: &Path, out: &Path) -> Result<()> {
+fn export_cmd(model_path: &Path, out: &Path, json: bool) -> Result<()> {
     let model = Model::load(model_path)?;
     let (blob, report) = export(&model)?;
     bas_train::write_atomic(out, &blob)?;
     println!(
-        "wrote {} ({} bytes, {} weights, weight exponent {}); max weight rounding {:.2e} of the largest; \
-         on {} training states fixed point and f64 choose the same codes in {:.1} %, codes within one step in {:.1} %",
+        "wrote {} ({} bytes, {} weights, weight exponent {}, decision path {}); max weight rounding {:.2e} of the largest",
         out.display(),
         report.blob_bytes,
         report.weights,
         report.weight_exp,
-        report.max_weight_error,
-        report.probes,
-        100.0 * report.agreement,
-        100.0 * report.within_one_code
+        report.decision_path,
+        report.max_weight_rounding,
     );
+    if let (Some(same), Some(near)) = (report.agreement_closed_loop, report.within_one_code) {
+        println!(
+            "on {} closed-loop states fixed point and f64 choose the same codes in {:.2} %, within one step in {:.2} %; \
+             {} near-ties (margin below the error bound {:.2e}), {} other disagreements",
+            report.closed_loop_states,
+            100.0 * same,
+            100.0 * near,
+            report.near_ties,
+            report.margin_bound,
+            report.unexplained
+        );
+    }
+    println!(
+        "on {} training states the same codes in {:.1} %, within one step in {:.1} %",
+        report.training_states,
+        100.0 * report.agreement_training,
+        100.0 * report.within_one_code_training
+    );
+    if let Some(w) = report.warning() {
+        eprintln!("warning: {w}");
+    }
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    }
     Ok(())
 }
 
@@ -397,26 +420,25 @@ fn inspect_cmd(path: &Path) -> Result<()> {
         policy.weight_exp,
         policy.weight_exp
     );
-    if h.trailer_len > 0 {
-        match Lattice::from_blob(&bytes, &policy) {
-            Ok(Some(l)) => println!(
-                "lattice tables (Gaussian fast path, {} bytes, checked against the weights): {l}",
-                h.trailer_len
-            ),
-            Ok(None) => {}
-            Err(e) => println!("lattice tables: refused ({e})"),
-        }
+    match eval::load_controller(&bytes) {
+        Ok(c) if h.trailer_len > 0 => println!(
+            "decision path: {:?}; tables ({} bytes, checked against the weights): {}",
+            c.path(),
+            h.trailer_len,
+            c.tables()
+        ),
+        Ok(c) => println!("decision path: {:?}", c.path()),
+        Err(e) => println!("tables: refused ({e})"),
     }
     Ok(())
 }
 
 fn act_cmd(path: &Path) -> Result<bool> {
     let (_, bytes) = load_blob(path)?;
-    // The firmware's decision: through the blob's lattice tables when it has them.
-    let (policy, lattice) = eval::load_with_lattice(&bytes)?;
+    // The firmware's decision: the controller takes the path the blob says.
+    let controller = eval::load_controller(&bytes)?;
     bas_train::act::act(
-        &policy,
-        lattice.as_ref(),
+        &controller,
         std::io::stdin().lock(),
         std::io::stdout().lock(),
     )
@@ -441,13 +463,13 @@ fn demo_cmd(dir: &Path, episodes: usize, seed: u64) -> Result<()> {
     model.save(&model_path)?;
     print_train(&model, &model_path);
     println!("2/4 exporting the fixed-point blob");
-    export_cmd(&model_path, &blob_path)?;
+    export_cmd(&model_path, &blob_path, false)?;
     println!("3/4 running the fixed-point controller (bas-embedded) in closed loop, 20 test episodes of 3000 steps");
     let bytes = std::fs::read(&blob_path)
         .with_context(|| format!("cannot read {}", blob_path.display()))?;
-    let (policy, lattice) = eval::load_with_lattice(&bytes)?;
+    let controller = eval::load_controller(&bytes)?;
     let plant = Domain::Pendulum.plant();
-    let ctl = eval::blob_controller(&policy, lattice);
+    let ctl = eval::blob_controller(&controller);
     let report = evaluate(plant.as_ref(), &ctl, 20, 7);
     println!(
         "    mean total reward {:.1} ± {:.1} (95 %), {:.0} % of episodes balanced for 3000 steps, mean {:.0} steps (best possible 3000)",
@@ -528,7 +550,7 @@ fn run() -> Result<ExitCode> {
             out,
             spec_out,
         } => sample_cmd(domain, episodes, seed, &out, spec_out.as_deref())?,
-        Command::Export { model, out } => export_cmd(&model, &out)?,
+        Command::Export { model, out, json } => export_cmd(&model, &out, json)?,
         Command::Inspect { blob } => inspect_cmd(&blob)?,
         Command::Act { policy } => {
             if !act_cmd(&policy)? {

@@ -76,7 +76,8 @@ pub fn run_on(
         bail!("--episodes must be at least 1");
     }
     let (_, bytes) = load_blob(policy_path)?;
-    let (policy, lattice) = bas_train::eval::load_with_lattice(&bytes)?;
+    let controller = bas_train::eval::load_controller(&bytes)?;
+    let policy = controller.policy();
     if usize::from(policy.state_len) != plant.state_names().len()
         || policy.action.dims.len() != plant.action_variables().len()
     {
@@ -91,7 +92,7 @@ pub fn run_on(
         );
     }
     // The firmware's own decision path (lattice tables for a Gaussian blob).
-    let ctl = blob_controller(&policy, lattice);
+    let ctl = blob_controller(&controller);
     let report = evaluate(plant, &ctl, episodes, seed);
     // Decision throughput, measured on the start states of the episodes.
     let mut rng = bas_train::eval::episode_rng(seed, 0);
@@ -109,7 +110,7 @@ pub fn run_on(
     let mut sink = 0u32;
     for _ in 0..reps {
         for s in &probe {
-            if let Ok(a) = policy.decide_with_lattice(lattice.as_ref(), std::hint::black_box(s)) {
+            if let Ok(a) = controller.decide(std::hint::black_box(s)) {
                 sink = sink.wrapping_add(u32::from(a.codes.first().copied().unwrap_or(0)));
             }
         }

@@ -7,7 +7,7 @@
 //!    states from a file in `bas-train act`'s line format and converts them as the firmware's
 //!    rule says (saturation, NaN reads as 0);
 //! 2. computes the host's fixed-point decision for every state of the trace
-//!    (`bas_train::eval::decide_codes`, the decision `act` makes; bas-embedded, the same code
+//!    (`bas_embedded::Controller::decide`, the decision `act` makes; bas-embedded, the same code
 //!    the firmware runs);
 //! 3. builds the firmware crate (`firmware-sim/firmware`, its own workspace) in release for
 //!    the target with the blob embedded (`BAS_POLICY`), in the shared target directory
@@ -32,10 +32,9 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 use bas_embedded::num::input_from_f64;
 use bas_embedded::pwm::DutyScale;
-use bas_embedded::separable::Lattice;
-use bas_embedded::{AnyPolicy, Features, Kernel, Search};
+use bas_embedded::{AnyController, AnyPolicy, DecisionPath, Features, Kernel, Search};
 use bas_train::act::{answer_line, read_states};
-use bas_train::eval::{decide_codes, episode, episode_rng, fixed_controller, readings_to_input};
+use bas_train::eval::{blob_controller, episode, episode_rng, load_controller};
 use bas_train::plant::Domain;
 use fixed::types::I16F16;
 use serde::Serialize;
@@ -244,9 +243,14 @@ pub fn infer_domain(policy: &AnyPolicy) -> Domain {
 
 /// A golden trace: fixed-point states from closed-loop host runs of the blob's own
 /// controller, `n` in all, the last few of them edge states.
-pub fn golden_trace(policy: &AnyPolicy, domain: Domain, n: usize, seed: u64) -> Vec<Vec<I16F16>> {
+pub fn golden_trace(
+    controller: &AnyController<'_>,
+    domain: Domain,
+    n: usize,
+    seed: u64,
+) -> Vec<Vec<I16F16>> {
     let plant = domain.plant();
-    let width = usize::from(policy.state_len);
+    let width = controller.state_len();
     let mut edges: Vec<Vec<I16F16>> = vec![
         vec![I16F16::ZERO; width],
         vec![I16F16::MAX; width],
@@ -260,7 +264,7 @@ pub fn golden_trace(policy: &AnyPolicy, domain: Domain, n: usize, seed: u64) -> 
     ];
     edges.truncate(n);
     let want = n - edges.len();
-    let ctl = fixed_controller(policy);
+    let ctl = blob_controller(controller);
     let mut trace: Vec<Vec<I16F16>> = Vec::with_capacity(n);
     // Several episodes, so that the trace covers several starts; each contributes at most a
     // quarter of the trace (an episode that balances would otherwise fill it alone).
@@ -338,18 +342,27 @@ impl Drop for DirLock {
 
 /// Cargo features of the firmware for a policy: only the kernel table (and the feature family)
 /// it uses is linked.
-fn firmware_features(policy: &AnyPolicy) -> &'static str {
-    match &policy.features {
-        Features::Rbf {
-            kernel: Kernel::Thesis,
-            ..
-        } => "kernel-thesis",
-        Features::Rbf {
-            kernel: Kernel::Gaussian,
-            ..
-        } => "kernel-gaussian",
+fn firmware_features(controller: &AnyController<'_>) -> &'static str {
+    let general = controller.path() == DecisionPath::General;
+    match (&controller.policy().features, general) {
+        // The tabled paths: no general search linked.
+        (_, false) => "kernel-gaussian",
+        (
+            Features::Rbf {
+                kernel: Kernel::Thesis,
+                ..
+            },
+            _,
+        ) => "kernel-thesis,general-search",
+        (
+            Features::Rbf {
+                kernel: Kernel::Gaussian,
+                ..
+            },
+            _,
+        ) => "kernel-gaussian,general-search",
         // Polynomial features read no kernel table; one must be linked all the same.
-        _ => "kernel-thesis,poly",
+        _ => "kernel-thesis,poly,general-search",
     }
 }
 
@@ -591,7 +604,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         // The user's readings, converted as the firmware's rule says.
         (Some(path), _) => read_states(path, usize::from(policy.state_len))?
             .iter()
-            .map(|s| readings_to_input(s))
+            .map(|s| s.iter().map(|&x| input_from_f64(x)).collect())
             .collect(),
         (None, Some(domain)) => {
             if opts.states < 1 {
@@ -599,7 +612,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             }
             // The trace comes from the blob's own closed loop, whatever search the firmware
             // runs.
-            golden_trace(&policy, domain, opts.states, opts.seed)
+            golden_trace(&load_controller(&bytes)?, domain, opts.states, opts.seed)
         }
         (None, None) => bail!("no trace: give a plant or a trace file"),
     };
@@ -630,22 +643,20 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         run_dir.join("trace.bin"),
         trace_bytes(&trace, usize::from(policy.state_len)),
     )?;
-    // The host's decisions, from the blob the firmware embeds. The firmware loads it in
-    // place (`load_blob`): check that this gives the very policy `from_blob` gives.
-    let host = AnyPolicy::from_blob(&blob).map_err(|e| anyhow!("{e}"))?;
-    let mut in_place = AnyPolicy::EMPTY;
-    in_place
-        .load_blob(&blob)
-        .map_err(|e| anyhow!("load_blob refuses the blob: {e}"))?;
-    if in_place != host {
-        bail!("load_blob and from_blob load different policies from the blob");
+    // The host's decisions, from the blob the firmware embeds, through the same
+    // `Controller` the firmware loads it into (in place): check that this gives the very
+    // policy the by-value decoder `Policy::from_blob` gives.
+    let host = load_controller(&blob)?;
+    let by_value = AnyPolicy::from_blob(&blob).map_err(|e| anyhow!("{e}"))?;
+    if host.policy() != &by_value {
+        bail!("the in-place and the by-value decoders load different policies from the blob");
     }
-    let lattice = Lattice::from_blob(&blob, &host).map_err(|e| anyhow!("{e}"))?;
     let expected: Vec<Vec<u16>> = trace
         .iter()
         .map(|s| {
-            decide_codes(&host, lattice.as_ref(), s)
-                .with_context(|| "the host refuses a trace state".to_string())
+            host.decide(s)
+                .map(|a| a.codes.to_vec())
+                .map_err(|e| anyhow!("the host refuses a trace state: {e}"))
         })
         .collect::<Result<_>>()?;
 
@@ -659,7 +670,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     let text = run_qemu(&elf, &run_dir, opts.target, opts.timeout)?;
     let qemu_seconds = t0.elapsed().as_secs_f64();
     std::fs::write(run_dir.join("qemu.out"), &text)?;
-    let out = parse_output(&text, host.action.dims.len())?;
+    let out = parse_output(&text, host.action_space().dims.len())?;
     if out.end != Some(trace.len()) || out.decisions.len() != trace.len() {
         bail!(
             "the firmware made {} decisions of {} (end line {:?})",
@@ -680,7 +691,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     let empty = out.cal[0] as f64;
     let instr = |ticks: u64| ((ticks as f64 - empty) / ratio).round().max(0.0) as u64;
     let counts: Vec<u64> = out.decisions.iter().map(|d| instr(d.2)).collect();
-    let dim0 = host.action.dims.first().copied();
+    let dim0 = host.action_space().dims.first().copied();
     let scale = dim0.map(|d| DutyScale::new(4000, &d));
     let mut mismatches = 0;
     let mut pwm_mismatches = 0;
@@ -696,12 +707,12 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             .map_or("(none: the user's trace)", |d| d.plant().name())
             .to_string(),
         trace_file: opts.trace.as_ref().map(|p| p.display().to_string()),
-        kernel: match &host.features {
+        kernel: match &host.policy().features {
             Features::Rbf { kernel, .. } => format!("{kernel:?}").to_lowercase(),
             Features::Poly { .. } => "poly".into(),
         },
-        search: format!("{:?}", host.search).to_lowercase(),
-        separable: lattice.is_some(),
+        search: format!("{:?}", host.policy().search).to_lowercase(),
+        separable: host.path() != DecisionPath::General,
         decisions: out.decisions.len(),
         mismatches,
         pwm_mismatches,
