@@ -99,18 +99,23 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     /// ```
     pub fn load(&mut self, blob: &'a [u8]) -> Result<(), Error> {
         self.path = DecisionPath::Unloaded;
-        let loaded = match self.policy.load_blob(blob) {
-            Ok(()) => self.read_tables(blob),
-            Err(e) => Err(e),
-        };
-        match loaded {
-            Ok(p) => self.path = p,
-            Err(_) => {
+        // (Errors are returned where they arise, not moved through a combined result: on
+        // Cortex-M0 that move links a memory-copy routine.)
+        if let Err(e) = self.policy.load_blob(blob) {
+            self.tables.clear();
+            return Err(e);
+        }
+        match self.read_tables(blob) {
+            Ok(p) => {
+                self.path = p;
+                Ok(())
+            }
+            Err(e) => {
                 self.policy.clear();
                 self.tables.clear();
+                Err(e)
             }
         }
-        loaded.map(|_| ())
     }
 
     /// Which tables the blob carries, and so which path its decisions take; refuses a blob

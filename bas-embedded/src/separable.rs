@@ -98,7 +98,7 @@ struct DimTable<'a> {
     offsets: [i16; MAX_CENTRES],
     /// The table's entries (4 little-endian bytes each), in place in the blob; empty when
     /// the node tables cover every level.
-    table: &'a [[u8; 4]],
+    table: Option<&'a [[u8; 4]]>,
 }
 
 /// The action-factor and node tables of a blob, read in place.
@@ -117,9 +117,9 @@ pub struct Lattice<'a> {
     node_shifts: [u8; crate::action::MAX_BITS as usize],
     /// The node tables' low halves: tree nodes in heap order, `node_cells` entries each, in
     /// place.
-    node_lo: &'a [[u8; 2]],
+    node_lo: Option<&'a [[u8; 2]]>,
     /// Their high bytes, in the same order.
-    node_hi: &'a [u8],
+    node_hi: Option<&'a [u8]>,
     /// The action centres are off the search lattice (flag [`FREE_CENTRES`]): every level
     /// is tabled, the offsets are unused.
     free: bool,
@@ -237,21 +237,41 @@ fn free_factor(
     i128::from(libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32)
 }
 
+impl DimTable<'_> {
+    /// The factor table (empty when there is none). (The tables are options so that an empty
+    /// reader is all zeros: a `static` of it then costs no flash.)
+    #[inline(always)]
+    fn table(&self) -> &[[u8; 4]] {
+        self.table.unwrap_or(&[])
+    }
+}
+
 impl<'a> Lattice<'a> {
+    /// The node tables' low halves (empty when there are none).
+    #[inline(always)]
+    fn node_lo(&self) -> &'a [[u8; 2]] {
+        self.node_lo.unwrap_or(&[])
+    }
+    /// The node tables' high bytes.
+    #[inline(always)]
+    fn node_hi(&self) -> &'a [u8] {
+        self.node_hi.unwrap_or(&[])
+    }
+
     /// No tables: what [`read`](Self::read) fills.
     pub const EMPTY: Lattice<'static> = Lattice {
         dims: [DimTable {
             centres: 0,
             offsets: [0; MAX_CENTRES],
-            table: &[],
+            table: None,
         }; MAX_DIMS],
         n_dims: 0,
         shift: 0,
         node_levels: 0,
         node_cells: 0,
         node_shifts: [0; crate::action::MAX_BITS as usize],
-        node_lo: &[],
-        node_hi: &[],
+        node_lo: None,
+        node_hi: None,
         free: false,
     };
 
@@ -291,15 +311,15 @@ impl<'a> Lattice<'a> {
         for d in self.dims.iter_mut() {
             d.centres = 0;
             d.offsets = [0; MAX_CENTRES];
-            d.table = &[];
+            d.table = None;
         }
         self.n_dims = 0;
         self.shift = 0;
         self.node_levels = 0;
         self.node_cells = 0;
         self.node_shifts = [0; crate::action::MAX_BITS as usize];
-        self.node_lo = &[];
-        self.node_hi = &[];
+        self.node_lo = None;
+        self.node_hi = None;
         self.free = false;
     }
 
@@ -383,7 +403,7 @@ impl<'a> Lattice<'a> {
             if !rest.is_empty() || entries.len() != len {
                 return Err(bad);
             }
-            slot.table = entries;
+            slot.table = Some(entries);
             // Every search point of the dimension must find its distance in the table.
             let top = i32::from(policy.action.dims.get(j).ok_or(bad)?.max_code()).saturating_mul(2);
             for c in 0..slot.centres {
@@ -450,8 +470,8 @@ impl<'a> Lattice<'a> {
             }
             lat.node_levels = levels;
             lat.node_cells = m;
-            lat.node_lo = lo;
-            lat.node_hi = hi;
+            lat.node_lo = Some(lo);
+            lat.node_hi = Some(hi);
         }
         if at != t.len() {
             return Err(bad);
@@ -462,10 +482,10 @@ impl<'a> Lattice<'a> {
             .dims
             .first()
             .is_some_and(|d| lat.tables_every_level(d));
-        if (lat.free || lat.dims.iter().take(nd).any(|d| d.table.is_empty())) && !every {
+        if (lat.free || lat.dims.iter().take(nd).any(|d| d.table().is_empty())) && !every {
             return Err(bad);
         }
-        if lat.free && lat.dims.iter().take(nd).any(|d| !d.table.is_empty()) {
+        if lat.free && lat.dims.iter().take(nd).any(|d| !d.table().is_empty()) {
             return Err(bad);
         }
         // c_j = Σ_i w_ij g_i with g ≤ 2^30: |c_j| ≤ Σ|w| · 2^30; shift so that Σ_j |c_j| < 2^31.
@@ -493,7 +513,7 @@ impl<'a> Lattice<'a> {
         let bad = Error::Invalid("trailer: lattice tables are not the policy's");
         for (d, axis) in self.dims.iter().zip(&policy.action_axes).take(self.n_dims) {
             let step = axis.step.to_num::<f64>();
-            for (k, e) in d.table.iter().enumerate() {
+            for (k, e) in d.table().iter().enumerate() {
                 if i32::from_le_bytes(*e) != factor_q30(k, step) {
                     return Err(bad);
                 }
@@ -501,7 +521,7 @@ impl<'a> Lattice<'a> {
         }
         if self.node_levels > 0 {
             let d = self.dims.first().ok_or(bad)?;
-            let mut want = self.node_lo.iter().zip(self.node_hi);
+            let mut want = self.node_lo().iter().zip(self.node_hi());
             let mut ok = true;
             let factor = policy.action_factor(self.free, &d.offsets).ok_or(bad)?;
             let mut k = 0usize;
@@ -538,13 +558,13 @@ impl<'a> Lattice<'a> {
         // whose length is the same for every node.
         #[cfg(not(any(armv6m, armv8m_base)))]
         let (lo, hi) = (
-            self.node_lo.get(at..).unwrap_or(&[]),
-            self.node_hi.get(at..).unwrap_or(&[]),
+            self.node_lo().get(at..).unwrap_or(&[]),
+            self.node_hi().get(at..).unwrap_or(&[]),
         );
         #[cfg(any(armv6m, armv8m_base))]
         let (lo, hi) = (
-            self.node_lo.get(at..at.wrapping_add(m)).unwrap_or(&[]),
-            self.node_hi.get(at..at.wrapping_add(m)).unwrap_or(&[]),
+            self.node_lo().get(at..at.wrapping_add(m)).unwrap_or(&[]),
+            self.node_hi().get(at..at.wrapping_add(m)).unwrap_or(&[]),
         );
         let k = k.get(..m).unwrap_or(&[]);
         #[cfg(not(any(armv6m, armv8m_base)))]
@@ -612,7 +632,7 @@ impl core::fmt::Display for Lattice<'_> {
                 "node tables for the top {} level(s), {} state cell(s) a node ({} bytes); ",
                 self.node_levels,
                 self.node_cells,
-                self.node_lo.len().saturating_mul(NODE_ENTRY)
+                self.node_lo().len().saturating_mul(NODE_ENTRY)
             )?;
         }
         for (j, d) in self.dims.iter().enumerate().take(self.n_dims) {
@@ -620,7 +640,7 @@ impl core::fmt::Display for Lattice<'_> {
                 f.write_str("; ")?;
             }
             write!(f, "dimension {j}: {} centres, ", d.centres)?;
-            match d.table.len() {
+            match d.table().len() {
                 0 => f.write_str("no factor table (not needed)")?,
                 n => write!(f, "factor table of {n} entries")?,
             }
@@ -852,8 +872,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                         let n = d.centres.min(c.len()).min(MAX_CENTRES);
                         let offsets = d.offsets.get(..n).unwrap_or(&[]);
                         for (o, cj) in offsets.iter().zip(c.get(..n).unwrap_or(&[])) {
-                            let f = Lattice::factor(d.table, *o, l)
-                                .wrapping_sub(Lattice::factor(d.table, *o, r));
+                            let f = Lattice::factor(d.table(), *o, l)
+                                .wrapping_sub(Lattice::factor(d.table(), *o, r));
                             acc = Fixed::mac(acc, cj.to_bits(), I2F30::from_bits(f));
                         }
                         acc
@@ -890,7 +910,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             (Some(d), [h0]) if lat.n_dims == 1 => {
                 let mut acc = 0i64;
                 for (o, cj) in d.offsets.iter().zip(c).take(d.centres) {
-                    let a = Lattice::factor(d.table, *o, *h0);
+                    let a = Lattice::factor(d.table(), *o, *h0);
                     acc = Fixed::mac(acc, cj.to_bits(), fixed::types::I2F30::from_bits(a));
                 }
                 acc
@@ -900,7 +920,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 let mut f = [[0i32; MAX_CENTRES]; MAX_DIMS];
                 for ((fd, d), hd) in f.iter_mut().zip(lat.dims.iter()).zip(h).take(lat.n_dims) {
                     for (slot, o) in fd.iter_mut().zip(d.offsets.iter()).take(d.centres) {
-                        *slot = Lattice::factor(d.table, *o, *hd);
+                        *slot = Lattice::factor(d.table(), *o, *hd);
                     }
                 }
                 let mut idx = [0usize; MAX_DIMS];
@@ -1261,7 +1281,7 @@ mod tests {
         assert_eq!(usize::from(h.trailer_len), node_at + 255 * 5 * 3);
         let lat = Lattice::from_blob(&b, &loaded).unwrap().expect("tables");
         assert_eq!((lat.n_dims, lat.node_levels, lat.node_cells), (1, 8, 5));
-        assert!(lat.dims[0].table.is_empty());
+        assert!(lat.dims[0].table().is_empty());
         assert!(lat.tables_every_level(&p.action.dims[0]));
         assert_eq!(
             lat.to_string(),
@@ -1496,7 +1516,7 @@ mod tests {
             let lp = Lattice::from_blob(&part, &p).unwrap().unwrap();
             let ln = Lattice::from_blob(&none, &p).unwrap().unwrap();
             assert_eq!((lf.node_levels, lp.node_levels, ln.node_levels), (8, 4, 0));
-            assert_eq!(lp.dims[0].table.len(), 511);
+            assert_eq!(lp.dims[0].table().len(), 511);
             assert!(p.decide_tabled(&lp, &[I16F16::ZERO; 2]).is_err());
             let dim = p.action.dims[0];
             let (mut parted, mut n) = (0, 0);

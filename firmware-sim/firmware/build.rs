@@ -2,9 +2,11 @@
 //!
 //! - `memory.x`: from `BAS_MEMORY_X` (a path) if set, else the QEMU board of the target
 //!   (thumbv7m: lm3s6965evb, thumbv6m: microbit).
-//! - The policy: `BAS_POLICY` names a blob made by `bas-train export`. Its header gives the
-//!   capacities the firmware is built with (state variables, action dimensions, weights),
-//!   so the decoded policy takes no more RAM than it needs.
+//! - The policy: `BAS_POLICY` names a blob made by `bas-train export`. Its header (read by
+//!   bas-embedded's own `Header::read`) gives the capacities the firmware is built with
+//!   (state variables, action dimensions, weights), so the controller takes no more RAM than
+//!   it needs; the build refuses a blob whose decision path or kernel the enabled features
+//!   leave out, naming the feature.
 use std::fmt::Write as _;
 use std::{env, fs, path::PathBuf, process};
 
@@ -57,32 +59,33 @@ fn main() {
     println!("cargo:rerun-if-changed={}", path.display());
     let blob =
         fs::read(&path).unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
-    if blob.len() < 20 || &blob[0..4] != b"BASC" {
-        fail(&format!(
-            "BAS_POLICY={}: not a policy blob (no BASC header)",
-            path.display()
-        ));
-    }
-    let state_len = usize::from(blob[6]);
-    let dims = usize::from(blob[7]);
-    let weights = usize::from(u16::from_le_bytes([blob[8], blob[9]]));
-    // Header bytes 10..12: the trailer's length (lattice tables of the Gaussian fast path).
-    let trailer_len = usize::from(u16::from_le_bytes([blob[10], blob[11]]));
-    let has_lattice = trailer_len != 0;
-    // Node tables for every level (one dimension): its factor table's length K, at trailer
-    // bytes 10..12, is 0 (see bas_embedded::separable). The loader checks it again.
-    let payload_len = u32::from_le_bytes([blob[12], blob[13], blob[14], blob[15]]) as usize;
-    let trailer_at = 16 + payload_len;
-    let all_tabled = has_lattice
-        && dims == 1
-        && blob
-            .get(trailer_at + 10..trailer_at + 12)
-            .is_some_and(|k| k == [0, 0]);
-    if state_len == 0 || dims == 0 || weights == 0 {
-        fail(&format!(
-            "BAS_POLICY={}: empty header counts",
-            path.display()
-        ));
+    // The blob's header and decision path, read by bas-embedded itself.
+    let header = bas_embedded::blob::Header::read(&blob)
+        .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
+    let controller = bas_embedded::AnyController::from_blob(&blob)
+        .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
+    let state_len = usize::from(header.state_len);
+    let dims = usize::from(header.action_dims);
+    let weights = usize::from(header.weights);
+    // The features this blob needs: its decision path's, and its kernel's table.
+    let kernel = match &controller.policy().features {
+        bas_embedded::Features::Rbf {
+            kernel: bas_embedded::Kernel::Thesis,
+            ..
+        } => "kernel-thesis",
+        bas_embedded::Features::Rbf { .. } => "kernel-gaussian",
+        bas_embedded::Features::Poly { .. } => "poly",
+    };
+    for feature in [controller.path().cargo_feature(), kernel] {
+        let var = format!("CARGO_FEATURE_{}", feature.to_uppercase().replace('-', "_"));
+        if env::var_os(&var).is_none() {
+            fail(&format!(
+                "BAS_POLICY={}: this blob decides by the {:?} path and needs the firmware feature \
+                 `{feature}` (build with --features {feature}, or let `firmware-sim qemu` pick)",
+                path.display(),
+                controller.path()
+            ));
+        }
     }
     fs::write(out.join("policy.bas"), &blob).unwrap_or_else(|e| fail(&format!("policy.bas: {e}")));
     let mut src = String::new();
@@ -92,20 +95,10 @@ fn main() {
     let _ = writeln!(src, "pub const DIMS: usize = {dims};");
     let _ = writeln!(src, "/// Weights of the embedded policy.");
     let _ = writeln!(src, "pub const WEIGHTS: usize = {weights};");
+    let _ = writeln!(src, "/// The controller type, sized exactly for the blob.");
     let _ = writeln!(
         src,
-        "/// Whether the blob carries lattice tables (else the fast path is not linked)."
-    );
-    let _ = writeln!(src, "pub const HAS_LATTICE: bool = {has_lattice};");
-    let _ = writeln!(
-        src,
-        "/// Whether its node tables cover every level (then only that decision path is linked)."
-    );
-    let _ = writeln!(src, "pub const ALL_TABLED: bool = {all_tabled};");
-    let _ = writeln!(src, "/// The policy type, sized exactly for the blob.");
-    let _ = writeln!(
-        src,
-        "pub type FwPolicy = bas_embedded::Policy<bas_embedded::Fixed, STATE_LEN, DIMS, WEIGHTS>;"
+        "pub type FwController = bas_embedded::Controller<'static, STATE_LEN, DIMS, WEIGHTS>;"
     );
     let _ = writeln!(src, "/// The blob, in flash, 4-byte aligned.");
     let _ = writeln!(

@@ -12,13 +12,13 @@
 //! Output (one record per line, numbers in hexadecimal):
 //! ```text
 //! cal <ticks empty window> <ticks short spin> <ticks long spin> <instructions long - short>
-//! load <ticks of Policy::from_blob>
+//! load <ticks of Controller::load>
 //! d <code>... <duty of dimension 0> <ticks>       one per state of the trace
 //! mem <stack bytes, whole run> <stack bytes, decisions only>
 //! end <decisions>
 //! ```
 //! A failure prints `err <what>` and exits QEMU with status 1; `what` is one word (flash is
-//! scarce): `load` (the blob does not load), `lattice` (bad lattice tables), `dims`, `open`
+//! scarce): `load` (the blob, or its tables, do not load), `dims`, `open`
 //! (no `trace.bin`), `header`, `width` (the trace's state length is not the policy's),
 //! `truncated`, `decide` (a state was refused).
 //!
@@ -31,7 +31,6 @@ use core::arch::asm;
 use core::hint::black_box;
 
 use bas_embedded::pwm::PwmChannel;
-use bas_embedded::separable::Lattice;
 use bas_embedded::{Action, Error};
 use cortex_m::peripheral::{syst::SystClkSource, SYST};
 use cortex_m_rt::entry;
@@ -47,7 +46,7 @@ pub struct Aligned<T: ?Sized>(pub T);
 mod policy {
     include!(concat!(env!("OUT_DIR"), "/policy.rs"));
 }
-use policy::{FwPolicy, ALL_TABLED, BLOB, DIMS, HAS_LATTICE, STATE_LEN};
+use policy::{FwController, BLOB, DIMS, STATE_LEN};
 
 /// The device part of the vector table: one entry (cortex-m-rt wants at least one; no
 /// interrupt is enabled), instead of the 240 default entries (saves 956 bytes of flash).
@@ -74,20 +73,18 @@ extern "C" {
     static _stack_end: u32;
 }
 
-/// The decoded policy lives in static RAM (its size is part of `static_ram_bytes`).
-static mut POLICY: FwPolicy = FwPolicy::EMPTY;
+/// The controller lives in static RAM (its size is part of `static_ram_bytes`); its tables
+/// stay in the blob, in flash.
+static mut CONTROLLER: FwController = FwController::new();
 
-/// The blob's lattice tables (read in place from flash; this holds where they are).
-static mut TABLES: Lattice<'static> = Lattice::EMPTY;
-
-/// Decode the embedded blob into [`POLICY`] (once, at start-up).
+/// Load the embedded blob into [`CONTROLLER`] (once, at start-up).
 #[inline(never)]
-fn load() -> Option<&'static FwPolicy> {
-    // SAFETY: called once, before any other reference to POLICY exists.
-    let policy = unsafe { &mut *core::ptr::addr_of_mut!(POLICY) };
-    // In place: no copy of the policy on the stack (`from_blob` would return it by value).
-    policy.load_blob(black_box(&BLOB.0[..])).ok()?;
-    Some(policy)
+fn load() -> Option<&'static FwController> {
+    // SAFETY: called once, before any other reference to CONTROLLER exists.
+    let controller = unsafe { &mut *core::ptr::addr_of_mut!(CONTROLLER) };
+    // In place: no copy of the policy on the stack.
+    controller.load(black_box(&BLOB.0[..])).ok()?;
+    Some(controller)
 }
 
 /// `n` iterations of a two-instruction loop (`subs`, `bne`); n ≥ 1.
@@ -109,23 +106,10 @@ fn elapsed(t0: u32, t1: u32) -> u32 {
     t0.wrapping_sub(t1) & 0x00FF_FFFF
 }
 
-/// One decision, not inlined so that the timed window holds exactly the call. A blob with
-/// lattice tables (Gaussian kernel) decides through them, read in place from flash.
+/// One decision, not inlined so that the timed window holds exactly the call.
 #[inline(never)]
-fn decide(
-    policy: &FwPolicy,
-    lattice: Option<&Lattice<'_>>,
-    state: &[I16F16; STATE_LEN],
-) -> Result<Action<DIMS>, Error> {
-    // What `decide_with_lattice` does (and the host runs), with the choice made when the
-    // firmware is built: only one decision path is linked.
-    match lattice {
-        Some(l) if ALL_TABLED => policy.decide_tabled(l, state),
-        Some(l) if HAS_LATTICE => policy.decide_separable(l, state),
-        // Not reached: with tables in the blob the lattice was read (or the run failed).
-        _ if HAS_LATTICE => Err(Error::Invalid("lattice")),
-        _ => policy.decide(state),
-    }
+fn decide(controller: &FwController, state: &[I16F16; STATE_LEN]) -> Result<Action<DIMS>, Error> {
+    controller.decide(state)
 }
 
 /// A line of output built without `core::fmt`.
@@ -271,24 +255,11 @@ fn main() -> ! {
     let t0 = ticks();
     let loaded = load();
     let t1 = ticks();
-    let Some(policy) = loaded else {
+    let Some(controller) = loaded else {
         fail(&mut out, b"load")
     };
     line.start(b"load").num(elapsed(t0, t1)).send(&mut out);
-
-    // Known when the firmware is built: without tables neither their reader nor the fast
-    // path is linked (nor kept on the stack).
-    // Read in place, in static RAM (moving the tables' reader, or initialising a local copy
-    // of it, would link a memory-copy routine).
-    // SAFETY: the only reference to TABLES, taken once here.
-    let tables = unsafe { &mut *core::ptr::addr_of_mut!(TABLES) };
-    let has_tables = HAS_LATTICE
-        && match tables.read(&BLOB.0[..], policy) {
-            Ok(has) => has,
-            Err(_) => fail(&mut out, b"lattice"),
-        };
-    let lattice = has_tables.then_some(&*tables);
-    let Some(dim0) = policy.action.dims.first().copied() else {
+    let Some(dim0) = controller.action_space().dims.first().copied() else {
         fail(&mut out, b"dims")
     };
     let mut pwm = PwmChannel::new(sim_pwm::SimPwm::new(), &dim0);
@@ -322,7 +293,7 @@ fn main() -> ! {
         }
         let state = black_box(state);
         let t0 = ticks();
-        let action = decide(policy, lattice, &state);
+        let action = decide(controller, &state);
         let t1 = ticks();
         let spent = elapsed(t0, t1);
         let Ok(action) = action else {
