@@ -33,11 +33,13 @@ pub enum DecisionPath {
 impl DecisionPath {
     /// The bas-embedded cargo feature a build needs to take this path (a firmware built
     /// for one blob enables only that one): `general-search` for
-    /// [`General`](Self::General), `kernel-gaussian` for the tabled paths.
+    /// [`General`](Self::General), `kernel-gaussian` for [`NodeTables`](Self::NodeTables),
+    /// `factor-tables` (with `kernel-gaussian`) for [`Factored`](Self::Factored).
     pub fn cargo_feature(self) -> &'static str {
         match self {
             DecisionPath::General | DecisionPath::Unloaded => "general-search",
-            DecisionPath::NodeTables | DecisionPath::Factored => "kernel-gaussian",
+            DecisionPath::NodeTables => "kernel-gaussian",
+            DecisionPath::Factored => "factor-tables",
         }
     }
 }
@@ -99,28 +101,25 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     /// ```
     pub fn load(&mut self, blob: &'a [u8]) -> Result<(), Error> {
         self.path = DecisionPath::Unloaded;
-        // (Errors are returned where they arise, not moved through a combined result: on
-        // Cortex-M0 that move links a memory-copy routine.)
-        if let Err(e) = self.policy.load_blob(blob) {
+        // (Each result is returned as it is, not rebuilt from its error: on Cortex-M0 that
+        // move links a memory-copy routine.)
+        let loaded = self.policy.load_blob(blob);
+        if loaded.is_err() {
             self.tables.clear();
-            return Err(e);
+            return loaded;
         }
-        match self.read_tables(blob) {
-            Ok(p) => {
-                self.path = p;
-                Ok(())
-            }
-            Err(e) => {
-                self.policy.clear();
-                self.tables.clear();
-                Err(e)
-            }
+        let read = self.read_tables(blob);
+        if read.is_err() {
+            self.path = DecisionPath::Unloaded;
+            self.policy.clear();
+            self.tables.clear();
         }
+        read
     }
 
-    /// Which tables the blob carries, and so which path its decisions take; refuses a blob
-    /// whose path this build leaves out.
-    fn read_tables(&mut self, blob: &'a [u8]) -> Result<DecisionPath, Error> {
+    /// Which tables the blob carries, and so which path its decisions take (into
+    /// `self.path`); refuses a blob whose path this build leaves out.
+    fn read_tables(&mut self, blob: &'a [u8]) -> Result<(), Error> {
         #[cfg(feature = "kernel-gaussian")]
         if self.tables.read(blob, &self.policy)? {
             let every = self
@@ -129,20 +128,28 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
                 .dims
                 .first()
                 .is_some_and(|d| self.tables.tables_every_level(d));
-            return Ok(if every {
+            if !every && !cfg!(feature = "factor-tables") {
+                return Err(Error::Invalid(
+                    "trailer: factor tables, which this build leaves out (feature factor-tables)",
+                ));
+            }
+            self.path = if every {
                 DecisionPath::NodeTables
             } else {
                 DecisionPath::Factored
-            });
+            };
+            return Ok(());
         }
         #[cfg(not(feature = "kernel-gaussian"))]
-        if crate::blob::Header::read(blob)?.trailer_len != 0 {
+        // (The header was checked by the policy's loader.)
+        if matches!(crate::blob::Header::read(blob), Ok(h) if h.trailer_len != 0) {
             return Err(Error::Invalid(
                 "trailer: this build leaves the tabled paths out (feature kernel-gaussian)",
             ));
         }
         if cfg!(feature = "general-search") {
-            Ok(DecisionPath::General)
+            self.path = DecisionPath::General;
+            Ok(())
         } else {
             Err(Error::Invalid(
                 "blob: needs the general search, which this build leaves out \
@@ -170,7 +177,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         match self.path {
             #[cfg(feature = "kernel-gaussian")]
             DecisionPath::NodeTables => self.policy.decide_tabled(&self.tables, readings),
-            #[cfg(feature = "kernel-gaussian")]
+            #[cfg(all(feature = "kernel-gaussian", feature = "factor-tables"))]
             DecisionPath::Factored => self.policy.decide_separable(&self.tables, readings),
             #[cfg(feature = "general-search")]
             DecisionPath::General => self.policy.decide(readings),

@@ -343,10 +343,12 @@ impl Drop for DirLock {
 /// Cargo features of the firmware for a policy: only the kernel table (and the feature family)
 /// it uses is linked.
 fn firmware_features(controller: &AnyController<'_>) -> &'static str {
-    let general = controller.path() == DecisionPath::General;
+    let general = match controller.path() {
+        DecisionPath::NodeTables => return "kernel-gaussian",
+        DecisionPath::Factored => return "kernel-gaussian,factor-tables",
+        _ => true,
+    };
     match (&controller.policy().features, general) {
-        // The tabled paths: no general search linked.
-        (_, false) => "kernel-gaussian",
         (
             Features::Rbf {
                 kernel: Kernel::Thesis,
