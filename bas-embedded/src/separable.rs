@@ -184,7 +184,9 @@ fn for_each_node(dim: &Dimension, levels: u32, mut f: impl FnMut(u32, u32)) {
 
 /// The level (0-based) of tree node `node` in heap order.
 fn node_level(node: usize) -> usize {
-    (usize::BITS - node.wrapping_add(1).leading_zeros()).saturating_sub(1) as usize
+    usize::BITS
+        .wrapping_sub(node.wrapping_add(1).leading_zeros())
+        .saturating_sub(1) as usize
 }
 
 /// The exact node-table sums `b_i(node) = Σ_j w_ij (a_j(l) - a_j(r))` of the
@@ -227,13 +229,9 @@ fn lattice_factor(h: u32, o: i16, step: f64) -> i128 {
 /// The action factor `exp(-(y(h) - c)²/2)` of centre `c` anywhere (off the lattice) at
 /// half-code `h` of `axis`, Q2.30, from the fixed-point policy's own numbers (f64 through
 /// `libm`: the same bits on every platform).
-fn free_factor(
-    axis: &crate::policy::ActionAxis<Fixed>,
-    c: I8F24,
-    h: u32,
-) -> i128 {
-    let x = axis.origin.to_num::<f64>() + f64::from(h) * axis.step.to_num::<f64>()
-        - c.to_num::<f64>();
+fn free_factor(axis: &crate::policy::ActionAxis<Fixed>, c: I8F24, h: u32) -> i128 {
+    let x =
+        axis.origin.to_num::<f64>() + f64::from(h) * axis.step.to_num::<f64>() - c.to_num::<f64>();
     i128::from(libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32)
 }
 
@@ -526,7 +524,10 @@ impl<'a> Lattice<'a> {
             let factor = policy.action_factor(self.free, &d.offsets).ok_or(bad)?;
             let mut k = 0usize;
             node_sums(policy, d.centres, factor, self.node_levels, |x| {
-                let q = self.node_shifts.get(node_level(k / self.node_cells.max(1))).copied();
+                let q = self
+                    .node_shifts
+                    .get(node_level(k.checked_div(self.node_cells).unwrap_or(0)))
+                    .copied();
                 k = k.wrapping_add(1);
                 let e = want.next().map(|(l, h)| i128::from(entry24(*l, *h)));
                 ok &= e.is_some() && e == q.map(|q| x >> q);
@@ -953,15 +954,18 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// Whether every action centre lies on its dimension's search lattice (`c = y(o)` for an
     /// integer half-code `o` within ±30,000), so that its factors are `G(|h - o|)`.
     fn centres_on_lattice(&self, action_centres: &[heapless::Vec<I8F24, MAX_CENTRES>]) -> bool {
-        self.action_axes.iter().zip(action_centres).all(|(axis, cs)| {
-            let (origin, step) = (axis.origin.to_num::<f64>(), axis.step.to_num::<f64>());
-            step != 0.0
-                && cs.iter().all(|c| {
-                    let c = c.to_num::<f64>();
-                    let o = libm::round((c - origin) / step);
-                    libm::fabs(origin + o * step - c) <= 1e-6 && libm::fabs(o) <= 30_000.0
-                })
-        })
+        self.action_axes
+            .iter()
+            .zip(action_centres)
+            .all(|(axis, cs)| {
+                let (origin, step) = (axis.origin.to_num::<f64>(), axis.step.to_num::<f64>());
+                step != 0.0
+                    && cs.iter().all(|c| {
+                        let c = c.to_num::<f64>();
+                        let o = libm::round((c - origin) / step);
+                        libm::fabs(origin + o * step - c) <= 1e-6 && libm::fabs(o) <= 30_000.0
+                    })
+            })
     }
 
     /// The action factor of dimension 0's centre `j` at half-code `h` (Q2.30) as the node
@@ -1099,8 +1103,10 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             node_sums(self, na, &factor, levels, |x| {
                 row = row.saturating_add(x.unsigned_abs());
                 k = k.wrapping_add(1);
-                if k % state_cells.max(1) == 0 {
-                    if let Some(l) = largest.get_mut(node_level(k / state_cells.max(1) - 1)) {
+                if k.checked_rem(state_cells) == Some(0) {
+                    if let Some(l) = largest.get_mut(node_level(
+                        k.checked_div(state_cells).unwrap_or(1).wrapping_sub(1),
+                    )) {
                         *l = (*l).max(row);
                     }
                     row = 0;
@@ -1125,12 +1131,16 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             let count = ((1usize << levels).wrapping_sub(1)).saturating_mul(state_cells);
             node_sums(self, na, &factor, levels, |x| {
                 let q = shifts
-                    .get(node_level(k / state_cells.max(1)))
+                    .get(node_level(k.checked_div(state_cells).unwrap_or(0)))
                     .copied()
                     .unwrap_or(0);
                 let [b0, b1, b2, _] = ((x >> q) as i32).to_le_bytes();
-                fits &= put(at.saturating_add(2 * k), &[b0, b1]).is_some();
-                fits &= put(at.saturating_add(2 * count + k), &[b2]).is_some();
+                fits &= put(at.saturating_add(k.saturating_mul(2)), &[b0, b1]).is_some();
+                fits &= put(
+                    at.saturating_add(count.saturating_mul(2)).saturating_add(k),
+                    &[b2],
+                )
+                .is_some();
                 k = k.wrapping_add(1);
             })?;
             at = at.saturating_add(count.saturating_mul(NODE_ENTRY));

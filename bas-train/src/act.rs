@@ -21,7 +21,11 @@ use crate::eval::{codes_to_values, decide_codes};
 /// (decided as the firmware decides, by [`AnyController::decide`]), or
 /// `error line N: ...` for a line that is not `state_len` numbers. Flushes after every line
 /// (an external simulator waits for each answer). `Ok(false)` if any line was bad.
-pub fn act(controller: &AnyController<'_>, input: impl BufRead, mut out: impl Write) -> Result<bool> {
+pub fn act(
+    controller: &AnyController<'_>,
+    input: impl BufRead,
+    mut out: impl Write,
+) -> Result<bool> {
     let n = controller.state_len();
     let mut all_good = true;
     for (i, line) in input.lines().enumerate() {

@@ -63,8 +63,8 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         .map_err(|e| anyhow!("cannot write the blob: {e}"))?;
     buf.truncate(n);
     // The blob as the microcontroller will load it (its tables checked against the weights).
-    let controller = load_controller(&buf)
-        .map_err(|e| anyhow!("the blob does not read back: {e}"))?;
+    let controller =
+        load_controller(&buf).map_err(|e| anyhow!("the blob does not read back: {e}"))?;
     let back = fixed.dequantise();
     let largest = float
         .weights
@@ -122,7 +122,9 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         training_states: training.n,
         margin_bound,
         near_ties: closed.as_ref().map_or(training.near_ties, |t| t.near_ties),
-        unexplained: closed.as_ref().map_or(training.unexplained, |t| t.unexplained),
+        unexplained: closed
+            .as_ref()
+            .map_or(training.unexplained, |t| t.unexplained),
     };
     Ok((buf, report))
 }
@@ -132,7 +134,9 @@ impl ExportReport {
     /// (`None` when the closed-loop agreement is at least 99.9 % and every disagreement is a
     /// near-tie).
     pub fn warning(&self) -> Option<String> {
-        let agreement = self.agreement_closed_loop.unwrap_or(self.agreement_training);
+        let agreement = self
+            .agreement_closed_loop
+            .unwrap_or(self.agreement_training);
         if self.unexplained > 0 {
             return Some(format!(
                 "{} disagreement(s) of fixed point with f64 are not near-ties: a fixed-point \
@@ -204,7 +208,11 @@ impl Tally {
 /// `n` states from closed-loop runs of the blob's own controller on `domain`'s plant (test
 /// starts, seeded; each episode contributes at most a tenth of them, so that the states
 /// cover several starts).
-pub fn closed_loop_states(controller: &AnyController<'_>, domain: Domain, n: usize) -> Vec<Vec<f64>> {
+pub fn closed_loop_states(
+    controller: &AnyController<'_>,
+    domain: Domain,
+    n: usize,
+) -> Vec<Vec<f64>> {
     let plant = domain.plant();
     let ctl = blob_controller(controller);
     let per_episode = n.div_ceil(10).max(1);
@@ -240,7 +248,13 @@ fn margin_bound(controller: &AnyController<'_>, float: &AnyPolicyF64, rounding: 
     let (eps, slope) = match (&float.features, controller.path()) {
         (_, DecisionPath::NodeTables) => (4e-6, (-0.5f64).exp()),
         (_, DecisionPath::Factored) => (4e-6, (-0.5f64).exp()),
-        (Features::Rbf { kernel: Kernel::Thesis, .. }, _) => (5e-5, 0.5),
+        (
+            Features::Rbf {
+                kernel: Kernel::Thesis,
+                ..
+            },
+            _,
+        ) => (5e-5, 0.5),
         (Features::Rbf { .. }, _) => (8e-6, (-0.5f64).exp()),
         (Features::Poly { .. }, _) => (2e-6, 4.0 * 1.25f64.powi(3)),
     };

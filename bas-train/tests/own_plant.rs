@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use bas_train::eval::{evaluate, fixed_controller, EvalReport};
+use bas_train::eval::{blob_controller, evaluate, load_controller, EvalReport};
 use bas_train::export::load_blob;
 use bas_train::plant::Domain;
 
@@ -41,11 +41,14 @@ fn fails(cmd: &mut Command) -> String {
 fn export_and_run(model: &Path) -> (Vec<u8>, EvalReport) {
     let blob = model.with_extension("bas");
     ok(bin().arg("export").arg(model).arg("--out").arg(&blob));
-    let (policy, bytes) = load_blob(&blob).unwrap();
-    let plant = Domain::Pendulum.plant();
-    // The README's evaluation: 20 test episodes of 3000 steps, seed 7.
-    let ctl = fixed_controller(&policy);
-    let report = evaluate(plant.as_ref(), &ctl, 20, 7);
+    let (_, bytes) = load_blob(&blob).unwrap();
+    let report = {
+        let controller = load_controller(&bytes).unwrap();
+        let plant = Domain::Pendulum.plant();
+        // The README's evaluation: 20 test episodes of 3000 steps, seed 7.
+        let ctl = blob_controller(&controller);
+        evaluate(plant.as_ref(), &ctl, 20, 7)
+    };
     (bytes, report)
 }
 

@@ -125,7 +125,7 @@ pub fn run_on(
         mean_steps: report.mean_steps,
         balanced_fraction: report.balanced_fraction,
         decisions_per_second: (reps * probe.len()) as f64 / secs,
-        comparisons_per_decision: comparisons(&policy),
+        comparisons_per_decision: comparisons(policy),
         returns: report.returns.clone(),
     };
     Ok((summary, report))

@@ -15,7 +15,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use bas_embedded::Kernel;
-use bas_train::eval::{blob_controller, episode, episode_rng, load_with_lattice};
+use bas_train::eval::{blob_controller, episode, episode_rng, load_controller};
 use bas_train::export::export;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
@@ -209,8 +209,8 @@ const ODD_READINGS: [&str; 16] = [
 /// firmware runs it (lattice tables and all), at most a quarter of `n` from each episode.
 fn closed_loop_states(blob: &Path, domain: Domain, n: usize) -> Vec<Vec<f64>> {
     let bytes = std::fs::read(blob).unwrap();
-    let (policy, lattice) = load_with_lattice(&bytes).unwrap();
-    let ctl = blob_controller(&policy, lattice);
+    let controller = load_controller(&bytes).unwrap();
+    let ctl = blob_controller(&controller);
     let plant = domain.plant();
     let mut states = Vec::new();
     let mut i = 0;
@@ -279,10 +279,10 @@ fn trace_file(blob: &Path, domain: Domain) -> PathBuf {
 /// What `bas-train act --policy BLOB < TRACE` prints (the very function the command runs).
 fn act_output(blob: &Path, trace: &Path) -> String {
     let bytes = std::fs::read(blob).unwrap();
-    let (policy, lattice) = load_with_lattice(&bytes).unwrap();
+    let controller = load_controller(&bytes).unwrap();
     let input = std::io::BufReader::new(std::fs::File::open(trace).unwrap());
     let mut out = Vec::new();
-    let ok = bas_train::act::act(&policy, lattice.as_ref(), input, &mut out).unwrap();
+    let ok = bas_train::act::act(&controller, input, &mut out).unwrap();
     assert!(ok, "act refused a line of {}", trace.display());
     String::from_utf8(out).unwrap()
 }

@@ -1,7 +1,7 @@
 //! The bars of chapter 6, on the fixed-point controller (bas-embedded), with the thesis's
 //! protocol per domain. Each test trains a handful of controllers; the full curves with 100
 //! repetitions come from `bas-train experiment`.
-use bas_train::eval::{blob_controller, evaluate, load_with_lattice, EvalReport};
+use bas_train::eval::{blob_controller, evaluate, load_controller, EvalReport};
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
 
@@ -16,8 +16,8 @@ fn fixed_eval(
     let model = train_domain(domain, plant.as_ref(), episodes, seed, cfg, vec![], |_| {}).unwrap();
     // The exported blob, run as the firmware runs it (lattice tables for a Gaussian blob).
     let (blob, _) = bas_train::export::export(&model).unwrap();
-    let (policy, lattice) = load_with_lattice(&blob).unwrap();
-    let ctl = blob_controller(&policy, lattice);
+    let controller = load_controller(&blob).unwrap();
+    let ctl = blob_controller(&controller);
     evaluate(plant.as_ref(), &ctl, tests, 7)
 }
 

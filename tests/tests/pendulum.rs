@@ -3,7 +3,7 @@
 use std::sync::OnceLock;
 
 use bas_embedded::AnyPolicy;
-use bas_train::eval::{self, both_codes, evaluate, fixed_controller};
+use bas_train::eval::{self, blob_controller, both_codes, evaluate, load_controller};
 use bas_train::export::export;
 use bas_train::model::Model;
 use bas_train::plant::Domain;
@@ -33,9 +33,9 @@ fn trained() -> &'static (Model, Vec<u8>) {
 #[test]
 fn fixed_point_controller_balances_every_episode() {
     let (_, blob) = trained();
-    let policy = AnyPolicy::from_blob(blob).unwrap();
+    let controller = load_controller(blob).unwrap();
     let plant = Domain::Pendulum.plant();
-    let report = evaluate(plant.as_ref(), &fixed_controller(&policy), 20, 7);
+    let report = evaluate(plant.as_ref(), &blob_controller(&controller), 20, 7);
     // The bar: every test episode reaches 3000 steps and the mean total is ≥ 2600
     // (a float prototype of this method earned about 2760).
     assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
@@ -49,10 +49,10 @@ fn fixed_point_controller_balances_every_episode() {
 #[test]
 fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
     let (model, blob) = trained();
-    let fixed = AnyPolicy::from_blob(blob).unwrap();
+    let fixed = load_controller(blob).unwrap();
     let float = model.compile().unwrap();
     let plant = Domain::Pendulum.plant();
-    let ctl = fixed_controller(&fixed);
+    let ctl = blob_controller(&fixed);
     // 10^4 states from closed-loop trajectories (4 episodes of 2500 steps).
     let mut states = Vec::new();
     for i in 0..4 {
@@ -67,7 +67,7 @@ fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
         "the controller must balance to give 10^4 states"
     );
     let same = states.iter().filter(|s| {
-        let (a, b) = both_codes(&fixed, None, &float, s).unwrap();
+        let (a, b) = both_codes(&fixed, &float, s).unwrap();
         a == b
     });
     let agreement = same.count() as f64 / states.len() as f64;
@@ -78,7 +78,7 @@ fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
     );
     // The weights' rounding alone changes nothing: the disagreements come from the kernel
     // table, whose error bound bas-embedded's own tests state.
-    let dequantised = fixed.dequantise();
+    let dequantised = fixed.policy().dequantise();
     let same_weights = states
         .iter()
         .filter(|s| dequantised.decide(s).unwrap() == float.decide(s).unwrap());
