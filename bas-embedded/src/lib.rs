@@ -1,18 +1,22 @@
 //! Binary action search on a microcontroller: `no_std`, no allocator, fixed point.
 //!
 //! A policy trained by `bas-train` arrives as a blob (postcard, with magic, format version
-//! and CRC-32). [`Policy::from_blob`] checks and loads it without allocating;
-//! [`Policy::decide`] walks the action tree of Pazis & Lagoudakis — one comparison per
-//! resolution bit — and returns one integer code per action dimension, what a PWM compare
-//! register takes. Every decision executes the same instructions whatever the state.
+//! and CRC-32, and the tables of its decision path). A [`Controller`] loads it once, in
+//! place and without allocating ([`Controller::load`], into a `static` on a
+//! microcontroller), and [`Controller::decide`] walks the action tree of Pazis & Lagoudakis —
+//! one comparison per resolution bit — by the path the blob says ([`DecisionPath`]), and
+//! returns one integer code per action dimension, what a PWM compare register takes. Every
+//! decision executes the same instructions whatever the state. It is the one way to decide:
+//! the firmware and every host tool go through it, so they agree bit for bit.
 //!
 //! ```
-//! use bas_embedded::{num::input_from_f32, PendulumPolicy};
+//! use bas_embedded::{num::input_from_f32, PendulumController};
 //! # fn blob() -> &'static [u8] { &[] }
-//! match PendulumPolicy::from_blob(blob()) {
-//!     Ok(policy) => {
+//! let mut controller = PendulumController::new();
+//! match controller.load(blob()) {
+//!     Ok(()) => {
 //!         let state = [input_from_f32(0.05), input_from_f32(-0.2)];
-//!         let action = policy.decide(&state).unwrap_or_default();
+//!         let action = controller.decide(&state).unwrap_or_default();
 //!         let _pwm = action.codes.first().copied().unwrap_or(128);
 //!     }
 //!     Err(e) => { let _ = e; /* refuse to run on a corrupted blob */ }
