@@ -52,7 +52,7 @@
 //! actions, e.g. `[[0, 0, 0], [1, 0, 0], [0, 0, 2]]`) or `degree` (every monomial up to it),
 //! defaults to `projection = "identity"`, `zscore = false` and `limit = 1.25` (the most the
 //! fixed-point format takes). An optional `[learn]` table sets `epsilon`, `max_iterations`
-//! and `ridge` of the learner.
+//! and `ridge` of the learner (a fixed ridge instead of the one chosen from the data).
 //!
 //! Every error names the file, line and column and says what was expected; NaN, infinite
 //! and missing values are errors, never dropped. Logged actions are snapped to the nearest
@@ -67,7 +67,7 @@ use serde::Deserialize;
 use toml::Spanned;
 
 use crate::data::{code_value, collect_random, Transition};
-use crate::learn::LearnOptions;
+use crate::learn::{LearnOptions, Ridge};
 use crate::model::{grid, FeatureSpec, Model, Projection, Provenance};
 use crate::plant::{ActionVariable, Domain};
 use crate::train::{self, Formulation, Method, TrainConfig};
@@ -415,7 +415,7 @@ pub struct LearnSpec {
     pub epsilon: Option<Spanned<f64>>,
     /// Iteration limit.
     pub max_iterations: Option<usize>,
-    /// Ridge of the least-squares problems.
+    /// A fixed ridge of the least-squares problems (default: chosen from the data).
     pub ridge: Option<Spanned<f64>>,
 }
 
@@ -738,7 +738,10 @@ impl PlantSpec {
             cfg.learn = Some(LearnOptions {
                 epsilon: l.epsilon.as_ref().map_or(base.epsilon, |e| *e.get_ref()),
                 max_iterations: l.max_iterations.unwrap_or(base.max_iterations),
-                ridge: l.ridge.as_ref().map_or(base.ridge, |r| *r.get_ref()),
+                ridge: l
+                    .ridge
+                    .as_ref()
+                    .map_or(base.ridge, |r| Ridge::Fixed(*r.get_ref())),
             });
         }
         cfg
