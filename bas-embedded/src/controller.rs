@@ -222,4 +222,62 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             _ => Ok(()),
         }
     }
+
+    /// The largest error of one comparison of the search at tree level `level` (1-based,
+    /// dimensions in search order) against f64 arithmetic on the same weights (the blob's,
+    /// dequantised) and the same readings, in value units: a comparison whose f64 margin
+    /// `|V(left) - V(right)|` exceeds it is decided as in f64. What the export report
+    /// classifies disagreements by.
+    ///
+    /// Node-table levels: the entries' rounding and the state factors' error times the
+    /// level's largest row (see the tables). Other levels: `2 ε Σ|w|`, with ε the largest
+    /// error of one feature: the kernel table's (tested in `num`), the coordinates'
+    /// rounding times the kernel's steepest slope, and the squared distances' truncation.
+    #[cfg(feature = "host")]
+    pub fn comparison_bound(&self, level: u32) -> f64 {
+        use crate::features::Features;
+        use crate::num::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
+        use crate::Kernel;
+        let p = &self.policy;
+        let scale = libm::exp2(-f64::from(p.weight_exp));
+        let sum_w: f64 = p
+            .weights
+            .iter()
+            .map(|w| f64::from(w.unsigned_abs()))
+            .sum::<f64>()
+            * scale;
+        // A coordinate's rounding: one 2^-24 truncation per product of the projection (state
+        // axes), one for a search point (action axes).
+        let state_dx = f64::from(p.state_len) * libm::exp2(-24.0);
+        let axes = p.state_axes.len().saturating_add(p.action_axes.len()) as f64;
+        let dx =
+            p.state_axes.len() as f64 * state_dx + p.action_axes.len() as f64 * libm::exp2(-24.0);
+        // A squared distance is truncated to 2^-24 per axis.
+        let dt = axes * libm::exp2(-24.0);
+        let gaussian_slope = libm::exp(-0.5);
+        let feature_error = match &p.features {
+            Features::Rbf {
+                kernel: Kernel::Gaussian,
+                ..
+            } => GAUSSIAN_KERNEL_ERROR + gaussian_slope * dx + 0.5 * dt,
+            // exp(-√t/2): slope 1/2 in the distance, and √dt / 2 from the truncation of t
+            // (the worst case, at t = 0).
+            Features::Rbf { .. } => THESIS_KERNEL_ERROR + 0.5 * dx + 0.5 * libm::sqrt(dt),
+            // Monomials of degree ≤ 4 of coordinates ≤ 1.25: the products' truncation and
+            // the coordinates' rounding times the steepest slope, 4 · 1.25³.
+            Features::Poly { .. } => 4.0 * libm::exp2(-30.0) + 4.0 * 1.953_125 * dx,
+        };
+        if self.path == DecisionPath::NodeTables || self.path == DecisionPath::Factored {
+            let factor_error = GAUSSIAN_KERNEL_ERROR
+                + gaussian_slope * p.state_axes.len() as f64 * state_dx
+                + 0.5 * dt;
+            if let Some(b) = self
+                .tables
+                .node_level_bound(level, p.weight_exp, factor_error)
+            {
+                return b;
+            }
+        }
+        2.0 * feature_error * sum_w
+    }
 }

@@ -25,68 +25,68 @@ struct Reader<'a> {
 }
 
 impl Reader<'_> {
-    fn byte(&mut self) -> Result<u8, Error> {
-        let (first, rest) = self.bytes.split_first().ok_or(Error::Decode)?;
+    fn byte(&mut self) -> Option<u8> {
+        let (first, rest) = self.bytes.split_first()?;
         self.bytes = rest;
-        Ok(*first)
+        Some(*first)
     }
 
     /// A LEB128 varint of at most `max_bytes` bytes whose last byte may not carry more than
     /// `last_max` (postcard's rule); `bits` is the width of the result.
-    fn varint(&mut self, max_bytes: u32, last_max: u8) -> Result<u64, Error> {
+    fn varint(&mut self, max_bytes: u32, last_max: u8) -> Option<u64> {
         let mut out = 0u64;
         for i in 0..max_bytes {
             let b = self.byte()?;
             out |= u64::from(b & 0x7F) << (7u32.wrapping_mul(i) & 63);
             if b & 0x80 == 0 {
                 if i == max_bytes.wrapping_sub(1) && b > last_max {
-                    return Err(Error::Decode);
+                    return None;
                 }
-                return Ok(out);
+                return Some(out);
             }
         }
-        Err(Error::Decode)
+        None
     }
 
-    fn u32(&mut self) -> Result<u32, Error> {
-        Ok(self.varint(5, 0x0F)? as u32)
+    fn u32(&mut self) -> Option<u32> {
+        Some(self.varint(5, 0x0F)? as u32)
     }
 
     /// A length (postcard's `usize`: a `u64` varint on 64-bit hosts, `u32` on 32-bit targets).
-    fn len(&mut self) -> Result<usize, Error> {
+    fn len(&mut self) -> Option<usize> {
         #[cfg(target_pointer_width = "64")]
         let n = self.varint(10, 0x01)?;
         #[cfg(not(target_pointer_width = "64"))]
         let n = u64::from(self.u32()?);
-        usize::try_from(n).map_err(|_| Error::Decode)
+        usize::try_from(n).ok()
     }
 
-    fn i32(&mut self) -> Result<i32, Error> {
+    fn i32(&mut self) -> Option<i32> {
         let z = self.u32()?;
-        Ok(((z >> 1) as i32) ^ ((z & 1) as i32).wrapping_neg())
+        Some(((z >> 1) as i32) ^ ((z & 1) as i32).wrapping_neg())
     }
 
-    fn i64(&mut self) -> Result<i64, Error> {
+    fn i64(&mut self) -> Option<i64> {
         let z = self.varint(10, 0x01)?;
-        Ok(((z >> 1) as i64) ^ ((z & 1) as i64).wrapping_neg())
+        Some(((z >> 1) as i64) ^ ((z & 1) as i64).wrapping_neg())
     }
 
-    fn f32(&mut self) -> Result<f32, Error> {
+    fn f32(&mut self) -> Option<f32> {
         let mut b = [0u8; 4];
         for x in &mut b {
             *x = self.byte()?;
         }
-        Ok(f32::from_le_bytes(b))
+        Some(f32::from_le_bytes(b))
     }
 
-    fn coord(&mut self) -> Result<I8F24, Error> {
-        Ok(I8F24::from_bits(self.i32()?))
+    fn coord(&mut self) -> Option<I8F24> {
+        Some(I8F24::from_bits(self.i32()?))
     }
 }
 
 /// Push or fail (a length above a capacity is a decoding error, as in serde's heapless).
-fn push<T, const N: usize>(v: &mut Vec<T, N>, x: T) -> Result<(), Error> {
-    v.push(x).map_err(|_| Error::Decode)
+fn push<T, const N: usize>(v: &mut Vec<T, N>, x: T) -> Option<()> {
+    v.push(x).ok()
 }
 
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
@@ -117,7 +117,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         result
     }
 
-    /// Back to [`EMPTY`](Self::EMPTY), in place.
+    /// Back to [`EMPTY`](Self::EMPTY), in place. Not inlined: three callers.
+    #[inline(never)]
     pub(crate) fn clear(&mut self) {
         self.action.dims.clear();
         self.search = Search::BinaryV;
@@ -146,7 +147,25 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
         self.clear();
         let mut r = Reader { bytes: payload };
+        // Every failure to decode is the one error `Decode`: the reader's steps return `None`
+        // (a `?` on a whole error, at every step, was a fifth of the loader's code).
+        self.read_payload(&mut r).ok_or(Error::Decode)?;
+        if !r.bytes.is_empty() {
+            return Err(Error::Invalid("payload: bytes after the policy"));
+        }
 
+        if usize::from(self.state_len) != usize::from(header.state_len)
+            || self.action.dims.len() != usize::from(header.action_dims)
+            || self.weights.len() != usize::from(header.weights)
+        {
+            return Err(Error::Invalid("header: counts differ from the payload"));
+        }
+        self.validate()
+    }
+
+    /// The payload's fields into `self` (cleared), in postcard's order; `None` where the
+    /// bytes do not decode.
+    fn read_payload(&mut self, r: &mut Reader<'_>) -> Option<()> {
         for _ in 0..r.len()? {
             let d = Dimension {
                 min: r.f32()?,
@@ -160,7 +179,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             1 => Search::BinaryQ,
             2 => Search::Exhaustive,
             3 => Search::Discrete { count: r.byte()? },
-            _ => return Err(Error::Decode),
+            _ => return None,
         };
         self.state_len = r.byte()?;
         for _ in 0..r.len()? {
@@ -172,7 +191,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                     limit: I8F24::ZERO,
                 },
             )?;
-            let axis = self.state_axes.last_mut().ok_or(Error::Decode)?;
+            let axis = self.state_axes.last_mut()?;
             for _ in 0..r.len()? {
                 push(&mut axis.row, I12F20::from_bits(r.i32()?))?;
             }
@@ -189,7 +208,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 let kernel = match r.u32()? {
                     0 => Kernel::Thesis,
                     1 => Kernel::Gaussian,
-                    _ => return Err(Error::Decode),
+                    _ => return None,
                 };
                 if !matches!(self.features, Features::Rbf { .. }) {
                     self.features = Features::Rbf {
@@ -198,12 +217,12 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                     };
                 }
                 let Features::Rbf { kernel: k, centres } = &mut self.features else {
-                    return Err(Error::Decode);
+                    return None;
                 };
                 *k = kernel;
                 for _ in 0..r.len()? {
                     push(centres, Vec::new())?;
-                    let axis = centres.last_mut().ok_or(Error::Decode)?;
+                    let axis = centres.last_mut()?;
                     for _ in 0..r.len()? {
                         push(axis, r.coord()?)?;
                     }
@@ -214,32 +233,23 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                     self.features = Features::Poly { terms: Vec::new() };
                 }
                 let Features::Poly { terms } = &mut self.features else {
-                    return Err(Error::Decode);
+                    return None;
                 };
                 for _ in 0..r.len()? {
                     push(terms, Vec::new())?;
-                    let term = terms.last_mut().ok_or(Error::Decode)?;
+                    let term = terms.last_mut()?;
                     for _ in 0..r.len()? {
                         push(term, r.byte()?)?;
                     }
                 }
             }
-            _ => return Err(Error::Decode),
+            _ => return None,
         }
         for _ in 0..r.len()? {
             push(&mut self.weights, r.i32()?)?;
         }
         self.weight_exp = r.byte()? as i8;
-        if !r.bytes.is_empty() {
-            return Err(Error::Invalid("payload: bytes after the policy"));
-        }
-        if usize::from(self.state_len) != usize::from(header.state_len)
-            || self.action.dims.len() != usize::from(header.action_dims)
-            || self.weights.len() != usize::from(header.weights)
-        {
-            return Err(Error::Invalid("header: counts differ from the payload"));
-        }
-        self.validate()
+        Some(())
     }
 }
 

@@ -2,8 +2,12 @@
 use core::fmt;
 
 /// What went wrong loading a blob or making a decision.
+// A word-sized tag: no field sits in the bytes after a one-byte tag, so that a copy of an
+// error is word moves (with a one-byte tag, the Cortex-M0 build linked a 594-byte memcpy for
+// the 3 bytes after it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
+#[repr(u32)]
 pub enum Error {
     /// The blob is shorter than its header says (or than a header).
     Truncated {

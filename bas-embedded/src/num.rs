@@ -432,6 +432,13 @@ pub(crate) fn kernel_lookup(table: &Table, t: u32) -> u32 {
     a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32
 }
 
+/// The thesis kernel's largest error against f64 at any raw t (tested).
+#[cfg_attr(not(feature = "host"), allow(dead_code))]
+pub(crate) const THESIS_KERNEL_ERROR: f64 = 2.5e-5;
+/// The Gaussian's largest error against f64 at any raw t (tested).
+#[cfg_attr(not(feature = "host"), allow(dead_code))]
+pub(crate) const GAUSSIAN_KERNEL_ERROR: f64 = 5e-6;
+
 /// log2(e) / 2 in Q0.32: `t · C >> 32` is `t · log2(e) / 2` in the format of t.
 const HALF_LOG2E_Q32: u32 = 3_098_164_010;
 
@@ -839,7 +846,10 @@ mod tests {
     /// and the Q10.22 floor).
     #[test]
     fn kernel_tables_match_f64() {
-        for (k, bound) in [(Kernel::Thesis, 2.5e-5), (Kernel::Gaussian, 5e-6)] {
+        for (k, bound) in [
+            (Kernel::Thesis, THESIS_KERNEL_ERROR),
+            (Kernel::Gaussian, GAUSSIAN_KERNEL_ERROR),
+        ] {
             let mut worst = 0.0f64;
             let mut raw = 0u32;
             loop {

@@ -220,6 +220,15 @@ fn node_sums<const S: usize, const D: usize, const F: usize>(
     Some(())
 }
 
+/// A node-table entry: the exact sum `x` in units of 2^q, rounded to nearest (so that the
+/// entries' rounding errors have no common sign that would bias every comparison one way).
+fn node_entry(x: i128, q: u8) -> i128 {
+    match q {
+        0 => x,
+        q => x.wrapping_add(1i128 << (q.wrapping_sub(1) & 127)) >> (q & 127),
+    }
+}
+
 /// The action factor `G(|h - o|)` of a centre on the search lattice at offset `o`, Q2.30.
 fn lattice_factor(h: u32, o: i16, step: f64) -> i128 {
     let k = (i64::from(h).wrapping_sub(i64::from(o))).unsigned_abs() as usize;
@@ -304,7 +313,8 @@ impl<'a> Lattice<'a> {
     }
 
     /// Back to [`EMPTY`](Self::EMPTY), field by field (an assignment of the constant would
-    /// copy it with a library routine on Cortex-M).
+    /// copy it with a library routine on Cortex-M). Not inlined: four callers.
+    #[inline(never)]
     pub(crate) fn clear(&mut self) {
         for d in self.dims.iter_mut() {
             d.centres = 0;
@@ -530,7 +540,7 @@ impl<'a> Lattice<'a> {
                     .copied();
                 k = k.wrapping_add(1);
                 let e = want.next().map(|(l, h)| i128::from(entry24(*l, *h)));
-                ok &= e.is_some() && e == q.map(|q| x >> q);
+                ok &= e.is_some() && e == q.map(|q| node_entry(x, q));
             })
             .ok_or(bad)?;
             if !ok || want.next().is_some() {
@@ -538,6 +548,43 @@ impl<'a> Lattice<'a> {
             }
         }
         Ok(())
+    }
+
+    /// The largest error of a node-table comparison at tree level `level` (1-based) against
+    /// f64 arithmetic on the same weights and readings, in value units: each entry's
+    /// rounding (half a unit of the level, times a state factor ≤ 1, per state cell) plus
+    /// the state factors' error `factor_error` times the level's largest row Σ_i |e_i|.
+    /// `None` for a level without node tables.
+    #[cfg(feature = "host")]
+    pub(crate) fn node_level_bound(
+        &self,
+        level: u32,
+        weight_exp: i8,
+        factor_error: f64,
+    ) -> Option<f64> {
+        if level == 0 || level > self.node_levels {
+            return None;
+        }
+        let q = *self.node_shifts.get((level as usize).wrapping_sub(1))?;
+        // An entry's unit in value units: 2^q raw weights times a Q2.30 factor difference.
+        let unit = libm::exp2(f64::from(q) - 30.0 - f64::from(weight_exp));
+        let m = self.node_cells;
+        let width = 1usize << (level.wrapping_sub(1) & 31);
+        let first = width.wrapping_sub(1);
+        let mut row_max = 0u64;
+        for node in first..first.wrapping_add(width) {
+            let at = node.wrapping_mul(m);
+            let end = at.wrapping_add(m);
+            let row: u64 = self
+                .node_lo()
+                .get(at..end)?
+                .iter()
+                .zip(self.node_hi().get(at..end)?)
+                .map(|(l, h)| u64::from(entry24(*l, *h).unsigned_abs()))
+                .fold(0, u64::saturating_add);
+            row_max = row_max.max(row);
+        }
+        Some(unit * (0.5 * m as f64 + row_max as f64 * factor_error))
     }
 
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
@@ -549,7 +596,7 @@ impl<'a> Lattice<'a> {
     }
 
     /// `V(l) - V(r)` of tree node `node` from its node table: `Σ_i k_i b_i(node)` over the
-    /// state factors `k` in Q0.16 (raw bits, 0..=2^16; see [`factor16`]), exact.
+    /// state factors `k`, the Gaussian's Q10.22 (raw bits, 0..=2^22), exact.
     #[inline(always)]
     fn node_diff(&self, node: usize, k: &[I8F24]) -> i64 {
         let m = self.node_cells;
@@ -570,28 +617,20 @@ impl<'a> Lattice<'a> {
         let k = k.get(..m).unwrap_or(&[]);
         #[cfg(not(any(armv6m, armv8m_base)))]
         {
-            dot_k16_long(lo, hi, k)
+            dot_long(lo, hi, k)
         }
         #[cfg(any(armv6m, armv8m_base))]
         {
-            dot_k16_halves(lo, hi, k)
+            dot_halves(lo, hi, k)
         }
     }
 }
 
-/// A state factor for the node tables: the Gaussian's Q10.22 `g` rounded to Q0.16
-/// (0..=2^16; the rounding, ≤ 7.6e-6, is within the Gaussian's own error bound), so that
-/// a product with a table entry takes two 32-bit multiplies on a Cortex-M0.
-#[inline(always)]
-fn factor16(g22: I8F24) -> I8F24 {
-    I8F24::from_bits(g22.to_bits().wrapping_add(32) >> 6)
-}
-
-/// `Σ e_i k_i` over table entries `e` (i32) and factors `k` (raw 0..=2^16), exact, with
-/// long multiplies (Cortex-M3, hosts).
+/// `Σ e_i k_i` over table entries `e` (24-bit) and state factors `k` (the Gaussian's
+/// Q10.22, 0..=2^22), exact, with long multiplies (Cortex-M3, hosts).
 #[inline(always)]
 #[cfg_attr(any(armv6m, armv8m_base), allow(dead_code))]
-fn dot_k16_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
+fn dot_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
     let mut acc = 0i64;
     for ((l, h), ki) in lo.iter().zip(hi).zip(k) {
         let p = i64::from(entry24(*l, *h)).wrapping_mul(i64::from(ki.to_bits()));
@@ -600,27 +639,28 @@ fn dot_k16_long(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
     acc
 }
 
-/// [`dot_k16_long`] without a long multiply (ARMv6-M): with e = eh · 2^16 + el (eh signed),
-/// e · k = (eh · k) · 2^16 + el · k, two 32-bit products for 0 ≤ k ≤ 2^16 (el · k < 2^32,
-/// a u64 sum). The high products sum in an i32: a row's entries sum to at most
-/// [`NODE_ROW_LIMIT`] in magnitude (checked when the tables are read), so
-/// `Σ |eh · k| ≤ 2^30 + m · 2^16 < 2^31`. Tested equal to the long product on the host.
+/// [`dot_long`] without a long multiply (ARMv6-M), three 32-bit products a term: with
+/// e = eh · 2^16 + el (eh signed) and k = kh · 2^11 + kl (0 ≤ k ≤ 2^22),
+/// e · k = (eh · k) · 2^16 + (el · kh) · 2^11 + el · kl. The high products sum in an i32: a
+/// row's entries sum to at most [`NODE_ROW_LIMIT`] in magnitude (checked when the tables are
+/// read), so `Σ |eh · k| ≤ (2^6 + m) · 2^22 < 2^31`; the others are below 2^28 each and sum
+/// in u64s. Tested equal to the long product on the host.
 #[inline(always)]
 #[cfg_attr(not(any(armv6m, armv8m_base)), allow(dead_code))]
-fn dot_k16_halves(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
-    let (mut acc_hi, mut acc_lo) = (0i32, 0u64);
+fn dot_halves(lo: &[[u8; 2]], hi: &[u8], k: &[I8F24]) -> i64 {
+    let (mut acc_hi, mut acc_mid, mut acc_lo) = (0i32, 0u64, 0u64);
     for ((l, h), ki) in lo.iter().zip(hi).zip(k) {
         let ki = ki.to_bits();
+        let el = u32::from(u16::from_le_bytes(*l));
         acc_hi = acc_hi.wrapping_add(i32::from(*h as i8).wrapping_mul(ki));
-        acc_lo = acc_lo.wrapping_add(u64::from(
-            u32::from(u16::from_le_bytes(*l)).wrapping_mul(ki as u32),
-        ));
+        acc_mid = acc_mid.wrapping_add(u64::from(el.wrapping_mul((ki as u32) >> 11)));
+        acc_lo = acc_lo.wrapping_add(u64::from(el.wrapping_mul((ki as u32) & 0x7FF)));
     }
-    let (hi, lo) = (acc_hi, acc_lo);
-    // Opaque: seen through, the shift (and the comparison's negation) becomes a call to the
+    // Opaque: seen through, the shifts (and the comparison's negation) become calls to the
     // library's 64-bit multiply.
-    let hi = core::hint::black_box(i64::from(hi) << 16);
-    hi.wrapping_add(lo as i64)
+    let hi = core::hint::black_box(i64::from(acc_hi) << 16);
+    let mid = core::hint::black_box(acc_mid << 11);
+    hi.wrapping_add(mid as i64).wrapping_add(acc_lo as i64)
 }
 
 /// What the tables hold, e.g. "node tables for 8 of 8 levels, 5 state cells a node (3825
@@ -788,7 +828,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             (Some([x]), Some(cs)) => {
                 for (ki, c) in k.iter_mut().zip(cs) {
                     let g = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(*x, *c)).to_bits() >> 8;
-                    *ki = factor16(I8F24::from_bits(g));
+                    *ki = I8F24::from_bits(g);
                 }
                 cs.len()
             }
@@ -800,7 +840,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 );
                 for ki in k.iter_mut().take(m) {
                     let g = Fixed::kernel(Kernel::Gaussian, *ki).to_bits() >> 8;
-                    *ki = factor16(I8F24::from_bits(g));
+                    *ki = I8F24::from_bits(g);
                 }
                 m
             }
@@ -849,7 +889,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
         // The node tables' factors after the c_j (na + ns ≤ 1 + na · ns ≤ F).
         for (k, gi) in terms.scratch.iter_mut().skip(na).zip(g) {
-            *k = factor16(*gi);
+            *k = *gi;
         }
         let (c, k16) = terms.scratch.split_at(na.min(F));
         let k16 = k16.get(..ns).unwrap_or(&[]);
@@ -1134,7 +1174,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                     .get(node_level(k.checked_div(state_cells).unwrap_or(0)))
                     .copied()
                     .unwrap_or(0);
-                let [b0, b1, b2, _] = ((x >> q) as i32).to_le_bytes();
+                let [b0, b1, b2, _] = (node_entry(x, q) as i32).to_le_bytes();
                 fits &= put(at.saturating_add(k.saturating_mul(2)), &[b0, b1]).is_some();
                 fits &= put(
                     at.saturating_add(count.saturating_mul(2)).saturating_add(k),
@@ -1355,10 +1395,9 @@ mod tests {
 
     /// A node table's difference against f64 (the dequantised policy's `V(l) - V(r)`), on
     /// every node of the top 6 levels for many states, for random weights (LSPI-like and at
-    /// the i32 extremes) and a peaked policy: |error| ≤ 4e-6 · Σ|w| (measured ≤ 2.5e-6) — the
-    /// state factors'
-    /// error (the Gaussian's 3.9e-6 and the rounding to Q0.16, 7.6e-6) dominates, each
-    /// |b_i| ≤ Σ_j |w_ij|; the tables' rounding is 2^-22 of their level's largest row.
+    /// the i32 extremes) and a peaked policy: |error| ≤ 1e-6 · Σ|w| — the state factors'
+    /// error (the Gaussian's, ≤ 3.9e-6 a factor, times |b_i| ≤ Σ_j |w_ij| |Δa_j|) and the
+    /// tables' rounding (half a unit of 2^-22 of their level's largest row) add up to it.
     #[test]
     fn node_diffs_are_within_the_bound_of_f64() {
         for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
@@ -1370,17 +1409,17 @@ mod tests {
             let b = blob(&p);
             let lat = Lattice::from_blob(&b, &p).unwrap().unwrap();
             let float = p.dequantise();
-            // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q0.16.
+            // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q10.22.
             let scale = |node: usize| {
                 let q = lat.node_shifts[node_level(node)];
-                libm::exp2(f64::from(q) - 46.0 - f64::from(p.weight_exp))
+                libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
             };
             let dim = &p.action.dims[0];
             let mut worst = 0.0f64;
             for s in states(150) {
                 let mut terms = StateTerms::<Fixed, 512>::new();
                 p.state_factors(&mut terms, &s);
-                let k: std::vec::Vec<I8F24> = terms.sums().iter().map(|g| factor16(*g)).collect();
+                let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
                 let mut node = 0;
                 for_each_node(dim, 6, |here, step| {
                     let fast = lat.node_diff(node, &k) as f64 * scale(node);
@@ -1395,13 +1434,13 @@ mod tests {
                 format!("|w| ≤ {amplitude:e}")
             };
             println!("seed {seed}, {what}: worst error {worst:e} of Σ|w|");
-            assert!(worst <= 4e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+            assert!(worst <= 1e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
         }
     }
 
     /// The Cortex-M0 dot product (two 32-bit multiplies a term) equals the long one, on
     /// rows as the reader admits them (magnitudes summing to at most 2^30: the extremes and
-    /// a pseudo-random sweep) and factors over 0..=2^16.
+    /// a pseudo-random sweep) and factors over 0..=2^22.
     #[test]
     fn dot_by_halves_is_exact() {
         let mut x = 7u64;
@@ -1441,8 +1480,8 @@ mod tests {
                 .map(|i| {
                     let v = match (round + 3 * i) % 4 {
                         0 => 0,
-                        1 => 1 << 16,
-                        _ => next() % ((1 << 16) + 1),
+                        1 => 1 << 22,
+                        _ => next() % ((1 << 22) + 1),
                     };
                     I8F24::from_bits(v as i32)
                 })
@@ -1452,16 +1491,12 @@ mod tests {
                 .map(|b| u64::from(entry24(b.0, b.1).unsigned_abs()))
                 .sum();
             if sum <= NODE_ROW_LIMIT {
-                let (h, l) = (dot_k16_halves(&lo, &hi, &k), dot_k16_long(&lo, &hi, &k));
+                let (h, l) = (dot_halves(&lo, &hi, &k), dot_long(&lo, &hi, &k));
                 assert_eq!(h, l, "{e:?} · {k:?}");
                 checked += 1;
             }
         }
         assert!(checked > 10_000, "{checked} rows within the limit");
-        // The rounding to Q0.16 keeps 1 at 1 and never leaves 0..=2^16.
-        assert_eq!(factor16(I8F24::from_bits(1 << 22)).to_bits(), 1 << 16);
-        assert_eq!(factor16(I8F24::from_bits(31)).to_bits(), 0);
-        assert_eq!(factor16(I8F24::from_bits(32)).to_bits(), 1);
     }
 
     /// Two state coordinates (a 2 × 2 grid of state cells, the cells a product of both axes'

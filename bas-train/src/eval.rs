@@ -155,14 +155,22 @@ pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sy
     }
 }
 
-/// Decide with both instances; `Err` if either refuses. The fixed-point decision is the
-/// microcontroller's ([`decide_codes`]).
+/// The readings the microcontroller receives for a state `s`, as f64: each value as the
+/// I16F16 it becomes (saturated, NaN read as 0), exactly.
+pub fn readings(s: &[f64]) -> Vec<f64> {
+    s.iter().map(|&x| input_from_f64(x).to_num()).collect()
+}
+
+/// Decide with both instances on the same readings ([`readings`]: what the microcontroller
+/// receives), so that a difference is one of arithmetic, not of the I16F16 input
+/// resolution; `Err` if either refuses. The fixed-point decision is the microcontroller's
+/// ([`decide_codes`]).
 pub fn both_codes(
     controller: &AnyController<'_>,
     float: &AnyPolicyF64,
     s: &[f64],
 ) -> Result<(Vec<u16>, Vec<u16>)> {
     let a = decide_codes(controller, s)?;
-    let b = float.decide(s).map_err(|e| anyhow!("{e}"))?;
+    let b = float.decide(&readings(s)).map_err(|e| anyhow!("{e}"))?;
     Ok((a, b.codes.to_vec()))
 }

@@ -1,12 +1,12 @@
 //! Quantise a model to the blob bas-embedded loads, and say what the rounding cost.
 use anyhow::{anyhow, Result};
-use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64, DecisionPath, Features, Kernel};
+use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64};
 use clap::ValueEnum as _;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::eval::{blob_controller, both_codes, episode, episode_rng, load_controller};
+use crate::eval::{blob_controller, both_codes, episode, episode_rng, load_controller, readings};
 use crate::model::{FeatureSpec, Model};
 use crate::plant::Domain;
 
@@ -24,8 +24,11 @@ pub struct ExportReport {
     pub decision_path: String,
     /// Largest |w - quantised w|, relative to the largest |w|.
     pub max_weight_rounding: f64,
+    /// Σ|w| of the model's weights (what the fixed-point error bounds grow with).
+    pub weight_abs_sum: f64,
     /// Closed-loop states where the blob's decision equals the f64 model's (10^4 states from
-    /// runs of the blob's own controller on the model's plant; `null` without a plant).
+    /// runs of the blob's own controller on the model's plant; `null` without a plant). Both
+    /// decide on the same readings, the I16F16 values the microcontroller receives.
     pub agreement_closed_loop: Option<f64>,
     /// Closed-loop states where every code is within one step of the f64 decision.
     pub within_one_code: Option<f64>,
@@ -37,11 +40,16 @@ pub struct ExportReport {
     pub within_one_code_training: f64,
     /// Calibration states used.
     pub training_states: usize,
-    /// The bound on a node comparison's fixed-point error, in value units: a comparison whose
-    /// f64 margin |V(left) - V(right)| exceeds it is decided as in f64.
+    /// The bound on a node comparison's fixed-point error, in value units (the largest of
+    /// [`margin_bounds`](Self::margin_bounds)).
     pub margin_bound: f64,
-    /// Closed-loop states whose smallest f64 margin along the f64 search path is below the
-    /// bound (where fixed point may choose otherwise).
+    /// The bound at each level of the tree, top first ([`AnyController::comparison_bound`]
+    /// plus nothing: the weights' rounding is measured exactly, see `near_ties`).
+    pub margin_bounds: Vec<f64>,
+    /// Closed-loop states with a near-tie on the f64 search path (where fixed point may choose
+    /// otherwise): a comparison whose f64 margin |V(left) - V(right)| is at most its level's
+    /// bound plus the change the weights' rounding makes to it (computed exactly, with the
+    /// blob's weights in f64), up to the node where the two paths part.
     pub near_ties: usize,
     /// Closed-loop disagreements that are not near-ties (a bug if not 0).
     pub unexplained: usize,
@@ -78,7 +86,17 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         .map(|(a, b)| (a - b).abs())
         .collect();
     let max_weight_rounding = rounding.iter().copied().fold(0.0, f64::max) / largest;
-    let margin_bound = margin_bound(&controller, &float, &rounding);
+    let levels: u32 = float.action.dims.iter().map(|d| u32::from(d.bits)).sum();
+    let margin_bounds: Vec<f64> = (1..=levels)
+        .map(|l| controller.comparison_bound(l))
+        .collect();
+    let margin_bound = margin_bounds.iter().copied().fold(0.0, f64::max);
+    let twins = Twins {
+        controller: &controller,
+        float: &float,
+        blob: &back,
+        bounds: &margin_bounds,
+    };
     // The calibration states (a sample of the training states); a model without them is
     // checked on states drawn within ±2 spreads of the training mean.
     let mut states = model.calibration_states.clone();
@@ -100,11 +118,11 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
             })
             .collect();
     }
-    let training = Tally::of(&controller, &float, &states, margin_bound)?;
+    let training = twins.tally(&states)?;
     let closed = match Domain::from_str(&model.provenance.source, true) {
         Ok(domain) => {
             let states = closed_loop_states(&controller, domain, CLOSED_LOOP_STATES);
-            Some(Tally::of(&controller, &float, &states, margin_bound)?)
+            Some(twins.tally(&states)?)
         }
         Err(_) => None,
     };
@@ -114,6 +132,7 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         weight_exp: fixed.weight_exp,
         decision_path: format!("{:?}", controller.path()),
         max_weight_rounding,
+        weight_abs_sum: float.weights.iter().map(|w| w.abs()).sum(),
         agreement_closed_loop: closed.as_ref().map(Tally::same),
         within_one_code: closed.as_ref().map(Tally::within_one),
         closed_loop_states: closed.as_ref().map_or(0, |t| t.n),
@@ -121,6 +140,7 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         within_one_code_training: training.within_one(),
         training_states: training.n,
         margin_bound,
+        margin_bounds,
         near_ties: closed.as_ref().map_or(training.near_ties, |t| t.near_ties),
         unexplained: closed
             .as_ref()
@@ -146,13 +166,15 @@ impl ExportReport {
         }
         (agreement < 0.999).then(|| {
             format!(
-                "fixed point and f64 choose the same codes on only {:.2} % of the states: on {} \
-                 of them the values of the two children differ by less than {:.3e}, the \
-                 fixed-point error bound, which grows with Σ|w| (large weights of alternating \
-                 sign: an ill-conditioned fit; more data or more regularisation cure it)",
+                "fixed point and f64 choose the same codes on only {:.2} % of the states: {} \
+                 of them pass a comparison whose two children's values differ by less than the \
+                 fixed-point error bound of its level (up to {:.3e}); the bound grows with the \
+                 weights (Σ|w| = {:.3e}: large weights of alternating sign are an \
+                 ill-conditioned fit, which more data or more regularisation cure)",
                 100.0 * agreement,
                 self.near_ties,
-                self.margin_bound
+                self.margin_bound,
+                self.weight_abs_sum
             )
         })
     }
@@ -167,13 +189,16 @@ struct Tally {
     unexplained: usize,
 }
 
-impl Tally {
-    fn of(
-        controller: &AnyController<'_>,
-        float: &AnyPolicyF64,
-        states: &[Vec<f64>],
-        bound: f64,
-    ) -> Result<Tally> {
+/// The blob's controller and its f64 twins: the model, and the blob's own weights in f64.
+struct Twins<'a> {
+    controller: &'a AnyController<'a>,
+    float: &'a AnyPolicyF64,
+    blob: &'a AnyPolicyF64,
+    bounds: &'a [f64],
+}
+
+impl Twins<'_> {
+    fn tally(&self, states: &[Vec<f64>]) -> Result<Tally> {
         let mut t = Tally {
             n: states.len(),
             same: 0,
@@ -182,14 +207,8 @@ impl Tally {
             unexplained: 0,
         };
         for s in states {
-            let (a, b) = both_codes(controller, float, s)?;
-            // The smallest margin along the f64 search path (the node where the two paths
-            // part is on it).
-            let mut margin = f64::INFINITY;
-            float
-                .decide_with(s, |p| margin = margin.min((p.left - p.right).abs()))
-                .map_err(|e| anyhow!("{e}"))?;
-            let tie = margin <= bound;
+            let (a, b) = both_codes(self.controller, self.float, s)?;
+            let tie = self.near_tie(&readings(s))?;
             t.near_ties += usize::from(tie);
             t.same += usize::from(a == b);
             t.unexplained += usize::from(a != b && !tie);
@@ -197,6 +216,47 @@ impl Tally {
         }
         Ok(t)
     }
+
+    /// Whether the model's search for readings `r` passes a comparison that fixed point may
+    /// decide otherwise: |D| ≤ |D - D_blob| + bound(level), D the model's V(left) - V(right)
+    /// and D_blob the same with the blob's weights (so the weights' rounding counts exactly),
+    /// up to the node where the two f64 searches part.
+    fn near_tie(&self, r: &[f64]) -> Result<bool> {
+        let diffs = |p: &AnyPolicyF64| -> Result<Vec<(u32, f64)>> {
+            let before: Vec<u32> = p
+                .action
+                .dims
+                .iter()
+                .scan(0u32, |acc, d| {
+                    let start = *acc;
+                    *acc += u32::from(d.bits);
+                    Some(start)
+                })
+                .collect();
+            let mut out = Vec::new();
+            p.decide_with(r, |x| out.push((before[x.dim] + x.level, x.left - x.right)))
+                .map_err(|e| anyhow!("{e}"))?;
+            Ok(out)
+        };
+        let (model, blob) = (diffs(self.float)?, diffs(self.blob)?);
+        for (&(level, d), &(_, d_blob)) in model.iter().zip(&blob) {
+            let bound = self
+                .bounds
+                .get(level as usize - 1)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+            if d.abs() <= (d - d_blob).abs() + bound {
+                return Ok(true);
+            }
+            if (d > 0.0) != (d_blob > 0.0) {
+                break;
+            }
+        }
+        Ok(false)
+    }
+}
+
+impl Tally {
     fn same(&self) -> f64 {
         self.same as f64 / self.n.max(1) as f64
     }
@@ -230,40 +290,6 @@ pub fn closed_loop_states(
         i += 1;
     }
     states
-}
-
-/// The bound on a node comparison's fixed-point error, in the f64 model's value units:
-/// `|(V_fx(l) - V_fx(r)) - (V(l) - V(r))| ≤ ε · Σ|w| + 2 Σ|Δw| + slope · δx · 2 Σ|w|`, with
-/// - ε the decision path's error of the value difference per unit of Σ|w| (bas-embedded's
-///   tests state and check it: node tables 4e-6, factor tables 2 × 2e-6, the general path
-///   2 × the kernel's table error, 2.5e-5 for the thesis kernel and 4e-6 for the Gaussian;
-///   polynomial features 2 × 1e-6);
-/// - Δw the weights' rounding (every feature is at most 1 in magnitude);
-/// - δx the state coordinate's rounding (the I16F16 reading, 2^-17 per variable times the
-///   projection's row, the coordinate's own 2^-25) and `slope` the kernel's steepest slope
-///   (Gaussian e^-1/2, thesis 1/2; 4 · 1.25³ for degree-4 monomials of |x| ≤ 1.25).
-fn margin_bound(controller: &AnyController<'_>, float: &AnyPolicyF64, rounding: &[f64]) -> f64 {
-    let sum_w: f64 = float.weights.iter().skip(1).map(|w| w.abs()).sum();
-    let sum_dw: f64 = rounding.iter().sum();
-    let (eps, slope) = match (&float.features, controller.path()) {
-        (_, DecisionPath::NodeTables) => (4e-6, (-0.5f64).exp()),
-        (_, DecisionPath::Factored) => (4e-6, (-0.5f64).exp()),
-        (
-            Features::Rbf {
-                kernel: Kernel::Thesis,
-                ..
-            },
-            _,
-        ) => (5e-5, 0.5),
-        (Features::Rbf { .. }, _) => (8e-6, (-0.5f64).exp()),
-        (Features::Poly { .. }, _) => (2e-6, 4.0 * 1.25f64.powi(3)),
-    };
-    let dx = float
-        .state_axes
-        .iter()
-        .map(|a| a.row.iter().map(|c| c.abs()).sum::<f64>() * 2f64.powi(-17) + 2f64.powi(-25))
-        .fold(0.0, f64::max);
-    eps * sum_w + 2.0 * sum_dw + slope * dx * 2.0 * sum_w
 }
 
 /// Read and load a blob file, naming the file in every error.
