@@ -10,7 +10,7 @@
 //! 10     2    trailer length t, little endian (0: no trailer)
 //! 12     4    payload length n, little endian
 //! 16     n    payload: the policy, postcard
-//! 16+n   t    trailer: optional tables read in place from the blob (see `separable`)
+//! 16+n   t    trailer: optional tables read in place from the blob (see `tables`)
 //! 16+n+t 4    CRC-32 (ISO-HDLC) of bytes 0..16+n+t, little endian
 //! ```
 //! The header's counts are checked against the build's capacities *before* decoding, so a
@@ -203,7 +203,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
 
     /// [`to_blob`](Self::to_blob) with `trailer` after the payload (its length in the header,
     /// covered by the CRC). A trailer holds tables a decision reads in place from the blob,
-    /// such as [`crate::separable`]'s.
+    /// such as the tables of the Gaussian fast path.
     pub fn to_blob_with_trailer(&self, trailer: &[u8], buf: &mut [u8]) -> Result<usize, Error> {
         self.validate()?;
         let t16 =

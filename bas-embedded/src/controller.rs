@@ -11,7 +11,7 @@ use crate::action::{Action, ActionSpace};
 use crate::error::Error;
 use crate::num::Fixed;
 use crate::policy::Policy;
-use crate::separable::Lattice;
+use crate::tables::Tables;
 use fixed::types::I16F16;
 
 /// How a blob's decisions are computed (what [`Controller::load`] found in it).
@@ -68,7 +68,7 @@ impl DecisionPath {
 #[derive(Debug)]
 pub struct Controller<'a, const S: usize, const D: usize, const F: usize> {
     policy: Policy<Fixed, S, D, F>,
-    tables: Lattice<'a>,
+    tables: Tables<'a>,
     path: DecisionPath,
 }
 
@@ -84,7 +84,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     pub const fn new() -> Self {
         Controller {
             policy: Policy::EMPTY,
-            tables: Lattice::EMPTY,
+            tables: Tables::EMPTY,
             path: DecisionPath::Unloaded,
         }
     }
@@ -176,11 +176,11 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     pub fn decide(&self, readings: &[I16F16]) -> Result<Action<D>, Error> {
         match self.path {
             #[cfg(feature = "kernel-gaussian")]
-            DecisionPath::NodeTables => self.policy.decide_tabled(&self.tables, readings),
+            DecisionPath::NodeTables => self.policy.decide_node_tables(&self.tables, readings),
             #[cfg(all(feature = "kernel-gaussian", feature = "factor-tables"))]
-            DecisionPath::Factored => self.policy.decide_separable(&self.tables, readings),
+            DecisionPath::Factored => self.policy.decide_factored(&self.tables, readings),
             #[cfg(feature = "general-search")]
-            DecisionPath::General => self.policy.decide(readings),
+            DecisionPath::General => self.policy.search(readings),
             _ => Err(Error::Invalid("controller: no blob loaded")),
         }
     }
@@ -236,7 +236,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     #[cfg(feature = "host")]
     pub fn comparison_bound(&self, level: u32) -> f64 {
         use crate::features::Features;
-        use crate::num::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
+        use crate::kernel::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
         use crate::Kernel;
         let p = &self.policy;
         let scale = libm::exp2(-f64::from(p.weight_exp));

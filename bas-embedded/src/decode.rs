@@ -15,7 +15,8 @@ use heapless::Vec;
 use crate::action::{ActionSpace, Dimension};
 use crate::blob::{check_blob, HEADER_LEN};
 use crate::error::Error;
-use crate::features::{Features, Kernel};
+use crate::features::Features;
+use crate::kernel::Kernel;
 use crate::num::Fixed;
 use crate::policy::{ActionAxis, Policy, Search, StateAxis};
 

@@ -13,6 +13,7 @@
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
+use crate::kernel::Kernel;
 use crate::num::Arith;
 
 /// Most axes (state coordinates + action dimensions) a feature map may have.
@@ -23,16 +24,6 @@ pub const MAX_CENTRES: usize = 8;
 pub const MAX_CELLS: usize = 64;
 /// Most monomials of a polynomial feature map.
 pub const MAX_TERMS: usize = 32;
-
-/// The radial basis function, as a function of the squared distance t in kernel units.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[cfg_attr(test, derive(Hash))]
-pub enum Kernel {
-    /// The thesis's printed form, exp(-√t / 2): the distance is not squared.
-    Thesis,
-    /// The usual Gaussian, exp(-t / 2).
-    Gaussian,
-}
 
 /// The feature family and its parameters (centres in kernel units).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

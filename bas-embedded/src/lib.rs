@@ -66,22 +66,19 @@ mod controller;
 mod decode;
 mod error;
 pub mod features;
+mod kernel;
 pub mod num;
 pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
-pub mod separable;
-#[cfg_attr(
-    not(all(feature = "kernel-thesis", feature = "kernel-gaussian")),
-    allow(dead_code)
-)]
 mod tables;
 
 pub use action::{Action, ActionSpace, Dimension};
 pub use controller::{Controller, DecisionPath};
 pub use error::Error;
-pub use features::{Features, Kernel};
+pub use features::Features;
+pub use kernel::{kernel_available, Kernel};
 pub use num::{Arith, Fixed, F64};
 pub use policy::{Policy, Search};
 

@@ -5,7 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::action::ActionSpace;
 use crate::error::Error;
-use crate::features::{cells, grid_sums, Features, Kernel, MAX_AXES, MAX_CELLS, MAX_CENTRES};
+use crate::features::{cells, grid_sums, Features, MAX_AXES, MAX_CELLS, MAX_CENTRES};
+use crate::kernel::Kernel;
 use crate::num::{Arith, MAX_WEIGHTS};
 
 /// Most resolution bits, summed over the dimensions, an exhaustive search may enumerate.
@@ -230,7 +231,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         let axes = self.state_axes.len().saturating_add(action_feature_axes);
         match &self.features {
             Features::Rbf { centres, kernel } => {
-                if !crate::num::kernel_available(*kernel) {
+                if !crate::kernel::kernel_available(*kernel) {
                     return Err(Error::Invalid(
                         "features.kernel: this build leaves the kernel's table out \
                          (bas-embedded features kernel-thesis, kernel-gaussian)",

@@ -9,7 +9,7 @@ use heapless::Vec;
 
 use crate::action::Action;
 use crate::error::Error;
-use crate::num::Arith;
+use crate::num::{Arith, F64};
 use crate::policy::{Policy, Search, StateTerms};
 
 /// Largest number of action dimensions any search supports (a bound on stack use).
@@ -28,26 +28,59 @@ pub struct Probe<V> {
     pub right: V,
 }
 
-impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
-    /// Decide the action for one state: one code per dimension.
+impl<const S: usize, const D: usize, const F: usize> Policy<F64, S, D, F> {
+    /// The f64 twin's decision for one state: one code per dimension (what the trainer
+    /// optimises; a blob decides through [`Controller::decide`](crate::Controller::decide)).
     ///
     /// `state` must hold exactly `state_len` readings.
-    #[inline(never)]
-    pub fn decide(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
-        self.search_tree(state, None::<fn(Probe<A::Value>)>)
+    pub fn decide(&self, state: &[f64]) -> Result<Action<D>, Error> {
+        self.search(state)
     }
 
-    /// [`decide`](Self::decide), reporting every comparison to `probe` (the same decision:
-    /// this path evaluates each child on its own to report both values, `decide` compares
-    /// them in one pass; tests hold the two equal).
+    /// [`decide`](Self::decide), reporting every comparison to `probe`.
     pub fn decide_with(
         &self,
-        state: &[A::Input],
-        probe: impl FnMut(Probe<A::Value>),
+        state: &[f64],
+        probe: impl FnMut(Probe<f64>),
     ) -> Result<Action<D>, Error> {
-        self.search_tree(state, Some(probe))
+        self.search_with(state, probe)
     }
+}
 
+/// The general search's entry points: crate-private in a firmware build, public with the
+/// `host` feature (for host tests and diagnostics; a blob decides through
+/// [`Controller::decide`](crate::Controller::decide), which takes its tables when it has
+/// them).
+macro_rules! general_search {
+    ($vis:vis) => {
+        impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
+            /// The general search for one state: one code per dimension (the feature map at
+            /// both children of every node). `state` must hold exactly `state_len` readings.
+            #[inline(never)]
+            $vis fn search(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
+                self.search_tree(state, None::<fn(Probe<A::Value>)>)
+            }
+
+            /// [`search`](Self::search), reporting every comparison to `probe` (the same
+            /// decision: this path evaluates each child on its own to report both values,
+            /// `search` compares them in one pass; tests hold the two equal).
+            #[cfg_attr(not(any(test, feature = "host")), allow(dead_code))]
+            $vis fn search_with(
+                &self,
+                state: &[A::Input],
+                probe: impl FnMut(Probe<A::Value>),
+            ) -> Result<Action<D>, Error> {
+                self.search_tree(state, Some(probe))
+            }
+        }
+    };
+}
+#[cfg(feature = "host")]
+general_search!(pub);
+#[cfg(not(feature = "host"))]
+general_search!(pub(crate));
+
+impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
     /// The search; with a probe, every child's value is computed and reported.
     #[inline(always)]
     fn search_tree<P: FnMut(Probe<A::Value>)>(

@@ -340,7 +340,7 @@ fn build_policies() -> Vec<(&'static str, Any)> {
 
 fn check_codes(name: &str, p: &Any, state: &[I16F16]) -> Result<Vec<u16>, TestCaseError> {
     let a = p
-        .decide(state)
+        .search(state)
         .map_err(|e| TestCaseError::fail(format!("{name}: decide refused {state:?}: {e}")))?;
     prop_assert_eq!(a.codes.len(), p.action.dims.len(), "{}", name);
     for (c, d) in a.codes.iter().zip(&p.action.dims) {
@@ -397,10 +397,10 @@ proptest! {
             let n = usize::from(p.state_len);
             for v in [&s, &near] {
                 let x: Vec<I16F16> = v[..n].iter().map(|&r| input_from_f64(r)).collect();
-                let fast = p.decide(&x).map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
+                let fast = p.search(&x).map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
                 let mut probes = 0usize;
                 let slow = p
-                    .decide_with(&x, |_| probes += 1)
+                    .search_with(&x, |_| probes += 1)
                     .map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
                 prop_assert_eq!(fast.codes.to_vec(), slow.codes.to_vec(), "{}: {:?}", name, v);
             }
@@ -512,10 +512,10 @@ fn polynomial_coordinates_saturate_per_variable() {
         }
         for v in [-3.0, -0.7, 0.0, 0.4, 2.0] {
             let edge = p
-                .decide(&[input_from_f64(1.25), input_from_f64(v)])
+                .search(&[input_from_f64(1.25), input_from_f64(v)])
                 .unwrap();
             for far in [1.3, 10.0, 1e4, 1e9, f64::INFINITY] {
-                let got = p.decide(&[input_from_f64(far), input_from_f64(v)]).unwrap();
+                let got = p.search(&[input_from_f64(far), input_from_f64(v)]).unwrap();
                 assert_eq!(got, edge, "{name}: p = {far}, v = {v}");
             }
         }
@@ -531,7 +531,7 @@ fn wrong_state_length_is_refused() {
             let s = vec![I16F16::ZERO; len];
             assert!(
                 matches!(
-                    p.decide(&s),
+                    p.search(&s),
                     Err(bas_embedded::Error::StateLength { got, .. }) if got == len
                 ),
                 "{len}"
@@ -552,11 +552,11 @@ fn the_test_policies_respond_to_the_state() {
             let s: Vec<I16F16> = (0..n)
                 .map(|i| input_from_f64(if i == 0 { x } else { x / 7.0 }))
                 .collect();
-            seen.insert(p.decide(&s).unwrap().codes.to_vec());
+            seen.insert(p.search(&s).unwrap().codes.to_vec());
         }
         assert!(seen.len() >= 2, "{name}: {seen:?}");
         // The two saturated edges act differently.
-        let far = |x: I16F16| p.decide(&vec![x; n]).unwrap();
+        let far = |x: I16F16| p.search(&vec![x; n]).unwrap();
         if p.state_axes.len() == 1 && n == 2 {
             assert_ne!(far(I16F16::MAX), far(I16F16::MIN), "{name}");
         }

@@ -68,7 +68,7 @@ fn every_code_is_reachable_in_f64_and_fixed_point() {
             let float = peaked(bits, t, Search::BinaryV);
             let fixed = PFx::quantise(&float).unwrap();
             let got_f = float.decide(&[0.0]).unwrap().codes[0];
-            let got_x = fixed.decide(&[I16F16::ZERO]).unwrap().codes[0];
+            let got_x = fixed.search(&[I16F16::ZERO]).unwrap().codes[0];
             assert_eq!(u32::from(got_f), code, "f64, {bits} bits");
             assert_eq!(u32::from(got_x), code, "fixed, {bits} bits");
             let value = float.action_value(0, got_f);
@@ -97,7 +97,7 @@ fn the_search_agrees_with_exhaustive_on_a_concave_value() {
         );
         let fx = PFx::quantise(&exh).unwrap();
         assert_eq!(
-            fx.decide(&[input_from_f64(0.0)]).unwrap(),
+            fx.search(&[input_from_f64(0.0)]).unwrap(),
             exh.decide(&[0.0]).unwrap()
         );
     }
@@ -112,7 +112,7 @@ fn ties_go_right() {
     assert_eq!(
         PFx::quantise(&p)
             .unwrap()
-            .decide(&[I16F16::ZERO])
+            .search(&[I16F16::ZERO])
             .unwrap()
             .codes[0],
         255
@@ -123,7 +123,7 @@ fn ties_go_right() {
 fn wrong_state_length_is_an_error_not_a_panic() {
     let p = PFx::quantise(&peaked(4, 0.2, Search::BinaryV)).unwrap();
     assert_eq!(
-        p.decide(&[]),
+        p.search(&[]),
         Err(bas_embedded::Error::StateLength {
             expected: 1,
             got: 0

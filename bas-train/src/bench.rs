@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Result};
 use bas_embedded::num::input_from_f64;
-use bas_embedded::AnyPolicy;
+use bas_embedded::{AnyController, AnyPolicy};
 use rand_chacha::ChaCha8Rng;
 
 use crate::baseline::EXHAUSTIVE_MAX_ACTIONS;
@@ -61,7 +61,13 @@ impl Plant for Rebits {
     }
 }
 
-fn decision_seconds(policy: &AnyPolicy, states: &[Vec<f64>], budget_s: f64) -> f64 {
+/// Seconds per decision of `policy`'s blob through the controller (as a firmware decides).
+fn decision_seconds(policy: &AnyPolicy, states: &[Vec<f64>], budget_s: f64) -> Result<f64> {
+    let mut buf = vec![0u8; 64 * 1024];
+    let n = policy
+        .to_blob_with_tables(&mut buf)
+        .map_err(|e| anyhow!("blob: {e}"))?;
+    let controller = AnyController::from_blob(&buf[..n]).map_err(|e| anyhow!("{e}"))?;
     let inputs: Vec<Vec<_>> = states
         .iter()
         .map(|s| s.iter().map(|&x| input_from_f64(x)).collect())
@@ -71,14 +77,14 @@ fn decision_seconds(policy: &AnyPolicy, states: &[Vec<f64>], budget_s: f64) -> f
     let mut sink = 0u32;
     while n == 0 || t.elapsed().as_secs_f64() < budget_s {
         for s in &inputs {
-            if let Ok(a) = policy.decide(std::hint::black_box(s)) {
+            if let Ok(a) = controller.decide(std::hint::black_box(s)) {
                 sink = sink.wrapping_add(u32::from(a.codes[0]));
             }
             n += 1;
         }
     }
     std::hint::black_box(sink);
-    t.elapsed().as_secs_f64() / n as f64
+    Ok(t.elapsed().as_secs_f64() / n as f64)
 }
 
 /// Run the scaling benchmark on the pendulum for 2^4 … 2^16 actions.
@@ -118,13 +124,13 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
         )?;
         let bas_train = t.elapsed().as_secs_f64();
         let bas_fixed = AnyPolicy::quantise(&bas.compile()?).map_err(|e| anyhow!("{e}"))?;
-        let bas_decide = decision_seconds(&bas_fixed, &states, 0.2);
+        let bas_decide = decision_seconds(&bas_fixed, &states, 0.2)?;
         // The exhaustive decision is timed with the same weights searched exhaustively, so
         // the ratio is the search alone; its training is timed where it fits in memory.
         let mut exh_model = bas.clone();
         exh_model.search = bas_embedded::Search::Exhaustive;
         let exh_fixed = AnyPolicy::quantise(&exh_model.compile()?).map_err(|e| anyhow!("{e}"))?;
-        let exh_decide = decision_seconds(&exh_fixed, &states[..8], 0.2);
+        let exh_decide = decision_seconds(&exh_fixed, &states[..8], 0.2)?;
         let exh_train = if actions <= EXHAUSTIVE_MAX_ACTIONS {
             let cfg = TrainConfig::thesis(Domain::Pendulum, Method::ExhaustiveLspi);
             let t = Instant::now();

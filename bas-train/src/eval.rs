@@ -123,7 +123,7 @@ pub fn codes_to_values<A: bas_embedded::Arith, const S: usize, const D: usize, c
 /// verified against its weights (what only a host can afford).
 pub fn load_controller(bytes: &[u8]) -> Result<AnyController<'_>> {
     let c = AnyController::from_blob(bytes).map_err(|e| anyhow!("{e}"))?;
-    c.verify().map_err(|e| anyhow!("lattice tables: {e}"))?;
+    c.verify().map_err(|e| anyhow!("tables: {e}"))?;
     Ok(c)
 }
 

@@ -188,7 +188,7 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
             let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
             let mut buf = vec![0u8; 64 * 1024];
             let n = fixed
-                .to_blob_separable(&mut buf)
+                .to_blob_with_tables(&mut buf)
                 .map_err(|e| anyhow!("blob: {e}"))?;
             let controller = load_controller(&buf[..n])?;
             let test_seed = 7_000_000 + rep as u64;

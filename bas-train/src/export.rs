@@ -67,7 +67,7 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     // A Gaussian grid gets its node (or factor) tables as the blob's trailer; any other
     // policy, the plain blob.
     let n = fixed
-        .to_blob_separable(&mut buf)
+        .to_blob_with_tables(&mut buf)
         .map_err(|e| anyhow!("cannot write the blob: {e}"))?;
     buf.truncate(n);
     // The blob as the microcontroller will load it (its tables checked against the weights).

@@ -6,8 +6,9 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use bas_embedded::features::{Features, Kernel, MAX_AXES, MAX_CENTRES};
+use bas_embedded::features::{Features, MAX_AXES, MAX_CENTRES};
 use bas_embedded::policy::{ActionAxis, StateAxis};
+use bas_embedded::Kernel;
 use bas_embedded::{ActionSpace, AnyPolicyF64, Dimension, Search};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};

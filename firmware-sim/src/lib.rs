@@ -91,7 +91,7 @@ pub fn run_on(
             plant.action_variables().len()
         );
     }
-    // The firmware's own decision path (lattice tables for a Gaussian blob).
+    // The firmware's own decision path (tables for a Gaussian blob).
     let ctl = blob_controller(&controller);
     let report = evaluate(plant, &ctl, episodes, seed);
     // Decision throughput, measured on the start states of the episodes.

@@ -136,8 +136,8 @@ pub struct QemuReport {
     pub kernel: String,
     /// Search the firmware ran.
     pub search: String,
-    /// Whether the blob carries lattice tables (the Gaussian kernel's factorised fast path).
-    pub separable: bool,
+    /// The blob's decision path (`General`, `NodeTables`, `Factored`).
+    pub decision_path: String,
     /// Decisions made on the target (one per trace state).
     pub decisions: usize,
     /// Decisions whose codes differ from the host's fixed-point decision.
@@ -714,7 +714,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             Features::Poly { .. } => "poly".into(),
         },
         search: format!("{:?}", host.policy().search).to_lowercase(),
-        separable: host.path() != DecisionPath::General,
+        decision_path: format!("{:?}", host.path()),
         decisions: out.decisions.len(),
         mismatches,
         pwm_mismatches,

@@ -92,8 +92,12 @@ fn run(blob: &PathBuf, target: Target) -> QemuReport {
 }
 
 fn check(r: &QemuReport) {
-    // The exporter gives Gaussian grids their lattice tables: the fast path runs.
-    assert_eq!(r.separable, r.kernel == "gaussian", "{r:?}");
+    // The exporter gives Gaussian grids their tables: the fast path runs.
+    assert_eq!(
+        r.decision_path != "General",
+        r.kernel == "gaussian",
+        "{r:?}"
+    );
     assert_eq!(r.decisions, STATES, "{r:?}");
     assert_eq!(r.mismatches, 0, "decisions differ from the host: {r:?}");
     assert_eq!(r.pwm_mismatches, 0, "PWM duty differs from the host: {r:?}");
@@ -206,7 +210,7 @@ const ODD_READINGS: [&str; 16] = [
 ];
 
 /// Closed-loop states in the plant's units: test episodes of the blob's controller as the
-/// firmware runs it (lattice tables and all), at most a quarter of `n` from each episode.
+/// firmware runs it (tables and all), at most a quarter of `n` from each episode.
 fn closed_loop_states(blob: &Path, domain: Domain, n: usize) -> Vec<Vec<f64>> {
     let bytes = std::fs::read(blob).unwrap();
     let controller = load_controller(&bytes).unwrap();
@@ -305,11 +309,11 @@ fn check_act(r: &QemuReport, blob: &Path, trace: &Path, codes_out: &Path) {
     let got = std::fs::read_to_string(codes_out).unwrap();
     let states = want.lines().count();
     println!(
-        "{} {} ({} kernel, separable {}): {} states, {} mismatches, {}..{} instructions",
+        "{} {} ({} kernel, decision path {}): {} states, {} mismatches, {}..{} instructions",
         r.domain,
         r.target.triple(),
         r.kernel,
-        r.separable,
+        r.decision_path,
         r.decisions,
         r.mismatches,
         r.instructions_min,
@@ -375,13 +379,13 @@ fn act_equals_the_firmware_thesis_pendulum_on_cortex_m0() {
 #[test]
 fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m3() {
     let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv7m);
-    assert!(r.separable, "the lattice fast path ran: {r:?}");
+    assert_eq!(r.decision_path, "NodeTables", "the fast path ran: {r:?}");
 }
 
 #[test]
 fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m0() {
     let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv6m);
-    assert!(r.separable, "the lattice fast path ran: {r:?}");
+    assert_eq!(r.decision_path, "NodeTables", "the fast path ran: {r:?}");
 }
 
 #[test]

@@ -68,7 +68,7 @@ fn main() -> ExitCode {
     let secs = t0.elapsed().as_secs_f64();
     println!(
         "{cases} cases from {} seeds in {secs:.1} s ({:.0} cases/s): {} loads refused, {} accepted \
-         (each checked: validate, re-encode, decide), {} decisions, {} exhaustive policies too large to decide, {} lattice tables accepted (decided through)",
+         (each checked: validate, re-encode, decide), {} decisions, {} exhaustive policies too large to decide, {} tables accepted (decided through)",
         seeds.len(),
         cases as f64 / secs,
         total.refused,

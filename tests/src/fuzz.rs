@@ -15,13 +15,12 @@
 //! 4 × 2 × 128, host 8 × 4 × 512), by `from_blob` and by the in-place `load_blob`, which
 //! must agree exactly (same policy or same error). Whatever loads must validate, re-encode to a blob that
 //! loads back equal, and decide on probe states (zeros, the I16F16 extremes, states made
-//! from the input) with codes inside each dimension's range. The trailer's lattice tables
-//! (the Gaussian fast path) are read by the in-place `Lattice::read` (layout) and by
-//! `Lattice::from_blob` (layout and values), which must agree; tables whose layout reads
-//! decide the probe states through them, verified or not, codes in range. Any broken invariant panics, which is how the fuzzer reports it.
+//! from the input) through the `Controller` (which also reads the trailer's tables, the
+//! Gaussian fast path: tables whose layout reads decide the probe states through them,
+//! verified or not), with codes inside each dimension's range. Any broken invariant
+//! panics, which is how the fuzzer reports it.
 use bas_embedded::blob::{CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
-use bas_embedded::separable::Lattice;
-use bas_embedded::{Error, Fixed, Policy, Search};
+use bas_embedded::{Controller, DecisionPath, Error, Fixed, Policy, Search};
 use fixed::types::I16F16;
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -42,7 +41,7 @@ pub struct Stats {
     /// Accepted exhaustive-search policies with more than [`MAX_EXHAUSTIVE_LEAVES`] leaves
     /// (their decisions were not run).
     pub slow: u64,
-    /// Accepted lattice tables (each decided the probe states through them).
+    /// Accepted tables (each decided the probe states through them).
     pub lattices: u64,
 }
 
@@ -166,8 +165,43 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
             .collect();
         probes.push(s);
     }
+    // The controller: the policy again, and the tables of the trailer (their layout, what a
+    // firmware checks); `verify` also recomputes their values from the weights (what the
+    // host tools add). A load refuses what the policy loader refuses, the same error.
+    let mut controller = Controller::<S, D, F>::new();
+    match controller.load(blob) {
+        Ok(()) => assert_eq!(
+            controller.policy(),
+            &p,
+            "the controller loads another policy"
+        ),
+        Err(e) => {
+            assert!(!e.to_string().is_empty());
+            assert_eq!(
+                controller.path(),
+                DecisionPath::Unloaded,
+                "a refused load left a path"
+            );
+            assert!(
+                controller.decide(&probes[0]).is_err(),
+                "an unloaded controller decides"
+            );
+            stats.refused += 1;
+            return stats;
+        }
+    }
+    if matches!(
+        controller.path(),
+        DecisionPath::NodeTables | DecisionPath::Factored
+    ) {
+        stats.lattices += 1;
+        // Tables of the right layout whose values are not the policy's: the host refuses
+        // them, a firmware (which does not verify) decides through them all the same.
+        let _ = controller.verify();
+    }
+    // Decisions through whatever loaded: codes in range, never a panic.
     for s in &probes {
-        let a = p
+        let a = controller
             .decide(s)
             .expect("a state of the right length gets a decision");
         assert_eq!(a.codes.len(), p.action.dims.len());
@@ -181,43 +215,7 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
         stats.decisions += 1;
     }
     // A wrong number of readings is an error, not a panic.
-    assert!(p.decide(&vec![I16F16::ZERO; len + 1]).is_err());
-    // The trailer's lattice tables: `read` checks the layout (what a firmware calls),
-    // `from_blob` also verifies the values; they must agree where both apply.
-    let lattice = Lattice::from_blob(blob, &p);
-    let mut in_place = Lattice::EMPTY;
-    let read = in_place.read(blob, &p);
-    match (&lattice, &read) {
-        (Ok(Some(l)), Ok(true)) => assert_eq!(&in_place, l, "read and from_blob differ"),
-        (Ok(None), Ok(false)) => assert_eq!(in_place, Lattice::EMPTY),
-        (Err(a), Err(b)) => {
-            assert_eq!(a, b, "read and from_blob refuse differently");
-            assert!(!a.to_string().is_empty());
-            assert_eq!(in_place, Lattice::EMPTY, "read left tables behind");
-        }
-        // Tables of the right layout whose values are not the policy's.
-        (Err(a), Ok(true)) => assert_eq!(in_place.verify(&p), Err(*a)),
-        (a, b) => panic!("Lattice::from_blob gives {a:?}, read {b:?}"),
-    }
-    // Decisions through whatever `read` accepted, verified or not (a firmware that skips
-    // the check decides through them too): codes in range, never a panic.
-    if read == Ok(true) {
-        stats.lattices += 1;
-        for s in &probes {
-            let a = p
-                .decide_with_lattice(Some(&in_place), s)
-                .expect("a state of the right length gets a decision");
-            assert_eq!(a.codes.len(), p.action.dims.len());
-            for (c, d) in a.codes.iter().zip(&p.action.dims) {
-                assert!(
-                    *c <= d.max_code(),
-                    "lattice code {c} above {}",
-                    d.max_code()
-                );
-            }
-            stats.decisions += 1;
-        }
-    }
+    assert!(controller.decide(&vec![I16F16::ZERO; len + 1]).is_err());
     stats
 }
 

@@ -131,7 +131,7 @@ fn the_same_seed_gives_the_same_bicycle_blob() {
 
 /// 10^5 mutated real blobs (bit flips, byte sets, inserts, deletes, truncations, splices;
 /// three quarters with length and CRC rewritten so the decoder sees them): nothing panics,
-/// whatever loads validates, re-encodes to itself and decides in range, and lattice tables
+/// whatever loads validates, re-encodes to itself and decides in range, and tables
 /// that load decide in range through the fast path.
 #[test]
 fn short_fuzz_run_of_the_loader() {
@@ -151,7 +151,7 @@ fn short_fuzz_run_of_the_loader() {
     }
     eprintln!(
         "{n} cases in {:.1} s: {} loads refused, {} accepted, {} decisions, {} slow exhaustive, \
-         {} lattice tables accepted",
+         {} tables accepted",
         t0.elapsed().as_secs_f64(),
         total.refused,
         total.loaded,
@@ -160,7 +160,7 @@ fn short_fuzz_run_of_the_loader() {
         total.lattices
     );
     // The sealed cases reach the decoder: some mutants load (and were checked), some with
-    // their lattice tables (decided through them).
+    // their tables (decided through them).
     assert!(total.loaded > 100, "{total:?}");
     assert!(total.lattices > 10, "{total:?}");
     assert!(total.refused > total.loaded, "{total:?}");

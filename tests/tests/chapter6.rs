@@ -14,7 +14,7 @@ fn fixed_eval(
 ) -> EvalReport {
     let plant = domain.plant();
     let model = train_domain(domain, plant.as_ref(), episodes, seed, cfg, vec![], |_| {}).unwrap();
-    // The exported blob, run as the firmware runs it (lattice tables for a Gaussian blob).
+    // The exported blob, run as the firmware runs it (tables for a Gaussian blob).
     let (blob, _) = bas_train::export::export(&model).unwrap();
     let controller = load_controller(&blob).unwrap();
     let ctl = blob_controller(&controller);

@@ -1,0 +1,497 @@
+//! The tables against f64, against each other, and in the blob.
+use super::decide::{dot_halves, dot_long};
+use super::*;
+use crate::action::{ActionSpace, Dimension};
+use crate::policy::{ActionAxis, StateAxis};
+use crate::{AnyPolicy, F64};
+use fixed::types::{I12F20, I24F40};
+
+/// A pendulum-shaped Gaussian policy: 1 state coordinate with 5 centres, 1 action of 8
+/// bits on [-1, 1] with 6 centres (on the lattice), weights as LSPI makes them (large,
+/// cancelling).
+fn policy(seed: u64, dims: usize) -> AnyPolicy {
+    policy_scaled(seed, dims, 8_000_000.0)
+}
+
+/// [`policy`] with raw weights up to `amplitude` in magnitude.
+fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
+    let mut x = seed;
+    let mut rnd = move || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((x >> 33) as f64 / (1u64 << 31) as f64) * 2.0 - 1.0
+    };
+    let grid = |n: usize| -> heapless::Vec<I8F24, MAX_CENTRES> {
+        (0..n)
+            .map(|i| I8F24::from_num(-1.0 + 2.0 * i as f64 / (n - 1) as f64))
+            .collect()
+    };
+    let bits = if dims == 1 { 8 } else { 6 };
+    let max_code = f64::from((1u32 << bits) - 1);
+    let n_action = if dims == 1 { 6 } else { 3 };
+    let mut centres: heapless::Vec<_, 6> = [grid(5)].into_iter().collect();
+    for _ in 0..dims {
+        let _ = centres.push(grid(n_action));
+    }
+    let n_w = 1 + 5 * n_action.pow(dims as u32);
+    AnyPolicy {
+        action: ActionSpace {
+            dims: (0..dims)
+                .map(|_| Dimension {
+                    min: -50.0,
+                    max: 50.0,
+                    bits,
+                })
+                .collect(),
+        },
+        search: Search::BinaryV,
+        state_len: 2,
+        state_axes: [StateAxis {
+            row: [0.8, 0.2].iter().map(|&c| I12F20::from_num(c)).collect(),
+            offset: I8F24::ZERO,
+            limit: I8F24::from_num(8),
+        }]
+        .into_iter()
+        .collect(),
+        action_axes: (0..dims)
+            .map(|_| ActionAxis {
+                origin: I8F24::from_num(-1),
+                step: I24F40::from_num(1.0 / max_code),
+            })
+            .collect(),
+        features: Features::Rbf {
+            kernel: Kernel::Gaussian,
+            centres,
+        },
+        weights: (0..n_w).map(|_| (rnd() * amplitude) as i32).collect(),
+        weight_exp: 16,
+    }
+}
+
+/// [`policy`] with an interior maximum over the action that moves with the state
+/// (w_ij = A (1 - 2 (a_j - 0.6 s_i)²) plus noise), so that the deep levels compare
+/// nearly equal values, as a learned controller's do.
+fn policy_peaked(seed: u64) -> AnyPolicy {
+    let mut p = policy(seed, 1);
+    let grid = |n: usize, i: usize| -1.0 + 2.0 * i as f64 / (n - 1) as f64;
+    let noise = p.weights.clone();
+    for i in 0..5 {
+        for j in 0..6 {
+            let (s, a) = (grid(5, i), grid(6, j));
+            let w = 4e8 * (1.0 - 2.0 * (a - 0.6 * s).powi(2));
+            p.weights[1 + i * 6 + j] = w as i32 + noise[1 + i * 6 + j] / 64;
+        }
+    }
+    p
+}
+
+fn blob(p: &AnyPolicy) -> std::vec::Vec<u8> {
+    blob_with(p, MAX_NODE_TABLE_BYTES)
+}
+
+/// A blob with at most `node_bytes` of node tables.
+fn blob_with(p: &AnyPolicy, node_bytes: usize) -> std::vec::Vec<u8> {
+    let mut buf = vec![0u8; 64 * 1024];
+    let n = p.to_blob_with_node_bytes(node_bytes, &mut buf).unwrap();
+    buf.truncate(n);
+    buf
+}
+
+/// The states the tests sweep (both coordinates over their ranges and past them).
+fn states(n: usize) -> impl Iterator<Item = [I16F16; 2]> {
+    (0..n).map(move |k| {
+        [
+            I16F16::from_num((k as f64 / n as f64 * 6.6 - 3.3) * 0.9),
+            I16F16::from_num((k as f64 / 17.0) % 5.0 - 2.5),
+        ]
+    })
+}
+
+/// `V(l) - V(r)` of the dequantised policy in f64 at the node `here` (one dimension).
+fn f64_diff(float: &crate::AnyPolicyF64, s: &[I16F16; 2], here: u32, step: u32) -> f64 {
+    let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+    let v = |h: u32| F64::zero() + float.value_at(&sf, &[h], 0).unwrap();
+    v(here - step) - v(here + step)
+}
+
+/// Σ|w| of a policy, w_0 left out (the scale of every error bound here).
+fn sum_w(float: &crate::AnyPolicyF64) -> f64 {
+    float.weights.iter().skip(1).map(|w| w.abs()).sum()
+}
+
+/// The pendulum's shape (1 state axis, 5 cells; 8 bits, 6 action centres): node tables
+/// for all 255 nodes (3.8 KB, no factor table), found and checked when the blob loads;
+/// altered entries and an older layout are refused; a blob without tables decides as
+/// before.
+#[test]
+fn tables_travel_in_the_blob() {
+    let p = policy(1, 1);
+    let b = blob(&p);
+    let loaded = AnyPolicy::from_blob(&b).unwrap();
+    assert_eq!(loaded, p);
+    let h = Header::read(&b).unwrap();
+    // Header, dimension 0 (6 offsets, K = 0), node section header, 255 × 5 entries.
+    // (The node section: levels, tag, cells, two zeros, one shift per level.)
+    let node_at = 8 + 4 + 2 * 6 + 8 + 8;
+    assert_eq!(usize::from(h.trailer_len), node_at + 255 * 5 * 3);
+    let lat = Tables::from_blob(&b, &loaded).unwrap().expect("tables");
+    assert_eq!((lat.n_dims, lat.node_levels, lat.node_cells), (1, 8, 5));
+    assert!(lat.dims[0].table().is_empty());
+    assert!(lat.tables_every_level(&p.action.dims[0]));
+    assert_eq!(
+        lat.to_string(),
+        "node tables for the top 8 level(s), 5 state cell(s) a node (3825 bytes); \
+         dimension 0: 6 centres, no factor table (not needed)"
+    );
+    let trailer = h.trailer(&b).to_vec();
+    let mut buf = vec![0u8; 16384];
+    // One entry off by one (with a valid CRC): the layout reads, the values do not verify.
+    let mut wrong = trailer.clone();
+    wrong[node_at + 3 * 77] ^= 1;
+    let n = p.to_blob_with_trailer(&wrong, &mut buf).unwrap();
+    let mut l = Tables::EMPTY;
+    assert_eq!(l.read(&buf[..n], &p), Ok(true));
+    assert_eq!(
+        l.verify(&p),
+        Err(Error::Invalid("trailer: tables are not the policy's"))
+    );
+    assert!(Tables::from_blob(&buf[..n], &p).is_err());
+    // The previous layout (tag 0 after the level count) is named as such.
+    let mut old = trailer.clone();
+    old[node_at - 14] = 1;
+    let n = p.to_blob_with_trailer(&old, &mut buf).unwrap();
+    assert_eq!(
+        Tables::from_blob(&buf[..n], &p),
+        Err(Error::Invalid(
+            "trailer: tables of another layout (export the model again)"
+        ))
+    );
+    // Too few node levels for a dimension without its factor table.
+    let mut short = trailer.clone();
+    short[node_at - 16] = 7;
+    short.remove(node_at - 1);
+    short.truncate(node_at - 1 + 127 * 5 * 3);
+    let n = p.to_blob_with_trailer(&short, &mut buf).unwrap();
+    assert!(Tables::from_blob(&buf[..n], &p).is_err());
+    let mut plain = vec![0u8; 4096];
+    let n = p.to_blob(&mut plain).unwrap();
+    assert!(Tables::from_blob(&plain[..n], &p).unwrap().is_none());
+    // A thesis-kernel policy gets no tables.
+    let mut t = p.clone();
+    t.features = match t.features {
+        Features::Rbf { centres, .. } => Features::Rbf {
+            kernel: Kernel::Thesis,
+            centres,
+        },
+        f => f,
+    };
+    assert_eq!(Header::read(&blob(&t)).unwrap().trailer_len, 0);
+    // Every flipped trailer bit is caught by the CRC.
+    let mut bad = b.clone();
+    let at = b.len() - 100;
+    bad[at] ^= 1;
+    assert!(matches!(
+        AnyPolicy::from_blob(&bad),
+        Err(Error::BadChecksum { .. })
+    ));
+}
+
+/// A node table's difference against f64 (the dequantised policy's `V(l) - V(r)`), on
+/// every node of the top 6 levels for many states, for random weights (LSPI-like and at
+/// the i32 extremes) and a peaked policy: |error| ≤ 1e-6 · Σ|w| — the state factors'
+/// error (the Gaussian's, ≤ 3.9e-6 a factor, times |b_i| ≤ Σ_j |w_ij| |Δa_j|) and the
+/// tables' rounding (half a unit of 2^-22 of their level's largest row) add up to it.
+#[test]
+fn node_diffs_are_within_the_bound_of_f64() {
+    for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
+        let p = if amplitude == 0.0 {
+            policy_peaked(seed)
+        } else {
+            policy_scaled(seed, 1, amplitude)
+        };
+        let b = blob(&p);
+        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+        let float = p.dequantise();
+        // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q10.22.
+        let scale = |node: usize| {
+            let q = lat.node_shifts[node_level(node)];
+            libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
+        };
+        let dim = &p.action.dims[0];
+        let mut worst = 0.0f64;
+        for s in states(150) {
+            let mut terms = StateTerms::<Fixed, 512>::new();
+            p.state_factors(&mut terms, &s);
+            let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
+            let mut node = 0;
+            for_each_node(dim, 6, |here, step| {
+                let fast = lat.node_diff(node, &k) as f64 * scale(node);
+                let exact = f64_diff(&float, &s, here, step);
+                worst = worst.max((fast - exact).abs() / sum_w(&float));
+                node += 1;
+            });
+        }
+        let what = if amplitude == 0.0 {
+            "peaked".to_string()
+        } else {
+            format!("|w| ≤ {amplitude:e}")
+        };
+        println!("seed {seed}, {what}: worst error {worst:e} of Σ|w|");
+        assert!(worst <= 1e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+    }
+}
+
+/// The Cortex-M0 dot product (two 32-bit multiplies a term) equals the long one, on
+/// rows as the reader admits them (magnitudes summing to at most 2^30: the extremes and
+/// a pseudo-random sweep) and factors over 0..=2^22.
+#[test]
+fn dot_by_halves_is_exact() {
+    let mut x = 7u64;
+    let mut next = move || {
+        x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        (x >> 32) as u32
+    };
+    let edges = [
+        -(1 << 22),
+        -(1 << 22) + 1,
+        -65536,
+        -1,
+        0,
+        1,
+        65535,
+        65536,
+        1 << 22,
+    ];
+    let mut checked = 0;
+    for round in 0..40_000 {
+        let n = 1 + round % 9;
+        let e: std::vec::Vec<([u8; 2], u8)> = (0..n)
+            .map(|i| {
+                let v = if round < 100 {
+                    edges[(round + i) % 9]
+                } else {
+                    (next() as i32) >> (9 + round % 5)
+                };
+                let b = v.to_le_bytes();
+                assert_eq!(entry24([b[0], b[1]], b[2]), v);
+                ([b[0], b[1]], b[2])
+            })
+            .collect();
+        let lo: std::vec::Vec<[u8; 2]> = e.iter().map(|x| x.0).collect();
+        let hi: std::vec::Vec<u8> = e.iter().map(|x| x.1).collect();
+        let k: std::vec::Vec<I8F24> = (0..n)
+            .map(|i| {
+                let v = match (round + 3 * i) % 4 {
+                    0 => 0,
+                    1 => 1 << 22,
+                    _ => next() % ((1 << 22) + 1),
+                };
+                I8F24::from_bits(v as i32)
+            })
+            .collect();
+        let sum: u64 = e
+            .iter()
+            .map(|b| u64::from(entry24(b.0, b.1).unsigned_abs()))
+            .sum();
+        if sum <= NODE_ROW_LIMIT {
+            let (h, l) = (dot_halves(&lo, &hi, &k), dot_long(&lo, &hi, &k));
+            assert_eq!(h, l, "{e:?} · {k:?}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10_000, "{checked} rows within the limit");
+}
+
+/// Two state coordinates (a 2 × 2 grid of state cells, the cells a product of both axes'
+/// distances): the tables still cover every level (255 × 4 entries), `decide_node_tables`
+/// takes its general branch and decides exactly as the general path on the same
+/// tables, and the tables verify.
+#[test]
+fn two_state_axes_decide_through_the_tables() {
+    let mut p = policy(5, 1);
+    let axis = |a: f64, b: f64| StateAxis {
+        row: [a, b].iter().map(|&c| I12F20::from_num(c)).collect(),
+        offset: I8F24::ZERO,
+        limit: I8F24::from_num(8),
+    };
+    p.state_axes = [axis(0.8, 0.2), axis(-0.3, 0.9)].into_iter().collect();
+    let two = |lo: f64, hi: f64| -> heapless::Vec<I8F24, MAX_CENTRES> {
+        [lo, hi].iter().map(|&c| I8F24::from_num(c)).collect()
+    };
+    let action = match &p.features {
+        Features::Rbf { centres, .. } => centres[1].clone(),
+        _ => unreachable!(),
+    };
+    p.features = Features::Rbf {
+        kernel: Kernel::Gaussian,
+        centres: [two(-1.0, 1.0), two(-0.5, 0.5), action]
+            .into_iter()
+            .collect(),
+    };
+    p.weights.truncate(1 + 4 * 6);
+    p.validate().unwrap();
+    let b = blob(&p);
+    let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+    assert_eq!((lat.node_levels, lat.node_cells), (8, 4));
+    let mut codes = std::collections::BTreeSet::new();
+    for s in states(1000) {
+        let a = p.decide_node_tables(&lat, &s).unwrap();
+        assert_eq!(p.decide_factored_levels(&lat, 1, &s), a, "{s:?}");
+        codes.insert(a.codes[0]);
+    }
+    assert!(codes.len() > 20, "{} distinct codes", codes.len());
+}
+
+/// Node tables of every level, of the top 4 levels, or none (factor tables only): the
+/// three blobs decide alike except at near-ties — wherever two decisions part, the f64
+/// difference at the node where they part is within twice the bound of
+/// [`node_diffs_are_within_the_bound_of_f64`] — and the direct path
+/// ([`Policy::decide_node_tables`]) decides exactly as the general one on the same tables.
+#[test]
+fn tabled_levels_decide_as_the_factor_path_up_to_near_ties() {
+    for seed in 1..=4 {
+        let p = if seed % 2 == 0 {
+            policy_peaked(seed)
+        } else {
+            policy(seed, 1)
+        };
+        let float = p.dequantise();
+        let tie = 2.0 * 4e-6 * sum_w(&float);
+        let full = blob(&p);
+        let part = blob_with(&p, 15 * 5 * 4);
+        let none = blob_with(&p, 0);
+        let lf = Tables::from_blob(&full, &p).unwrap().unwrap();
+        let lp = Tables::from_blob(&part, &p).unwrap().unwrap();
+        let ln = Tables::from_blob(&none, &p).unwrap().unwrap();
+        assert_eq!((lf.node_levels, lp.node_levels, ln.node_levels), (8, 4, 0));
+        assert_eq!(lp.dims[0].table().len(), 511);
+        assert!(p.decide_node_tables(&lp, &[I16F16::ZERO; 2]).is_err());
+        let dim = p.action.dims[0];
+        let (mut parted, mut n) = (0, 0);
+        for s in states(1500) {
+            let a = p.decide_factored(&lf, &s).unwrap().codes[0];
+            assert_eq!(p.decide_factored_levels(&lf, 1, &s).codes[0], a);
+            for other in [&lp, &ln] {
+                let b = p.decide_factored(other, &s).unwrap().codes[0];
+                n += 1;
+                if a == b {
+                    continue;
+                }
+                parted += 1;
+                // Walk down to the node where the two codes part.
+                let (ha, hb) = (2 * u32::from(a) + 1, 2 * u32::from(b) + 1);
+                let mut here = dim.middle();
+                for level in 1..=u32::from(dim.bits) {
+                    let step = 1u32 << (u32::from(dim.bits) - level);
+                    let (ga, gb) = (ha > here, hb > here);
+                    if ga != gb || ha == here || hb == here {
+                        let d = f64_diff(&float, &s, here, step);
+                        assert!(
+                            d.abs() <= tie,
+                            "seed {seed} {s:?}: {a} vs {b}, f64 diff {d:e}"
+                        );
+                        break;
+                    }
+                    here = if ga { here + step } else { here - step };
+                }
+            }
+        }
+        let mut codes: std::vec::Vec<u16> = states(1500)
+            .map(|s| p.decide_factored(&lf, &s).unwrap().codes[0])
+            .collect();
+        codes.sort_unstable();
+        codes.dedup();
+        // Not a sweep that ends at the range's edges: the deep levels are exercised.
+        assert!(
+            codes.len() > 50,
+            "seed {seed}: {} distinct codes",
+            codes.len()
+        );
+        println!(
+            "seed {seed}: {parted} of {n} decisions part, all at near-ties; {} distinct codes",
+            codes.len()
+        );
+    }
+}
+
+/// The factor path's values against f64 (the dequantised policy, V - w_0), on every
+/// node of many states: |error| ≤ 2e-6 · Σ|w| (measured ≤ 1.1e-6) — the Gaussian's 3.9e-6
+/// on the state factors dominates; the factor tables are exact to 1e-9.
+#[test]
+fn factor_values_are_within_the_bound_of_f64() {
+    for (seed, dims) in [(1, 1), (2, 1), (3, 2)] {
+        let p = policy(seed, dims);
+        let b = blob_with(&p, 0);
+        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+        assert_eq!(lat.node_levels, 0);
+        let float = p.dequantise();
+        let scale = libm::exp2(f64::from(lat.shift) - 60.0 - f64::from(p.weight_exp));
+        let mut worst = 0.0f64;
+        for k in 0..200 {
+            let s = [
+                I16F16::from_num((k as f64 / 40.0 - 2.5) * 0.7),
+                I16F16::from_num(k as f64 / 23.0 % 3.0 - 1.5),
+            ];
+            let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+            let mut terms = StateTerms::<Fixed, 512>::new();
+            p.state_factors(&mut terms, &s);
+            let na = lat
+                .dims
+                .iter()
+                .take(lat.n_dims)
+                .map(|d| d.centres)
+                .product::<usize>();
+            let mut c = vec![0i64; na];
+            for (i, g) in terms.sums().iter().enumerate() {
+                let g = i64::from(g.to_bits()) << 8;
+                for (j, cj) in c.iter_mut().enumerate() {
+                    *cj += i64::from(p.weights[1 + i * na + j]) * g;
+                }
+            }
+            let c: std::vec::Vec<I8F24> = c
+                .iter()
+                .map(|x| I8F24::from_bits((x >> lat.shift) as i32))
+                .collect();
+            let top = 2 * u32::from(p.action.dims[0].max_code());
+            for hh in (0..=top).step_by(7) {
+                let h: std::vec::Vec<u32> = (0..dims)
+                    .map(|d| (hh * (d as u32 + 1)) % (top + 1))
+                    .collect();
+                let fast = p.factored_value(&lat, &c, &h) as f64 * scale;
+                let exact = F64::zero() + float.value_at(&sf, &h, 0).unwrap() - float.weights[0];
+                worst = worst.max((fast - exact).abs() / sum_w(&float));
+            }
+        }
+        println!("seed {seed}, {dims} action dimension(s): worst error {worst:e} of Σ|w|");
+        assert!(worst <= 2e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
+    }
+}
+
+/// Host decisions through the tables never panic and stay in range; how often they
+/// equal the generic fixed-point path's is printed (they round differently).
+#[test]
+fn fast_decisions_are_codes_in_range() {
+    for dims in [1, 2] {
+        let p = policy(1, dims);
+        let b = blob(&p);
+        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+        let mut same = 0;
+        for s in states(500) {
+            let a = p.decide_with_tables(Some(&lat), &s).unwrap();
+            let g = p.search(&s).unwrap();
+            same += usize::from(a == g);
+            for (c, d) in a.codes.iter().zip(&p.action.dims) {
+                assert!(*c <= d.max_code());
+            }
+        }
+        println!("{dims} dimension(s): tables = generic fixed-point path on {same} of 500 states");
+        assert_eq!(
+            p.decide_with_tables(Some(&lat), &[I16F16::ZERO]),
+            Err(Error::StateLength {
+                expected: 2,
+                got: 1
+            })
+        );
+    }
+}
