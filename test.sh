@@ -26,6 +26,12 @@ for t in thumbv7m-none-eabi thumbv6m-none-eabi; do
   cargo build --quiet --release -p bas-embedded --target "$t"
 done
 cargo clippy --quiet -p bas-embedded --target thumbv7m-none-eabi -- -D warnings
+# The feature sets a firmware is built with (one per decision path and kernel).
+for f in poly,general-search kernel-thesis,general-search kernel-gaussian,general-search \
+         kernel-gaussian kernel-gaussian,factor-tables; do
+  cargo clippy --quiet -p bas-embedded --target thumbv6m-none-eabi --no-default-features \
+    --features "$f" -- -D warnings
+done
 if grep -rqs 'extern crate alloc' bas-embedded/src; then echo "bas-embedded must not use alloc"; exit 1; fi
 
 step "docs"

@@ -24,9 +24,6 @@ pub enum Kernel {
     Gaussian,
 }
 
-#[cfg(not(any(feature = "kernel-thesis", feature = "kernel-gaussian")))]
-compile_error!("bas-embedded needs at least one of the features kernel-thesis, kernel-gaussian");
-
 /// A kernel table: `tables::LEN` Q10.22 nodes (see `build.rs` for the indexing).
 type Table = [u32; tables::LEN];
 
@@ -149,6 +146,10 @@ pub(crate) fn thesis_q22(t: u32) -> u32 {
 /// `kernel` at the raw sum t, Q10.22 (0 for a kernel left out of the build: its policies do
 /// not validate, so no decision gets here).
 #[inline(always)]
+#[cfg_attr(
+    not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+    allow(unused_variables)
+)]
 pub(crate) fn kernel_q22(kernel: Kernel, t: u32) -> u32 {
     match kernel {
         #[cfg(feature = "kernel-thesis")]

@@ -72,6 +72,11 @@ pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
+// A build without the Gaussian, or without factor tables, leaves parts of the fast path unused.
+#[cfg_attr(
+    not(all(feature = "kernel-gaussian", feature = "factor-tables")),
+    allow(dead_code)
+)]
 mod tables;
 
 pub use action::{Action, ActionSpace, Dimension};

@@ -174,3 +174,34 @@ pub fn both_codes(
     let b = float.decide(&readings(s)).map_err(|e| anyhow!("{e}"))?;
     Ok((a, b.codes.to_vec()))
 }
+
+/// `n` states from closed-loop runs of the blob's own controller on `domain`'s plant, from
+/// the plant's test starts (episode `i` from [`episode_rng`]`(seed, i)`), each episode
+/// giving at most `n / episodes` of them (so that the states cover several starts) and
+/// running at most the plant's test horizon.
+pub fn closed_loop_states(
+    controller: &AnyController<'_>,
+    domain: crate::plant::Domain,
+    n: usize,
+    seed: u64,
+    episodes: usize,
+) -> Vec<Vec<f64>> {
+    let plant = domain.plant();
+    let ctl = blob_controller(controller);
+    let per_episode = n.div_ceil(episodes.max(1)).max(1);
+    let horizon = plant.test_horizon().min(per_episode);
+    let mut states = Vec::with_capacity(n);
+    let mut i = 0;
+    while states.len() < n && i < 10_000 {
+        let mut rng = episode_rng(seed, i);
+        let mut taken = 0;
+        let _ = episode(plant.as_ref(), &ctl, &mut rng, horizon, |s| {
+            if taken < per_episode && states.len() < n {
+                states.push(s.to_vec());
+                taken += 1;
+            }
+        });
+        i += 1;
+    }
+    states
+}

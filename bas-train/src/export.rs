@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::eval::{blob_controller, both_codes, episode, episode_rng, load_controller, readings};
+use crate::eval::{both_codes, closed_loop_states, load_controller, readings};
 use crate::model::{FeatureSpec, Model};
 use crate::plant::Domain;
 
@@ -121,7 +121,8 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     let training = twins.tally(&states)?;
     let closed = match Domain::from_str(&model.provenance.source, true) {
         Ok(domain) => {
-            let states = closed_loop_states(&controller, domain, CLOSED_LOOP_STATES);
+            let states =
+                closed_loop_states(&controller, domain, CLOSED_LOOP_STATES, 0x5EED_0000, 10);
             Some(twins.tally(&states)?)
         }
         Err(_) => None,
@@ -263,33 +264,6 @@ impl Tally {
     fn within_one(&self) -> f64 {
         self.within_one as f64 / self.n.max(1) as f64
     }
-}
-
-/// `n` states from closed-loop runs of the blob's own controller on `domain`'s plant (test
-/// starts, seeded; each episode contributes at most a tenth of them, so that the states
-/// cover several starts).
-pub fn closed_loop_states(
-    controller: &AnyController<'_>,
-    domain: Domain,
-    n: usize,
-) -> Vec<Vec<f64>> {
-    let plant = domain.plant();
-    let ctl = blob_controller(controller);
-    let per_episode = n.div_ceil(10).max(1);
-    let mut states = Vec::with_capacity(n);
-    let mut i = 0;
-    while states.len() < n && i < 10_000 {
-        let mut rng = episode_rng(0x5EED_0000, i);
-        let mut taken = 0;
-        let _ = episode(plant.as_ref(), &ctl, &mut rng, per_episode, |s| {
-            if taken < per_episode && states.len() < n {
-                states.push(s.to_vec());
-                taken += 1;
-            }
-        });
-        i += 1;
-    }
-    states
 }
 
 /// Read and load a blob file, naming the file in every error.

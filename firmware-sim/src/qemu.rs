@@ -34,7 +34,7 @@ use bas_embedded::num::input_from_f64;
 use bas_embedded::pwm::DutyScale;
 use bas_embedded::{AnyController, AnyPolicy, DecisionPath, Features, Kernel, Search};
 use bas_train::act::{answer_line, read_states};
-use bas_train::eval::{blob_controller, episode, episode_rng, load_controller};
+use bas_train::eval::{closed_loop_states, load_controller};
 use bas_train::plant::Domain;
 use fixed::types::I16F16;
 use serde::Serialize;
@@ -249,7 +249,6 @@ pub fn golden_trace(
     n: usize,
     seed: u64,
 ) -> Vec<Vec<I16F16>> {
-    let plant = domain.plant();
     let width = controller.state_len();
     let mut edges: Vec<Vec<I16F16>> = vec![
         vec![I16F16::ZERO; width],
@@ -264,24 +263,12 @@ pub fn golden_trace(
     ];
     edges.truncate(n);
     let want = n - edges.len();
-    let ctl = blob_controller(controller);
-    let mut trace: Vec<Vec<I16F16>> = Vec::with_capacity(n);
-    // Several episodes, so that the trace covers several starts; each contributes at most a
-    // quarter of the trace (an episode that balances would otherwise fill it alone).
-    let per_episode = want.div_ceil(4).max(1);
-    let mut i = 0;
-    while trace.len() < want && i < 10_000 {
-        let mut rng = episode_rng(seed, i);
-        let mut taken = 0;
-        let horizon = plant.test_horizon().min(per_episode);
-        let _ = episode(plant.as_ref(), &ctl, &mut rng, horizon, |s| {
-            if trace.len() < want && taken < per_episode {
-                trace.push(s.iter().map(|&x| input_from_f64(x)).collect());
-                taken += 1;
-            }
-        });
-        i += 1;
-    }
+    // Several episodes, so that the trace covers several starts: each gives at most a
+    // quarter of it (an episode that balances would otherwise fill it alone).
+    let mut trace: Vec<Vec<I16F16>> = closed_loop_states(controller, domain, want, seed, 4)
+        .iter()
+        .map(|s| s.iter().map(|&x| input_from_f64(x)).collect())
+        .collect();
     trace.extend(edges);
     trace
 }
@@ -363,8 +350,8 @@ fn firmware_features(controller: &AnyController<'_>) -> &'static str {
             },
             _,
         ) => "kernel-gaussian,general-search",
-        // Polynomial features read no kernel table; one must be linked all the same.
-        _ => "kernel-thesis,poly,general-search",
+        // Polynomial features read no kernel table: none is linked.
+        _ => "poly,general-search",
     }
 }
 

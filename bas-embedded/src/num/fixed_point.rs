@@ -125,6 +125,10 @@ impl Arith for Fixed {
     }
 
     #[inline(always)]
+    #[cfg_attr(
+        not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+        allow(unused_variables)
+    )]
     fn rbf_diff(
         kernel: Kernel,
         w: &[i32],
@@ -144,6 +148,10 @@ impl Arith for Fixed {
     }
 
     #[inline(always)]
+    #[cfg_attr(
+        not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+        allow(unused_variables)
+    )]
     fn rbf_sum(kernel: Kernel, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
         match kernel {
             #[cfg(feature = "kernel-thesis")]
@@ -158,6 +166,10 @@ impl Arith for Fixed {
 
 /// [`Fixed`]'s `rbf_diff` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
 #[inline(always)]
+#[cfg_attr(
+    not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+    allow(dead_code)
+)]
 fn rbf_diff_with(
     kernel: impl Fn(u32) -> u32,
     w: &[i32],
@@ -253,6 +265,10 @@ fn rbf_diff_with(
 /// part is below 2^30 in magnitude (an i64 sum), the second below 2^32 (a u64 sum).
 #[cfg(any(armv6m, armv8m_base))]
 #[inline(always)]
+#[cfg_attr(
+    not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+    allow(dead_code)
+)]
 fn mac_halves(hi: &mut i64, lo: &mut u64, w: i32, d: i32) {
     let (dh, dl) = (d >> 16, (d as u32) & 0xFFFF);
     let (wh, wl) = (w >> 16, (w as u32) & 0xFFFF);
@@ -265,6 +281,10 @@ fn mac_halves(hi: &mut i64, lo: &mut u64, w: i32, d: i32) {
 
 /// [`Fixed`]'s `rbf_sum` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
 #[inline(always)]
+#[cfg_attr(
+    not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
+    allow(dead_code)
+)]
 fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
     // The generic definition's value, Σ w · (k << 8) + w_0 · 2^30, computed as
     // (Σ w · k + w_0 · 2^22) << 8 with the Q10.22 kernel k: exact (|Σ| < 2^54).

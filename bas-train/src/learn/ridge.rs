@@ -1,76 +1,9 @@
-//! Batch learners over transformed samples: LSPI (LSTD-Q policy iteration) and Fitted
-//! (V or Q) Iteration with a linear least-squares regressor, in both formulations.
-//!
-//! Every least-squares problem here is ridge-regularised with a λ chosen from the data
-//! (see [`Ridge::Chosen`]): FQI's regressions by generalised cross-validation, LSPI's LSTD
-//! solves by K-fold cross-validation of the temporal-difference residual. Narrow, overlapping
-//! RBF grids make the normal equations nearly singular; an unregularised fit then spends
-//! large weights of alternating sign on directions the data barely determine, which the
-//! fixed-point controller cannot reproduce.
+//! The ridge of the least-squares problems, chosen from the data: generalised
+//! cross-validation for FQI's regressions, K-fold cross-validation of the TD update for
+//! LSTD.
 use nalgebra::{DMatrix, DVector};
 
-use crate::tree::{QSamples, VSamples};
-
-/// How a learner regularises its least-squares problems.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Ridge {
-    /// λ chosen from the data, for every solve, from the grid [`ridge_grid`] (relative to the
-    /// mean eigenvalue of ΦᵀΦ): by generalised cross-validation for FQI's regressions
-    /// ([`gcv_choice`]) and by K-fold cross-validation of the TD residual for LSPI's LSTD
-    /// solves ([`lstd_cv`]). Deterministic: no random folds.
-    Chosen,
-    /// A fixed ridge: `λ = ridge · n` on FQI's normal equations; for LSPI only a fallback added
-    /// (growing from `ridge` times A's largest diagonal entry) where A is singular.
-    Fixed(f64),
-}
-
-/// Stopping rule and regularisation of a learner.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LearnOptions {
-    /// Stop when ‖w - w_old‖ drops below this.
-    pub epsilon: f64,
-    /// Iteration limit.
-    pub max_iterations: usize,
-    /// The ridge of the least-squares problems.
-    pub ridge: Ridge,
-}
-
-impl LearnOptions {
-    /// LSPI's defaults: ε = 1e-5, 30 iterations, ridge chosen from the data.
-    pub fn lspi() -> Self {
-        LearnOptions {
-            epsilon: 1e-5,
-            max_iterations: 30,
-            ridge: Ridge::Chosen,
-        }
-    }
-    /// FQI's defaults: ε = 1e-4, 400 iterations (γ = 0.98 needs a long horizon), ridge
-    /// chosen from the data.
-    pub fn fqi() -> Self {
-        LearnOptions {
-            epsilon: 1e-4,
-            max_iterations: 400,
-            ridge: Ridge::Chosen,
-        }
-    }
-}
-
-/// The smallest ridge of the fixed rule, used as the fallback where a chosen solve fails.
-const FALLBACK_RIDGE: f64 = 1e-6;
-
-/// What a learner returns.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Learned {
-    /// The weights.
-    pub weights: Vec<f64>,
-    /// Iterations run.
-    pub iterations: usize,
-    /// Whether the stopping rule was met before the limit.
-    pub converged: bool,
-    /// The ridge λ of the solve that produced the weights (added to A's diagonal for LSPI, to
-    /// ΦᵀΦ's for FQI; the largest over the blocks of the Q form's FQI), 0 if none.
-    pub ridge_used: f64,
-}
+use super::{solve, Ridge, FALLBACK_RIDGE};
 
 /// The candidate ridges, relative to the mean eigenvalue of ΦᵀΦ: 10^-10 … 10^0 in half
 /// decades (21 values, ascending). The bottom is below any λ that changes a fit of these
@@ -82,40 +15,8 @@ pub fn ridge_grid() -> Vec<f64> {
 }
 
 /// The mean eigenvalue of ΦᵀΦ, ‖Φ‖²_F / columns (at least a tiny positive number).
-fn gram_scale(phi: &DMatrix<f64>) -> f64 {
+pub(super) fn gram_scale(phi: &DMatrix<f64>) -> f64 {
     (phi.norm_squared() / phi.ncols().max(1) as f64).max(1e-300)
-}
-
-/// Weights a learner should not continue from: not finite, or beyond 1e9 (no value of
-/// these problems comes near; only a diverging fixed-point iteration gets there).
-fn diverged(w: &DVector<f64>) -> bool {
-    w.iter().any(|x| !x.is_finite() || x.abs() > 1e9)
-}
-
-/// Solve A w = b; where A is singular or the solution is not finite, add a growing ridge.
-pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f64) {
-    if let Some(w) = a.clone().lu().solve(b) {
-        if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
-            return (w, 0.0);
-        }
-    }
-    let scale = a.diagonal().amax().max(1e-12);
-    let mut lambda = ridge * scale;
-    loop {
-        let mut r = a.clone();
-        for i in 0..r.nrows() {
-            r[(i, i)] += lambda;
-        }
-        if let Some(w) = r.lu().solve(b) {
-            if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
-                return (w, lambda);
-            }
-        }
-        lambda *= 10.0;
-        if lambda > scale * 1e6 {
-            return (DVector::zeros(b.len()), lambda);
-        }
-    }
 }
 
 /// Folds of LSPI's cross-validation: contiguous blocks of rows (the samples of consecutive
@@ -154,21 +55,21 @@ pub const LSTD_CHOOSE_AT: usize = 2;
 
 /// LSPI's ridge across its iterations: chosen by [`lstd_cv`] until iteration
 /// [`LSTD_CHOOSE_AT`], then kept.
-struct LstdRidge {
+pub(super) struct LstdRidge {
     ridge: Ridge,
     iteration: usize,
     frozen: Option<f64>,
 }
 
 impl LstdRidge {
-    fn new(ridge: Ridge) -> LstdRidge {
+    pub(super) fn new(ridge: Ridge) -> LstdRidge {
         LstdRidge {
             ridge,
             iteration: 0,
             frozen: None,
         }
     }
-    fn solve(
+    pub(super) fn solve(
         &mut self,
         phi: &DMatrix<f64>,
         phi_t: &DMatrix<f64>,
@@ -281,66 +182,6 @@ pub fn lstd_cv(
     solve(&a, &b, FALLBACK_RIDGE)
 }
 
-/// Rows of `left` where `left·w > right·w` strictly, otherwise of `right` (ties go right),
-/// each scaled by its discount.
-fn greedy_next(s: &VSamples, w: &DVector<f64>) -> DMatrix<f64> {
-    let vl = &s.left * w;
-    let vr = &s.right * w;
-    let mut next = s.right.clone();
-    for i in 0..next.nrows() {
-        if vl[i] > vr[i] {
-            next.row_mut(i).copy_from(&s.left.row(i));
-        }
-        let d = s.discount[i];
-        next.row_mut(i).scale_mut(d);
-    }
-    next
-}
-
-/// LSPI in the V form: the policy picks the better child; LSTD on the transformed samples.
-pub fn lspi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let f = s.phi.ncols();
-    let phi_t = s.phi.transpose();
-    let mut rs = LstdRidge::new(opts.ridge);
-    iterate(opts, f, progress, |w| {
-        let next = greedy_next(s, w);
-        rs.solve(&s.phi, &phi_t, &next, &s.reward)
-    })
-}
-
-/// The fixed-point iteration every learner shares: `step` maps the current weights to the
-/// next (and the ridge of that solve); stop at ‖Δw‖ < ε, at the limit, or where the iteration
-/// runs away (then the last bounded weights are kept and it did not converge).
-fn iterate(
-    opts: LearnOptions,
-    n: usize,
-    mut progress: impl FnMut(usize),
-    mut step: impl FnMut(&DVector<f64>) -> (DVector<f64>, f64),
-) -> Learned {
-    let mut w = DVector::zeros(n);
-    let mut ridge_used = 0.0;
-    let done = |w: &DVector<f64>, it, converged, ridge_used| Learned {
-        weights: w.iter().copied().collect(),
-        iterations: it,
-        converged,
-        ridge_used,
-    };
-    for it in 1..=opts.max_iterations {
-        let (w_new, r) = step(&w);
-        if diverged(&w_new) {
-            return done(&w, it, false, ridge_used);
-        }
-        let delta = (&w_new - &w).norm();
-        w = w_new;
-        ridge_used = r;
-        progress(it);
-        if delta < opts.epsilon {
-            return done(&w, it, true, ridge_used);
-        }
-    }
-    done(&w, opts.max_iterations, false, ridge_used)
-}
-
 /// Generalised cross-validation (Golub, Heath & Wahba 1979) of ridge regression, given the
 /// eigenvalues `s` of ΦᵀΦ, the targets' coordinates `c = Vᵀ Φᵀ y` in its eigenvectors, ‖y‖²
 /// and the number of rows n:
@@ -387,7 +228,7 @@ pub fn gcv_choice(s: &DVector<f64>, c: &DVector<f64>, yy: f64, n: usize, grid: &
 
 /// Ridge regression `(ΦᵀΦ + λI)⁻¹ Φᵀ y` through the eigendecomposition of ΦᵀΦ, computed once,
 /// so that every fit can choose its λ by GCV at the cost of one Φᵀ y.
-struct Regressor {
+pub(super) struct Regressor {
     phi_t: DMatrix<f64>,
     n: usize,
     /// Eigenvectors of ΦᵀΦ (columns) and eigenvalues (clamped at 0).
@@ -398,7 +239,7 @@ struct Regressor {
 }
 
 impl Regressor {
-    fn new(phi: &DMatrix<f64>, ridge: Ridge) -> Regressor {
+    pub(super) fn new(phi: &DMatrix<f64>, ridge: Ridge) -> Regressor {
         let phi_t = phi.transpose();
         let g = &phi_t * phi;
         let n = phi.nrows();
@@ -420,7 +261,7 @@ impl Regressor {
     }
 
     /// The fit of `y` and its λ.
-    fn fit(&self, y: &DVector<f64>) -> (DVector<f64>, f64) {
+    pub(super) fn fit(&self, y: &DVector<f64>) -> (DVector<f64>, f64) {
         let c = self.v.tr_mul(&(&self.phi_t * y));
         let lambda = if self.grid.len() == 1 {
             self.grid[0]
@@ -441,212 +282,14 @@ impl Regressor {
     }
 }
 
-/// Fitted V iteration: regress V on r + d · max(V(left), V(right)), repeat.
-pub fn fqi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let reg = Regressor::new(&s.phi, opts.ridge);
-    iterate(opts, s.phi.ncols(), progress, |w| {
-        let vl = &s.left * w;
-        let vr = &s.right * w;
-        let y = DVector::from_iterator(
-            s.phi.nrows(),
-            (0..s.phi.nrows()).map(|i| s.reward[i] + s.discount[i] * vl[i].max(vr[i])),
-        );
-        reg.fit(&y)
-    })
-}
-
-/// Features of (x, c) in the block layout: φ in block c, zeros in the others.
-fn blocked(phi: &DMatrix<f64>, blocks: usize, choice: impl Fn(usize) -> usize) -> DMatrix<f64> {
-    let (n, f) = phi.shape();
-    let mut out = DMatrix::zeros(n, blocks * f);
-    for i in 0..n {
-        let c = choice(i);
-        out.view_mut((i, c * f), (1, f)).copy_from(&phi.row(i));
-    }
-    out
-}
-
-/// Values of every block at every next state (n × blocks).
-fn q_values(next: &DMatrix<f64>, w: &DVector<f64>, blocks: usize) -> DMatrix<f64> {
-    let f = next.ncols();
-    let mut q = DMatrix::zeros(next.nrows(), blocks);
-    for c in 0..blocks {
-        q.set_column(c, &(next * w.rows(c * f, f)));
-    }
-    q
-}
-
-/// The greedy choice at each next state: the largest Q, ties to the later block (with two
-/// blocks: "increase" unless "decrease" is strictly larger, as the search does).
-fn q_greedy(next: &DMatrix<f64>, w: &DVector<f64>, blocks: usize) -> Vec<usize> {
-    let q = q_values(next, w, blocks);
-    (0..next.nrows())
-        .map(|i| {
-            let mut best = 0;
-            for c in 1..blocks {
-                if q[(i, c)] >= q[(i, best)] {
-                    best = c;
-                }
-            }
-            best
-        })
-        .collect()
-}
-
-/// LSPI in the Q form of appendix A: a two-action MDP over (s, p), one block per choice.
-/// With more blocks it is ordinary discrete-action LSPI (the coarse baseline).
-pub fn lspi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let f = s.phi.ncols();
-    let k = s.blocks;
-    let phi_sa = blocked(&s.phi, k, |i| usize::from(s.choice[i]));
-    let phi_t = phi_sa.transpose();
-    let mut rs = LstdRidge::new(opts.ridge);
-    iterate(opts, k * f, progress, |w| {
-        let pi = q_greedy(&s.next, w, k);
-        let mut next = blocked(&s.next, k, |i| pi[i]);
-        for i in 0..next.nrows() {
-            next.row_mut(i).scale_mut(s.discount[i]);
-        }
-        rs.solve(&phi_sa, &phi_t, &next, &s.reward)
-    })
-}
-
-/// Fitted Q iteration in the Q form: one least-squares regressor per choice (block).
-pub fn fqi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let f = s.phi.ncols();
-    let k = s.blocks;
-    let idx: Vec<Vec<usize>> = (0..k)
-        .map(|c| {
-            (0..s.choice.len())
-                .filter(|&i| usize::from(s.choice[i]) == c)
-                .collect()
-        })
-        .collect();
-    let regs: Vec<Regressor> = idx
-        .iter()
-        .map(|r| Regressor::new(&s.phi.select_rows(r.iter()), opts.ridge))
-        .collect();
-    iterate(opts, k * f, progress, |w| {
-        let q = q_values(&s.next, w, k);
-        let best: Vec<f64> = (0..q.nrows()).map(|i| q.row(i).max()).collect();
-        let mut w_new = DVector::zeros(k * f);
-        let mut lambda: f64 = 0.0;
-        for c in 0..k {
-            let y = DVector::from_iterator(
-                idx[c].len(),
-                idx[c]
-                    .iter()
-                    .map(|&i| s.reward[i] + s.discount[i] * best[i]),
-            );
-            let (wc, l) = regs[c].fit(&y);
-            w_new.rows_mut(c * f, f).copy_from(&wc);
-            lambda = lambda.max(l);
-        }
-        (w_new, lambda)
-    })
-}
-
-/// LSPI with one combined approximator Q(s, a) = w·φ(s, a), maximised over every action
-/// (the exhaustive baseline). `next_all[i]` holds φ(s'_i, a') for every action a', one row
-/// each (f32 to halve the memory of 2^N rows per sample).
-pub fn lspi_exhaustive(
-    phi: &DMatrix<f64>,
-    next_all: &[DMatrix<f32>],
-    reward: &DVector<f64>,
-    discount: &DVector<f64>,
-    opts: LearnOptions,
-    progress: impl FnMut(usize),
-) -> Learned {
-    let f = phi.ncols();
-    let phi_t = phi.transpose();
-    let mut rs = LstdRidge::new(opts.ridge);
-    iterate(opts, f, progress, |w| {
-        let wf: DVector<f32> = w.map(|x: f64| x as f32);
-        let mut next = DMatrix::zeros(phi.nrows(), f);
-        for (i, all) in next_all.iter().enumerate() {
-            if discount[i] == 0.0 || all.nrows() == 0 {
-                continue;
-            }
-            let q = all * &wf;
-            let mut best = 0;
-            for a in 1..q.len() {
-                if q[a] >= q[best] {
-                    best = a;
-                }
-            }
-            for j in 0..f {
-                next[(i, j)] = f64::from(all[(best, j)]) * discount[i];
-            }
-        }
-        rs.solve(phi, &phi_t, &next, reward)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn solve_falls_back_to_ridge_on_singular_a() {
-        let a = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
-        let b = DVector::from_vec(vec![2.0, 2.0]);
-        let (w, ridge) = solve(&a, &b, 1e-6);
-        assert!(ridge > 0.0);
-        assert!(((&a * &w) - &b).norm() < 1e-3, "{w}");
-    }
-
-    /// A two-state chain with exact features: LSPI must recover V exactly.
-    #[test]
-    fn lspi_v_recovers_a_known_value() {
-        // One sample: node features [1], reward 1, terminal (discount 0): V = 1.
-        let s = VSamples {
-            phi: DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]),
-            left: DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]),
-            right: DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 0.0, 0.0]),
-            reward: DVector::from_vec(vec![0.0, 1.0]),
-            discount: DVector::from_vec(vec![0.9, 0.0]),
-        };
-        // Two samples cannot be cross-validated (a held-out sample is the only one that
-        // determines its weight): the exact solve, with the fixed rule.
-        let fixed = LearnOptions {
-            ridge: Ridge::Fixed(1e-6),
-            ..LearnOptions::lspi()
-        };
-        let l = lspi_v(&s, fixed, |_| {});
-        assert!(l.converged);
-        assert!((l.weights[1] - 1.0).abs() < 1e-9);
-        assert!(
-            (l.weights[0] - 0.9).abs() < 1e-9,
-            "V(x0) = 0.9 · max(V(x1), 0)"
-        );
-        // Ten copies of the pair: every fold sees both samples, and the chosen ridge is small
-        // enough to keep the exact answer.
-        let copies = |m: &DMatrix<f64>| DMatrix::from_fn(20, m.ncols(), |i, j| m[(i % 2, j)]);
-        let ten = VSamples {
-            phi: copies(&s.phi),
-            left: copies(&s.left),
-            right: copies(&s.right),
-            reward: DVector::from_fn(20, |i, _| s.reward[i % 2]),
-            discount: DVector::from_fn(20, |i, _| s.discount[i % 2]),
-        };
-        let c = lspi_v(&ten, LearnOptions::lspi(), |_| {});
-        assert!(c.converged && c.ridge_used > 0.0);
-        assert!(
-            (c.weights[0] - 0.9).abs() < 1e-6 && (c.weights[1] - 1.0).abs() < 1e-6,
-            "{:?}",
-            c.weights
-        );
-        let f = fqi_v(&s, LearnOptions::fqi(), |_| {});
-        assert!(
-            (f.weights[0] - 0.9).abs() < 1e-3 && (f.weights[1] - 1.0).abs() < 1e-3,
-            "{:?}",
-            f.weights
-        );
-    }
+    use crate::learn::*;
 
     /// A deterministic ill-conditioned regression: 12 features that are one signal plus 1 %
     /// of their own, true weights w*, targets with noise.
-    fn collinear(n: usize, noise: f64) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
+    pub(super) fn collinear(n: usize, noise: f64) -> (DMatrix<f64>, DVector<f64>, DVector<f64>) {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let p = 12;
@@ -664,7 +307,7 @@ mod tests {
     }
 
     #[test]
-    fn gcv_picks_a_ridge_near_the_oracle_on_collinear_features() {
+    pub(super) fn gcv_picks_a_ridge_near_the_oracle_on_collinear_features() {
         let (phi, w_true, y) = collinear(400, 0.5);
         let reg = Regressor::new(&phi, Ridge::Chosen);
         let (w, lambda) = reg.fit(&y);
@@ -714,7 +357,7 @@ mod tests {
     }
 
     #[test]
-    fn chosen_ridges_are_deterministic() {
+    pub(super) fn chosen_ridges_are_deterministic() {
         let (phi, _, y) = collinear(300, 0.3);
         let a = Regressor::new(&phi, Ridge::Chosen).fit(&y);
         let b = Regressor::new(&phi, Ridge::Chosen).fit(&y);
@@ -733,7 +376,7 @@ mod tests {
     /// constant plus one-hot per state (collinear: the constant is their sum, so A is
     /// singular without a ridge). V(i) = γ^(5 − i).
     #[test]
-    fn ridge_lstd_recovers_a_chain_value() {
+    pub(super) fn ridge_lstd_recovers_a_chain_value() {
         use rand::{Rng, SeedableRng};
         let (states, gamma) = (6, 0.9);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
