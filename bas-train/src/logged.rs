@@ -733,6 +733,7 @@ impl PlantSpec {
         if l.epsilon.is_some() || l.max_iterations.is_some() || l.ridge.is_some() {
             let base = match method {
                 Method::BasFqi => LearnOptions::fqi(),
+                Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
                 _ => LearnOptions::lspi(),
             };
             cfg.learn = Some(LearnOptions {

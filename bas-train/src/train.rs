@@ -78,6 +78,7 @@ impl TrainConfig {
     pub fn learn_options(&self) -> LearnOptions {
         self.learn.unwrap_or_else(|| match self.method {
             Method::BasFqi => LearnOptions::fqi(),
+            Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
             _ => LearnOptions::lspi(),
         })
     }
@@ -201,11 +202,9 @@ pub fn fit(
             let n = s.phi.nrows();
             let l = match cfg.method {
                 Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
-                    learn::lspi_v(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
+                    learn::lspi_v(&s, cfg.learn_options(), progress)
                 }
-                Method::BasFqi => {
-                    learn::fqi_v(&s, cfg.learn.unwrap_or_else(LearnOptions::fqi), progress)
-                }
+                Method::BasFqi => learn::fqi_v(&s, cfg.learn_options(), progress),
             };
             (l, n)
         }
@@ -214,11 +213,9 @@ pub fn fit(
             let n = s.phi.nrows();
             let l = match cfg.method {
                 Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
-                    learn::lspi_q(&s, cfg.learn.unwrap_or_else(LearnOptions::lspi), progress)
+                    learn::lspi_q(&s, cfg.learn_options(), progress)
                 }
-                Method::BasFqi => {
-                    learn::fqi_q(&s, cfg.learn.unwrap_or_else(LearnOptions::fqi), progress)
-                }
+                Method::BasFqi => learn::fqi_q(&s, cfg.learn_options(), progress),
             };
             (l, n)
         }
@@ -308,7 +305,7 @@ pub fn train_domain(
         features,
         provenance,
     );
-    let lspi = cfg.learn.unwrap_or_else(LearnOptions::lspi);
+    let lspi = cfg.learn_options();
     let (mut model, learned, samples) = match (cfg.method, &coarse) {
         (Method::ExhaustiveLspi, _) => crate::baseline::fit_exhaustive(sk, &data, lspi, progress)?,
         (Method::CoarseLspi, Some(c)) => {

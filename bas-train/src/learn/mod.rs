@@ -48,6 +48,16 @@ impl LearnOptions {
             ridge: Ridge::Chosen,
         }
     }
+    /// The baselines' LSPI (exhaustive and coarse): as the thesis ran them, a fixed ridge
+    /// only where A is singular. (With the ridge chosen by the TD cross-validation the
+    /// exhaustive learner's pendulum controllers fell at once, seeds 1 and 2: the held-out
+    /// TD update of the original MDP's samples does not rank λ as the tree's samples do.)
+    pub fn baseline() -> Self {
+        LearnOptions {
+            ridge: Ridge::Fixed(FALLBACK_RIDGE),
+            ..LearnOptions::lspi()
+        }
+    }
     /// FQI's defaults: ε = 1e-4, 400 iterations (γ = 0.98 needs a long horizon), ridge
     /// chosen from the data.
     pub fn fqi() -> Self {
