@@ -180,7 +180,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             #[cfg(all(feature = "kernel-gaussian", feature = "factor-tables"))]
             DecisionPath::Factored => self.policy.decide_factored(&self.tables, readings),
             #[cfg(feature = "general-search")]
-            DecisionPath::General => self.policy.search(readings),
+            DecisionPath::General => self.policy.decide_general(readings),
             _ => Err(Error::Invalid("controller: no blob loaded")),
         }
     }

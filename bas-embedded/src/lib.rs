@@ -85,7 +85,7 @@ pub use error::Error;
 pub use features::Features;
 pub use kernel::{kernel_available, Kernel};
 pub use num::{Arith, Fixed, F64};
-pub use policy::{Policy, Search};
+pub use policy::{Policy, PolicyParts, Search};
 
 /// A controller for the pendulum: 2 state variables, 1 action dimension, 64 weights.
 pub type PendulumController<'a> = Controller<'a, 2, 1, 64>;

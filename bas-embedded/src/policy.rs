@@ -67,27 +67,30 @@ pub struct ActionAxis<A: Arith> {
 /// A complete controller: S state variables, D action dimensions, F weights at most.
 ///
 /// The same type serves the trainer (`Policy<F64, ..>`) and the microcontroller
-/// (`Policy<Fixed, ..>`, loaded from a blob by [`Policy::from_blob`](crate::blob)).
+/// (`Policy<Fixed, ..>`, loaded from a blob by [`Policy::from_blob`](crate::blob)). Its
+/// fields are read through accessors and a policy is built from [`PolicyParts`], checked
+/// ([`from_parts`](Self::from_parts)), so that every `Policy` is a valid one; a blob decides
+/// through a [`Controller`](crate::Controller).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(bound = "")]
 pub struct Policy<A: Arith, const S: usize, const D: usize, const F: usize> {
     /// The action space, in search order.
-    pub action: ActionSpace<D>,
+    pub(crate) action: ActionSpace<D>,
     /// How the values steer the search.
-    pub search: Search,
+    pub(crate) search: Search,
     /// Number of state variables a decision reads.
-    pub state_len: u8,
+    pub(crate) state_len: u8,
     /// State coordinates.
-    pub state_axes: Vec<StateAxis<A, S>, MAX_AXES>,
+    pub(crate) state_axes: Vec<StateAxis<A, S>, MAX_AXES>,
     /// One coordinate per action dimension.
-    pub action_axes: Vec<ActionAxis<A>, D>,
+    pub(crate) action_axes: Vec<ActionAxis<A>, D>,
     /// The feature map.
-    pub features: Features<A>,
+    pub(crate) features: Features<A>,
     /// Weights: `search.blocks()` blocks of `features.len()`.
-    pub weights: Vec<A::Weight, F>,
+    pub(crate) weights: Vec<A::Weight, F>,
     /// Weights are `raw · 2^-weight_exp` (fixed point; 0 in f64). Informative only: the
     /// search compares values and never needs the scale.
-    pub weight_exp: i8,
+    pub(crate) weight_exp: i8,
 }
 
 /// What a decision computes once from the state, before walking the tree.
@@ -133,8 +136,112 @@ impl<A: Arith, const F: usize> StateTerms<A, F> {
     }
 }
 
+/// The parts of a policy, to build one with [`Policy::from_parts`] (which checks that they
+/// agree: a `Policy` is always a valid one).
+///
+/// ```
+/// use bas_embedded::{AnyPolicyF64, PolicyParts};
+/// # fn parts() -> PolicyParts<bas_embedded::F64, 8, 4, 512> { unimplemented!() }
+/// # fn demo() -> Result<(), bas_embedded::Error> {
+/// let policy = AnyPolicyF64::from_parts(parts())?;
+/// let mut again = policy.into_parts();
+/// again.weights.clear();
+/// assert!(AnyPolicyF64::from_parts(again).is_err(), "the weights no longer fit the features");
+/// # Ok(()) }
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyParts<A: Arith, const S: usize, const D: usize, const F: usize> {
+    /// The action space, in search order.
+    pub action: ActionSpace<D>,
+    /// How the values steer the search.
+    pub search: Search,
+    /// Number of state variables a decision reads.
+    pub state_len: u8,
+    /// State coordinates.
+    pub state_axes: Vec<StateAxis<A, S>, MAX_AXES>,
+    /// One coordinate per action dimension.
+    pub action_axes: Vec<ActionAxis<A>, D>,
+    /// The feature map.
+    pub features: Features<A>,
+    /// Weights: `search.blocks()` blocks of `features.len()`.
+    pub weights: Vec<A::Weight, F>,
+    /// Weights are `raw · 2^-weight_exp` (fixed point; 0 in f64).
+    pub weight_exp: i8,
+}
+
 impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
     const CAPACITY_OK: () = assert!(F <= MAX_WEIGHTS && D >= 1 && S >= 1);
+
+    /// A policy from its parts, if they agree ([`validate`](Self::validate)).
+    pub fn from_parts(parts: PolicyParts<A, S, D, F>) -> Result<Self, Error> {
+        let p = Policy {
+            action: parts.action,
+            search: parts.search,
+            state_len: parts.state_len,
+            state_axes: parts.state_axes,
+            action_axes: parts.action_axes,
+            features: parts.features,
+            weights: parts.weights,
+            weight_exp: parts.weight_exp,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+
+    /// The policy's parts (to change some and build a policy again).
+    pub fn into_parts(self) -> PolicyParts<A, S, D, F> {
+        PolicyParts {
+            action: self.action,
+            search: self.search,
+            state_len: self.state_len,
+            state_axes: self.state_axes,
+            action_axes: self.action_axes,
+            features: self.features,
+            weights: self.weights,
+            weight_exp: self.weight_exp,
+        }
+    }
+
+    /// The action space, in search order.
+    pub fn action(&self) -> &ActionSpace<D> {
+        &self.action
+    }
+
+    /// How the values steer the search.
+    pub fn search(&self) -> Search {
+        self.search
+    }
+
+    /// Number of state variables a decision reads.
+    pub fn state_len(&self) -> u8 {
+        self.state_len
+    }
+
+    /// State coordinates.
+    pub fn state_axes(&self) -> &[StateAxis<A, S>] {
+        &self.state_axes
+    }
+
+    /// One coordinate per action dimension.
+    pub fn action_axes(&self) -> &[ActionAxis<A>] {
+        &self.action_axes
+    }
+
+    /// The feature map.
+    pub fn features(&self) -> &Features<A> {
+        &self.features
+    }
+
+    /// Weights: `search.blocks()` blocks of `features.len()` (raw in fixed point).
+    pub fn weights(&self) -> &[A::Weight] {
+        &self.weights
+    }
+
+    /// Weights are `raw · 2^-weight_exp` (fixed point; 0 in f64). Informative only: the
+    /// search compares values and never needs the scale.
+    pub fn weight_exp(&self) -> i8 {
+        self.weight_exp
+    }
 
     /// Number of features per weight block.
     pub fn feature_len(&self) -> usize {

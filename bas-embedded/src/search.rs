@@ -34,7 +34,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<F64, S, D, F> {
     ///
     /// `state` must hold exactly `state_len` readings.
     pub fn decide(&self, state: &[f64]) -> Result<Action<D>, Error> {
-        self.search(state)
+        self.decide_general(state)
     }
 
     /// [`decide`](Self::decide), reporting every comparison to `probe`.
@@ -43,7 +43,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<F64, S, D, F> {
         state: &[f64],
         probe: impl FnMut(Probe<f64>),
     ) -> Result<Action<D>, Error> {
-        self.search_with(state, probe)
+        self.decide_general_with(state, probe)
     }
 }
 
@@ -57,15 +57,15 @@ macro_rules! general_search {
             /// The general search for one state: one code per dimension (the feature map at
             /// both children of every node). `state` must hold exactly `state_len` readings.
             #[inline(never)]
-            $vis fn search(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
+            $vis fn decide_general(&self, state: &[A::Input]) -> Result<Action<D>, Error> {
                 self.search_tree(state, None::<fn(Probe<A::Value>)>)
             }
 
-            /// [`search`](Self::search), reporting every comparison to `probe` (the same
+            /// [`decide_general`](Self::decide_general), reporting every comparison to `probe` (the same
             /// decision: this path evaluates each child on its own to report both values,
-            /// `search` compares them in one pass; tests hold the two equal).
+            /// `decide_general` compares them in one pass; tests hold the two equal).
             #[cfg_attr(not(any(test, feature = "host")), allow(dead_code))]
-            $vis fn search_with(
+            $vis fn decide_general_with(
                 &self,
                 state: &[A::Input],
                 probe: impl FnMut(Probe<A::Value>),

@@ -14,7 +14,7 @@ use bas_embedded::features::Features;
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::{
     ActionSpace, AnyPolicy, BicyclePolicy, Dimension, Error, Fixed, Kernel, PendulumPolicy, Policy,
-    Search, F64,
+    PolicyParts, Search, F64,
 };
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -41,7 +41,7 @@ fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
         centres,
     };
     let n = features.len();
-    let p: Policy<F64, 8, 4, 512> = Policy {
+    let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {
             dims: (0..dims)
                 .map(|_| Dimension {
@@ -69,7 +69,8 @@ fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
         features,
         weights: (0..n).map(|i| ((i * 37 % 11) as f64 - 5.0) / 5.0).collect(),
         weight_exp: 0,
-    };
+    })
+    .unwrap();
     let q = AnyPolicy::quantise(&p).unwrap();
     let mut buf = vec![0u8; 8192];
     let len = q.to_blob(&mut buf).unwrap();
@@ -92,7 +93,7 @@ fn reseal(b: &mut [u8]) {
 fn a_real_shaped_blob_loads() {
     let b = pendulum_blob();
     let p = PendulumPolicy::from_blob(&b).unwrap();
-    assert_eq!(p.weights.len(), 31);
+    assert_eq!(p.weights().len(), 31);
     let h = Header::read(&b).unwrap();
     assert_eq!(
         (h.version, h.state_len, h.action_dims, h.weights),

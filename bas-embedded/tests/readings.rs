@@ -18,7 +18,7 @@ use std::sync::OnceLock;
 use bas_embedded::features::Features;
 use bas_embedded::num::{input_from_f32, input_from_f64};
 use bas_embedded::policy::{ActionAxis, StateAxis};
-use bas_embedded::{ActionSpace, Dimension, Fixed, Kernel, Policy, Search, F64};
+use bas_embedded::{ActionSpace, Dimension, Fixed, Kernel, Policy, PolicyParts, Search, F64};
 use fixed::types::I16F16;
 use proptest::prelude::*;
 
@@ -77,13 +77,32 @@ fn rbf(
     search: Search,
     seed: u64,
 ) -> AnyF64 {
+    Policy::from_parts(rbf_parts(
+        rows, offsets, limit, acts, norm, centres, kernel, search, seed,
+    ))
+    .unwrap()
+}
+
+/// The parts of [`rbf`]'s policy (to be changed before they make one).
+#[allow(clippy::too_many_arguments)]
+fn rbf_parts(
+    rows: &[Vec<f64>],
+    offsets: &[f64],
+    limit: f64,
+    acts: &[(f32, f32, u8)],
+    norm: &[f64],
+    centres: &[usize],
+    kernel: Kernel,
+    search: Search,
+    seed: u64,
+) -> PolicyParts<F64, 8, 4, 512> {
     let centres: heapless::Vec<heapless::Vec<f64, 8>, 6> = centres
         .iter()
         .map(|&n| grid(n).into_iter().collect())
         .collect();
     let w = rbf_weights(&centres, rows.len(), search, seed);
     let features = Features::Rbf { kernel, centres };
-    Policy {
+    PolicyParts {
         action: dims(acts),
         search,
         state_len: rows[0].len() as u8,
@@ -187,7 +206,7 @@ fn poly(search: Search, seed: u64) -> AnyF64 {
         *x += 0.05 * e;
     }
     let acts = [(-1.0, 1.0, 8)];
-    Policy {
+    Policy::from_parts(PolicyParts {
         action: dims(&acts),
         search,
         state_len: 2,
@@ -203,7 +222,8 @@ fn poly(search: Search, seed: u64) -> AnyF64 {
         features,
         weights: w.into_iter().collect(),
         weight_exp: 0,
-    }
+    })
+    .unwrap()
 }
 
 /// Policies of every shape the trainer makes: the pendulum's and the bicycle's RBF maps
@@ -312,7 +332,7 @@ fn build_policies() -> Vec<(&'static str, Any)> {
         .map(|(name, p)| (name, Any::quantise(&p).unwrap()))
         .collect();
     // The coarse baseline: 3 actions, state-only features.
-    let mut discrete = rbf(
+    let discrete = rbf_parts(
         &row2,
         &[0.0],
         8.0,
@@ -323,7 +343,8 @@ fn build_policies() -> Vec<(&'static str, Any)> {
         Search::Discrete { count: 3 },
         9,
     );
-    discrete.features = Features::Rbf {
+    let mut parts = discrete;
+    parts.features = Features::Rbf {
         kernel: Kernel::Thesis,
         centres: [grid(5).into_iter().collect()].into_iter().collect(),
     };
@@ -333,18 +354,19 @@ fn build_policies() -> Vec<(&'static str, Any)> {
         w.push(0.0);
         w.extend(grid(5).iter().map(|c: &f64| -k * c));
     }
-    discrete.weights = w.into_iter().collect();
+    parts.weights = w.into_iter().collect();
+    let discrete = Policy::from_parts(parts).unwrap();
     out.push(("discrete", Any::quantise(&discrete).unwrap()));
     out
 }
 
 fn check_codes(name: &str, p: &Any, state: &[I16F16]) -> Result<Vec<u16>, TestCaseError> {
     let a = p
-        .search(state)
+        .decide_general(state)
         .map_err(|e| TestCaseError::fail(format!("{name}: decide refused {state:?}: {e}")))?;
-    prop_assert_eq!(a.codes.len(), p.action.dims.len(), "{}", name);
-    for (c, d) in a.codes.iter().zip(&p.action.dims) {
-        let top = match p.search {
+    prop_assert_eq!(a.codes.len(), p.action().dims.len(), "{}", name);
+    for (c, d) in a.codes.iter().zip(&p.action().dims) {
+        let top = match p.search() {
             Search::Discrete { count } => u16::from(count) - 1,
             _ => d.max_code(),
         };
@@ -394,13 +416,13 @@ proptest! {
     #[test]
     fn one_pass_and_two_pass_searches_agree(s in state(4), near in proptest::collection::vec(-3.0..3.0f64, 4)) {
         for (name, p) in policies() {
-            let n = usize::from(p.state_len);
+            let n = usize::from(p.state_len());
             for v in [&s, &near] {
                 let x: Vec<I16F16> = v[..n].iter().map(|&r| input_from_f64(r)).collect();
-                let fast = p.search(&x).map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
+                let fast = p.decide_general(&x).map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
                 let mut probes = 0usize;
                 let slow = p
-                    .search_with(&x, |_| probes += 1)
+                    .decide_general_with(&x, |_| probes += 1)
                     .map_err(|e| TestCaseError::fail(format!("{name}: {e}")))?;
                 prop_assert_eq!(fast.codes.to_vec(), slow.codes.to_vec(), "{}: {:?}", name, v);
             }
@@ -411,7 +433,7 @@ proptest! {
     #[test]
     fn every_reading_gives_codes_in_range(s in state(4)) {
         for (name, p) in policies() {
-            let n = usize::from(p.state_len);
+            let n = usize::from(p.state_len());
             let x: Vec<I16F16> = s[..n].iter().map(|&v| input_from_f64(v)).collect();
             check_codes(name, p, &x)?;
             let y: Vec<I16F16> = s[..n].iter().map(|&v| input_from_f32(v as f32)).collect();
@@ -428,7 +450,7 @@ proptest! {
         )
     ) {
         for (name, p) in policies() {
-            let n = usize::from(p.state_len);
+            let n = usize::from(p.state_len());
             let x: Vec<I16F16> = raw[..n].iter().map(|&b| I16F16::from_bits(b)).collect();
             check_codes(name, p, &x)?;
         }
@@ -444,7 +466,7 @@ proptest! {
         negative in any::<bool>(),
     ) {
         for (name, p) in policies() {
-            let n = usize::from(p.state_len);
+            let n = usize::from(p.state_len());
             let i = i % n;
             let base: Vec<I16F16> = s[..n].iter().map(|&v| input_from_f64(v)).collect();
             let x = if negative { -far } else { far };
@@ -473,11 +495,11 @@ proptest! {
         scale in 1.0..30000.0f64,
     ) {
         for (name, p) in policies() {
-            if p.state_axes.len() != 1 {
+            if p.state_axes().len() != 1 {
                 continue;
             }
-            let n = usize::from(p.state_len);
-            let axis = &p.state_axes[0];
+            let n = usize::from(p.state_len());
+            let axis = &p.state_axes()[0];
             let row: Vec<f64> = axis.row.iter().map(|c| c.to_num::<f64>()).collect();
             let offset: f64 = axis.offset.to_num();
             let limit: f64 = axis.limit.to_num();
@@ -507,15 +529,17 @@ proptest! {
 #[test]
 fn polynomial_coordinates_saturate_per_variable() {
     for (name, p) in policies() {
-        if !matches!(p.features, Features::Poly { .. }) {
+        if !matches!(p.features(), Features::Poly { .. }) {
             continue;
         }
         for v in [-3.0, -0.7, 0.0, 0.4, 2.0] {
             let edge = p
-                .search(&[input_from_f64(1.25), input_from_f64(v)])
+                .decide_general(&[input_from_f64(1.25), input_from_f64(v)])
                 .unwrap();
             for far in [1.3, 10.0, 1e4, 1e9, f64::INFINITY] {
-                let got = p.search(&[input_from_f64(far), input_from_f64(v)]).unwrap();
+                let got = p
+                    .decide_general(&[input_from_f64(far), input_from_f64(v)])
+                    .unwrap();
                 assert_eq!(got, edge, "{name}: p = {far}, v = {v}");
             }
         }
@@ -526,12 +550,12 @@ fn polynomial_coordinates_saturate_per_variable() {
 #[test]
 fn wrong_state_length_is_refused() {
     for (_, p) in policies() {
-        let n = usize::from(p.state_len);
+        let n = usize::from(p.state_len());
         for len in [0, n - 1, n + 1, 9] {
             let s = vec![I16F16::ZERO; len];
             assert!(
                 matches!(
-                    p.search(&s),
+                    p.decide_general(&s),
                     Err(bas_embedded::Error::StateLength { got, .. }) if got == len
                 ),
                 "{len}"
@@ -545,19 +569,19 @@ fn wrong_state_length_is_refused() {
 #[test]
 fn the_test_policies_respond_to_the_state() {
     for (name, p) in policies() {
-        let n = usize::from(p.state_len);
+        let n = usize::from(p.state_len());
         let mut seen = std::collections::BTreeSet::new();
         for k in -40..=40 {
             let x = f64::from(k) / 10.0;
             let s: Vec<I16F16> = (0..n)
                 .map(|i| input_from_f64(if i == 0 { x } else { x / 7.0 }))
                 .collect();
-            seen.insert(p.search(&s).unwrap().codes.to_vec());
+            seen.insert(p.decide_general(&s).unwrap().codes.to_vec());
         }
         assert!(seen.len() >= 2, "{name}: {seen:?}");
         // The two saturated edges act differently.
-        let far = |x: I16F16| p.search(&vec![x; n]).unwrap();
-        if p.state_axes.len() == 1 && n == 2 {
+        let far = |x: I16F16| p.decide_general(&vec![x; n]).unwrap();
+        if p.state_axes().len() == 1 && n == 2 {
             assert_ne!(far(I16F16::MAX), far(I16F16::MIN), "{name}");
         }
     }

@@ -11,7 +11,9 @@
 //! t is code k's value.
 use bas_embedded::features::Features;
 use bas_embedded::policy::{ActionAxis, StateAxis};
-use bas_embedded::{num::input_from_f64, ActionSpace, Dimension, Fixed, Policy, Search, F64};
+use bas_embedded::{
+    num::input_from_f64, ActionSpace, Dimension, Fixed, Policy, PolicyParts, Search, F64,
+};
 use fixed::types::I16F16;
 
 type P64 = Policy<F64, 1, 1, 8>;
@@ -28,7 +30,7 @@ fn peaked(bits: u8, t: f64, search: Search) -> P64 {
         Search::BinaryQ => unreachable!(),
         _ => [-t * t, 2.0 * t, -1.0].into_iter().collect(),
     };
-    Policy {
+    Policy::from_parts(PolicyParts {
         action: ActionSpace {
             dims: [Dimension {
                 min: -1.0,
@@ -56,7 +58,8 @@ fn peaked(bits: u8, t: f64, search: Search) -> P64 {
         features: Features::Poly { terms },
         weights,
         weight_exp: 0,
-    }
+    })
+    .unwrap()
 }
 
 #[test]
@@ -68,7 +71,7 @@ fn every_code_is_reachable_in_f64_and_fixed_point() {
             let float = peaked(bits, t, Search::BinaryV);
             let fixed = PFx::quantise(&float).unwrap();
             let got_f = float.decide(&[0.0]).unwrap().codes[0];
-            let got_x = fixed.search(&[I16F16::ZERO]).unwrap().codes[0];
+            let got_x = fixed.decide_general(&[I16F16::ZERO]).unwrap().codes[0];
             assert_eq!(u32::from(got_f), code, "f64, {bits} bits");
             assert_eq!(u32::from(got_x), code, "fixed, {bits} bits");
             let value = float.action_value(0, got_f);
@@ -97,7 +100,7 @@ fn the_search_agrees_with_exhaustive_on_a_concave_value() {
         );
         let fx = PFx::quantise(&exh).unwrap();
         assert_eq!(
-            fx.search(&[input_from_f64(0.0)]).unwrap(),
+            fx.decide_general(&[input_from_f64(0.0)]).unwrap(),
             exh.decide(&[0.0]).unwrap()
         );
     }
@@ -106,13 +109,14 @@ fn the_search_agrees_with_exhaustive_on_a_concave_value() {
 #[test]
 fn ties_go_right() {
     // A flat V: every comparison ties, so the search goes right every time: the largest code.
-    let mut p = peaked(8, 0.0, Search::BinaryV);
-    p.weights = [1.0, 0.0, 0.0].into_iter().collect();
+    let mut parts = peaked(8, 0.0, Search::BinaryV).into_parts();
+    parts.weights = [1.0, 0.0, 0.0].into_iter().collect();
+    let p = Policy::from_parts(parts).unwrap();
     assert_eq!(p.decide(&[0.0]).unwrap().codes[0], 255);
     assert_eq!(
         PFx::quantise(&p)
             .unwrap()
-            .search(&[I16F16::ZERO])
+            .decide_general(&[I16F16::ZERO])
             .unwrap()
             .codes[0],
         255
@@ -123,7 +127,7 @@ fn ties_go_right() {
 fn wrong_state_length_is_an_error_not_a_panic() {
     let p = PFx::quantise(&peaked(4, 0.2, Search::BinaryV)).unwrap();
     assert_eq!(
-        p.search(&[]),
+        p.decide_general(&[]),
         Err(bas_embedded::Error::StateLength {
             expected: 1,
             got: 0
@@ -137,11 +141,12 @@ fn weights_at_power_of_two_boundaries_quantise() {
     // rounds at a power of two.
     for k in -30..60 {
         for eps in [-1e-15, 0.0, 1e-15, 1e-9] {
-            let mut p = peaked(4, 0.2, Search::BinaryV);
+            let mut parts = peaked(4, 0.2, Search::BinaryV).into_parts();
             let big = 2f64.powi(k) * (1.0 + eps);
-            p.weights = [big, -0.5 * big, 0.25].into_iter().collect();
+            parts.weights = [big, -0.5 * big, 0.25].into_iter().collect();
+            let p = Policy::from_parts(parts).unwrap();
             let q = PFx::quantise(&p).unwrap_or_else(|e| panic!("2^{k}·(1{eps:+e}): {e}"));
-            assert!(q.weights.iter().all(|w| w.unsigned_abs() <= 1 << 23));
+            assert!(q.weights().iter().all(|w| w.unsigned_abs() <= 1 << 23));
         }
     }
 }

@@ -32,10 +32,10 @@ pub fn fit_exhaustive(
     skeleton.search = Search::Exhaustive;
     skeleton.weights.clear();
     let policy = skeleton.compile()?;
-    if policy.action.dims.len() != 1 {
+    if policy.action().dims.len() != 1 {
         bail!("exhaustive-lspi enumerates every joint action; it is offered for one action dimension (the bicycle's 65,536 actions are what action search exists to avoid)");
     }
-    let dim = policy.action.dims[0];
+    let dim = policy.action().dims[0];
     let actions = dim.codes() as usize;
     if actions > EXHAUSTIVE_MAX_ACTIONS {
         bail!(

@@ -151,7 +151,7 @@ pub fn decide_codes(controller: &AnyController<'_>, s: &[f64]) -> Result<Vec<u16
 pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
     move |s: &[f64]| match policy.decide(s) {
         Ok(a) => codes_to_values(policy, &a.codes),
-        Err(_) => vec![f64::NAN; policy.action.dims.len()],
+        Err(_) => vec![f64::NAN; policy.action().dims.len()],
     }
 }
 

@@ -75,18 +75,18 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         load_controller(&buf).map_err(|e| anyhow!("the blob does not read back: {e}"))?;
     let back = fixed.dequantise();
     let largest = float
-        .weights
+        .weights()
         .iter()
         .fold(0.0f64, |m, w| m.max(w.abs()))
         .max(f64::MIN_POSITIVE);
     let rounding: Vec<f64> = float
-        .weights
+        .weights()
         .iter()
-        .zip(back.weights.iter())
+        .zip(back.weights().iter())
         .map(|(a, b)| (a - b).abs())
         .collect();
     let max_weight_rounding = rounding.iter().copied().fold(0.0, f64::max) / largest;
-    let levels: u32 = float.action.dims.iter().map(|d| u32::from(d.bits)).sum();
+    let levels: u32 = float.action().dims.iter().map(|d| u32::from(d.bits)).sum();
     let margin_bounds: Vec<f64> = (1..=levels)
         .map(|l| controller.comparison_bound(l))
         .collect();
@@ -129,11 +129,11 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     };
     let report = ExportReport {
         blob_bytes: n,
-        weights: fixed.weights.len(),
-        weight_exp: fixed.weight_exp,
+        weights: fixed.weights().len(),
+        weight_exp: fixed.weight_exp(),
         decision_path: format!("{:?}", controller.path()),
         max_weight_rounding,
-        weight_abs_sum: float.weights.iter().map(|w| w.abs()).sum(),
+        weight_abs_sum: float.weights().iter().map(|w| w.abs()).sum(),
         agreement_closed_loop: closed.as_ref().map(Tally::same),
         within_one_code: closed.as_ref().map(Tally::within_one),
         closed_loop_states: closed.as_ref().map_or(0, |t| t.n),
@@ -225,7 +225,7 @@ impl Twins<'_> {
     fn near_tie(&self, r: &[f64]) -> Result<bool> {
         let diffs = |p: &AnyPolicyF64| -> Result<Vec<(u32, f64)>> {
             let before: Vec<u32> = p
-                .action
+                .action()
                 .dims
                 .iter()
                 .scan(0u32, |acc, d| {

@@ -369,8 +369,8 @@ fn inspect_cmd(path: &Path) -> Result<()> {
         bytes.len(),
         h.version
     );
-    println!("state variables: {}", policy.state_len);
-    for (j, d) in policy.action.dims.iter().enumerate() {
+    println!("state variables: {}", policy.state_len());
+    for (j, d) in policy.action().dims.iter().enumerate() {
         println!(
             "action dimension {j}: [{}, {}], {} bits = {} codes, step {}",
             d.min,
@@ -380,7 +380,7 @@ fn inspect_cmd(path: &Path) -> Result<()> {
             (d.max - d.min) / f32::from(d.max_code())
         );
     }
-    let search = match policy.search {
+    let search = match policy.search() {
         Search::BinaryV => "binary action search, V-value formulation",
         Search::BinaryQ => "binary action search, Q-value formulation",
         Search::Exhaustive => "exhaustive search over every action",
@@ -388,23 +388,23 @@ fn inspect_cmd(path: &Path) -> Result<()> {
     };
     println!(
         "search: {search}; {} comparisons per decision",
-        policy.action.levels()
+        policy.action().levels()
     );
-    match &policy.features {
+    match &policy.features() {
         Features::Rbf { kernel, centres } => {
             let counts: Vec<String> = centres.iter().map(|c| c.len().to_string()).collect();
             println!(
                 "features: constant + {} RBF grid ({:?} kernel) over {} state coordinate(s) and {} action coordinate(s) = {} features",
                 counts.join(" x "),
                 kernel,
-                policy.state_axes.len(),
-                policy.action_axes.len(),
+                policy.state_axes().len(),
+                policy.action_axes().len(),
                 policy.feature_len()
             );
         }
         Features::Poly { terms } => println!("features: {} polynomial terms", terms.len()),
     }
-    for (i, a) in policy.state_axes.iter().enumerate() {
+    for (i, a) in policy.state_axes().iter().enumerate() {
         let row: Vec<String> = a.row.iter().map(|c| format!("{c:.6}")).collect();
         println!(
             "state coordinate {i}: [{}] . s + {:.6}, saturating at ±{}",
@@ -415,10 +415,10 @@ fn inspect_cmd(path: &Path) -> Result<()> {
     }
     println!(
         "weights: {} ({} block(s)), i32 with exponent {} (w = raw * 2^-{})",
-        policy.weights.len(),
-        policy.search.blocks(),
-        policy.weight_exp,
-        policy.weight_exp
+        policy.weights().len(),
+        policy.search().blocks(),
+        policy.weight_exp(),
+        policy.weight_exp()
     );
     match eval::load_controller(&bytes) {
         Ok(c) if h.trailer_len > 0 => println!(

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use bas_embedded::features::{Features, MAX_AXES, MAX_CENTRES};
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::Kernel;
-use bas_embedded::{ActionSpace, AnyPolicyF64, Dimension, Search};
+use bas_embedded::{ActionSpace, AnyPolicyF64, Dimension, PolicyParts, Search};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
@@ -377,7 +377,7 @@ impl Model {
         } else {
             self.weights.clone()
         };
-        let policy = AnyPolicyF64 {
+        AnyPolicyF64::from_parts(PolicyParts {
             action: ActionSpace { dims },
             search: self.search,
             state_len: u8::try_from(s).context("too many state variables")?,
@@ -386,11 +386,8 @@ impl Model {
             features,
             weights: hv(weights, "weights")?,
             weight_exp: 0,
-        };
-        policy
-            .validate()
-            .map_err(|e| anyhow::anyhow!("model does not compile: {e}"))?;
-        Ok(policy)
+        })
+        .map_err(|e| anyhow::anyhow!("model does not compile: {e}"))
     }
 
     /// Read a model file, naming the file in every error.

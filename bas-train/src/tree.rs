@@ -28,7 +28,7 @@ pub struct Level {
 /// The fixed search schedule of a policy's action space.
 pub fn schedule(policy: &AnyPolicyF64) -> Vec<Level> {
     let mut out = Vec::new();
-    for (dim, d) in policy.action.dims.iter().enumerate() {
+    for (dim, d) in policy.action().dims.iter().enumerate() {
         for level in 1..=u32::from(d.bits) {
             out.push(Level {
                 dim,
@@ -41,14 +41,14 @@ pub fn schedule(policy: &AnyPolicyF64) -> Vec<Level> {
 
 /// The search point (half-codes) of every dimension's middle: the root.
 pub fn root(policy: &AnyPolicyF64) -> Vec<u32> {
-    policy.action.dims.iter().map(|d| d.middle()).collect()
+    policy.action().dims.iter().map(|d| d.middle()).collect()
 }
 
 /// The points after each choice on the path to `codes`, with the choice (true = right).
 pub fn path(policy: &AnyPolicyF64, codes: &[u16]) -> Vec<(Vec<u32>, bool)> {
     let mut h = root(policy);
     let mut out = Vec::new();
-    for (dim, d) in policy.action.dims.iter().enumerate() {
+    for (dim, d) in policy.action().dims.iter().enumerate() {
         let n = u32::from(d.bits);
         for level in 1..=n {
             let step = 1u32 << (n - level);
@@ -114,11 +114,11 @@ pub struct QSamples {
 }
 
 fn check(policy: &AnyPolicyF64, t: &Transition) -> Result<()> {
-    let s = usize::from(policy.state_len);
-    if t.state.len() != s || t.next.len() != s || t.codes.len() != policy.action.dims.len() {
+    let s = usize::from(policy.state_len());
+    if t.state.len() != s || t.next.len() != s || t.codes.len() != policy.action().dims.len() {
         bail!("transition does not fit the policy's state or action dimensions");
     }
-    for (c, d) in t.codes.iter().zip(policy.action.dims.iter()) {
+    for (c, d) in t.codes.iter().zip(policy.action().dims.iter()) {
         if *c > d.max_code() {
             bail!("code {c} beyond the largest code {}", d.max_code());
         }
@@ -284,7 +284,7 @@ mod tests {
     #[test]
     fn appendix_a_worked_example() {
         let p = appendix_a_policy(Search::BinaryQ);
-        let code = p.action.dims[0].nearest_code(2.0);
+        let code = p.action().dims[0].nearest_code(2.0);
         assert_eq!(code, 1);
         let t = Transition {
             state: vec![0.25],

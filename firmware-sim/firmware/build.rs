@@ -68,7 +68,7 @@ fn main() {
     let dims = usize::from(header.action_dims);
     let weights = usize::from(header.weights);
     // The features this blob needs: its decision path's, and its kernel's table.
-    let kernel = match &controller.policy().features {
+    let kernel = match controller.policy().features() {
         bas_embedded::Features::Rbf {
             kernel: bas_embedded::Kernel::Thesis,
             ..

@@ -42,16 +42,16 @@ pub struct RunSummary {
 /// Value comparisons one decision makes: one per resolution bit for action search, one
 /// fewer than the number of actions for the exhaustive and discrete controllers.
 pub fn comparisons(policy: &bas_embedded::AnyPolicy) -> u32 {
-    match policy.search {
+    match policy.search() {
         bas_embedded::Search::Exhaustive => policy
-            .action
+            .action()
             .dims
             .iter()
             .map(|d| d.codes())
             .product::<u32>()
             .saturating_sub(1),
         bas_embedded::Search::Discrete { count } => u32::from(count).saturating_sub(1),
-        _ => policy.action.levels(),
+        _ => policy.action().levels(),
     }
 }
 
@@ -78,14 +78,14 @@ pub fn run_on(
     let (_, bytes) = load_blob(policy_path)?;
     let controller = bas_train::eval::load_controller(&bytes)?;
     let policy = controller.policy();
-    if usize::from(policy.state_len) != plant.state_names().len()
-        || policy.action.dims.len() != plant.action_variables().len()
+    if usize::from(policy.state_len()) != plant.state_names().len()
+        || policy.action().dims.len() != plant.action_variables().len()
     {
         bail!(
             "{}: the blob takes {} state variables and {} action dimensions, the {} plant has {} and {}",
             policy_path.display(),
-            policy.state_len,
-            policy.action.dims.len(),
+            policy.state_len(),
+            policy.action().dims.len(),
             plant.name(),
             plant.state_names().len(),
             plant.action_variables().len()

@@ -231,9 +231,9 @@ pub fn check_prerequisites(target: Target) -> Result<()> {
 /// The plant a blob was made for, from its shape.
 pub fn infer_domain(policy: &AnyPolicy) -> Domain {
     match (
-        policy.state_len,
-        policy.action.dims.len(),
-        matches!(policy.features, Features::Poly { .. }),
+        policy.state_len(),
+        policy.action().dims.len(),
+        matches!(policy.features(), Features::Poly { .. }),
     ) {
         (4, _, _) => Domain::Bicycle,
         (2, 1, true) => Domain::DoubleIntegrator,
@@ -335,7 +335,7 @@ fn firmware_features(controller: &AnyController<'_>) -> &'static str {
         DecisionPath::Factored => return "kernel-gaussian,factor-tables",
         _ => true,
     };
-    match (&controller.policy().features, general) {
+    match (&controller.policy().features(), general) {
         (
             Features::Rbf {
                 kernel: Kernel::Thesis,
@@ -566,7 +566,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     check_prerequisites(opts.target)?;
     let bytes = std::fs::read(&opts.policy)
         .with_context(|| format!("cannot read policy blob {}", opts.policy.display()))?;
-    let mut policy =
+    let policy =
         AnyPolicy::from_blob(&bytes).map_err(|e| anyhow!("{}: {e}", opts.policy.display()))?;
     // A user's trace needs no plant (the blob may be for their own); the golden trace does.
     let domain = match (opts.domain, &opts.trace) {
@@ -575,14 +575,14 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         (None, Some(_)) => None,
     };
     if let Some(plant) = domain.map(|d| d.plant()) {
-        if usize::from(policy.state_len) != plant.state_names().len()
-            || policy.action.dims.len() != plant.action_variables().len()
+        if usize::from(policy.state_len()) != plant.state_names().len()
+            || policy.action().dims.len() != plant.action_variables().len()
         {
             bail!(
                 "{}: the blob takes {} state variables and {} action dimensions, the {} plant has {} and {}",
                 opts.policy.display(),
-                policy.state_len,
-                policy.action.dims.len(),
+                policy.state_len(),
+                policy.action().dims.len(),
                 plant.name(),
                 plant.state_names().len(),
                 plant.action_variables().len()
@@ -591,7 +591,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     }
     let trace = match (&opts.trace, domain) {
         // The user's readings, converted as the firmware's rule says.
-        (Some(path), _) => read_states(path, usize::from(policy.state_len))?
+        (Some(path), _) => read_states(path, usize::from(policy.state_len()))?
             .iter()
             .map(|s| s.iter().map(|&x| input_from_f64(x)).collect())
             .collect(),
@@ -618,9 +618,12 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     let blob = match opts.search {
         SearchArg::Blob => bytes.clone(),
         SearchArg::Exhaustive => {
-            policy.search = Search::Exhaustive;
+            let mut parts = policy.clone().into_parts();
+            parts.search = Search::Exhaustive;
+            let exhaustive = AnyPolicy::from_parts(parts)
+                .map_err(|e| anyhow!("cannot search the policy exhaustively: {e}"))?;
             let mut buf = vec![0u8; 64 * 1024];
-            let n = policy
+            let n = exhaustive
                 .to_blob(&mut buf)
                 .map_err(|e| anyhow!("cannot write the exhaustive blob: {e}"))?;
             buf.truncate(n);
@@ -630,7 +633,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     std::fs::write(&blob_path, &blob)?;
     std::fs::write(
         run_dir.join("trace.bin"),
-        trace_bytes(&trace, usize::from(policy.state_len)),
+        trace_bytes(&trace, usize::from(policy.state_len())),
     )?;
     // The host's decisions, from the blob the firmware embeds, through the same
     // `Controller` the firmware loads it into (in place): check that this gives the very
@@ -696,11 +699,11 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             .map_or("(none: the user's trace)", |d| d.plant().name())
             .to_string(),
         trace_file: opts.trace.as_ref().map(|p| p.display().to_string()),
-        kernel: match &host.policy().features {
+        kernel: match &host.policy().features() {
             Features::Rbf { kernel, .. } => format!("{kernel:?}").to_lowercase(),
             Features::Poly { .. } => "poly".into(),
         },
-        search: format!("{:?}", host.policy().search).to_lowercase(),
+        search: format!("{:?}", host.policy().search()).to_lowercase(),
         decision_path: format!("{:?}", host.path()),
         decisions: out.decisions.len(),
         mismatches,

@@ -95,7 +95,7 @@ pub fn blob_case(data: &[u8]) -> Stats {
 }
 
 fn leaves<const S: usize, const D: usize, const F: usize>(p: &Policy<Fixed, S, D, F>) -> u64 {
-    p.action
+    p.action()
         .dims
         .iter()
         .fold(1u64, |acc, d| acc.saturating_mul(u64::from(d.codes())))
@@ -139,11 +139,11 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
     let n = p.to_blob(&mut buf).expect("a loaded policy must re-encode");
     let back = Policy::<Fixed, S, D, F>::from_blob(&buf[..n]).expect("a re-encoded blob loads");
     assert_eq!(back, p, "decode(encode(p)) != p");
-    if p.search == Search::Exhaustive && leaves(&p) > MAX_EXHAUSTIVE_LEAVES {
+    if p.search() == Search::Exhaustive && leaves(&p) > MAX_EXHAUSTIVE_LEAVES {
         stats.slow += 1;
         return stats;
     }
-    let len = usize::from(p.state_len);
+    let len = usize::from(p.state_len());
     let mut probes: Vec<Vec<I16F16>> = vec![
         vec![I16F16::ZERO; len],
         vec![I16F16::MAX; len],
@@ -204,9 +204,9 @@ fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {
         let a = controller
             .decide(s)
             .expect("a state of the right length gets a decision");
-        assert_eq!(a.codes.len(), p.action.dims.len());
-        for (c, d) in a.codes.iter().zip(&p.action.dims) {
-            let top = match p.search {
+        assert_eq!(a.codes.len(), p.action().dims.len());
+        for (c, d) in a.codes.iter().zip(&p.action().dims) {
+            let top = match p.search() {
                 Search::Discrete { count } => u16::from(count).saturating_sub(1),
                 _ => d.max_code(),
             };

@@ -63,7 +63,7 @@ fn is_blob_error(e: &Error) -> bool {
 fn the_bicycle_blob_loads_in_its_build_and_is_refused_by_the_pendulum_build() {
     let b = bicycle();
     let p = BicyclePolicy::from_blob(b).unwrap();
-    assert_eq!((p.state_len, p.action.dims.len()), (4, 2));
+    assert_eq!((p.state_len(), p.action().dims.len()), (4, 2));
     assert_eq!(
         PendulumPolicy::from_blob(b),
         Err(Error::Capacity {

@@ -125,7 +125,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             // Without the Gaussian's table in the build no policy with tables loads.
             #[cfg(feature = "kernel-gaussian")]
             Some(l) => self.decide_factored(l, state),
-            _ => self.search(state),
+            _ => self.decide_general(state),
         }
     }
 

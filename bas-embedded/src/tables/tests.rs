@@ -479,7 +479,7 @@ fn fast_decisions_are_codes_in_range() {
         let mut same = 0;
         for s in states(500) {
             let a = p.decide_with_tables(Some(&lat), &s).unwrap();
-            let g = p.search(&s).unwrap();
+            let g = p.decide_general(&s).unwrap();
             same += usize::from(a == g);
             for (c, d) in a.codes.iter().zip(&p.action.dims) {
                 assert!(*c <= d.max_code());
