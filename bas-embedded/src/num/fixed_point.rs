@@ -211,7 +211,7 @@ fn rbf_diff_with(
         if let (true, Some(lc), Some(rc)) = (na <= 8, left.get(..na), right.get(..na)) {
             // Up to eight action cells (the thesis grids): one chunk a row, no chunk loop.
             // (The body is the chunk loop's below, written out twice on purpose: as a shared
-            // closure it costs 10 % more instructions on the Cortex-M0.)
+            // closure it costs more instructions on the Cortex-M0, measured under QEMU.)
             for s in state {
                 let Some(row) = w.get(start..start.wrapping_add(na)) else {
                     break;
