@@ -242,6 +242,51 @@ fn node_diffs_are_within_the_bound_of_f64() {
     }
 }
 
+/// The bound the export report classifies disagreements by
+/// ([`Controller::comparison_bound`](crate::Controller::comparison_bound)) holds: on every node
+/// of all 8 levels, for many states and the three policies above, the node table's
+/// difference is within its level's bound of the f64 one (same weights, same readings).
+#[cfg(feature = "host")]
+#[test]
+fn node_diffs_are_within_the_controllers_bound() {
+    for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
+        let p = if amplitude == 0.0 {
+            policy_peaked(seed)
+        } else {
+            policy_scaled(seed, 1, amplitude)
+        };
+        let b = blob(&p);
+        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+        let controller = crate::AnyController::from_blob(&b).unwrap();
+        let float = p.dequantise();
+        let scale = |node: usize| {
+            let q = lat.node_shifts[node_level(node)];
+            libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
+        };
+        let dim = &p.action.dims[0];
+        let mut worst = 0.0f64;
+        for s in states(100) {
+            let mut terms = StateTerms::<Fixed, 512>::new();
+            p.state_factors(&mut terms, &s);
+            let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
+            let mut node = 0;
+            for_each_node(dim, 8, |here, step| {
+                let fast = lat.node_diff(node, &k) as f64 * scale(node);
+                let exact = f64_diff(&float, &s, here, step);
+                let bound = controller.comparison_bound(node_level(node) as u32 + 1);
+                assert!(
+                    (fast - exact).abs() <= bound,
+                    "seed {seed}, node {node}: error {:e} above the bound {bound:e}",
+                    (fast - exact).abs()
+                );
+                worst = worst.max((fast - exact).abs() / bound);
+                node += 1;
+            });
+        }
+        println!("seed {seed}: the largest error is {worst:.3} of its level's bound");
+    }
+}
+
 /// The Cortex-M0 dot product (two 32-bit multiplies a term) equals the long one, on
 /// rows as the reader admits them (magnitudes summing to at most 2^30: the extremes and
 /// a pseudo-random sweep) and factors over 0..=2^22.
