@@ -280,4 +280,51 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         }
         2.0 * feature_error * sum_w
     }
+
+    /// The largest error of one RBF feature of the general search against f64 (same
+    /// weights, same readings), given the feature's f64 value `phi` at the node: the kernel
+    /// table's error, the coordinates' rounding times the kernel's slope, and the squared
+    /// distance's truncation `δt` through the kernel's slope at that distance (for the
+    /// thesis kernel `½ min(√δt, δt / 2√t)`, finite at t = 0). What the export report
+    /// bounds a general-search comparison with, feature by feature:
+    /// `Σ_i |w_i| (e(φ_i(left)) + e(φ_i(right)))`. `None` for polynomial features.
+    #[cfg(feature = "host")]
+    pub fn feature_error(&self, phi: f64) -> Option<f64> {
+        use crate::features::Features;
+        use crate::kernel::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
+        use crate::Kernel;
+        let p = &self.policy;
+        let unit = libm::exp2(-24.0);
+        let dx = (p.state_axes.len() as f64 * f64::from(p.state_len) + p.action_axes.len() as f64)
+            * unit;
+        let dt = p.state_axes.len().saturating_add(p.action_axes.len()) as f64 * unit;
+        // A distance whose square reaches 128 (the saturation of one axis's square) may be
+        // computed as 128: the kernel's value there bounds the difference.
+        let Features::Rbf { kernel, .. } = &p.features else {
+            return None;
+        };
+        let ln = if phi > 0.0 {
+            (-2.0 * libm::log(phi)).max(0.0)
+        } else {
+            f64::INFINITY
+        };
+        Some(match kernel {
+            Kernel::Thesis => {
+                // k = exp(-r/2), r = √t = -2 ln k.
+                let r = ln;
+                let trunc = 0.5 * libm::sqrt(dt).min(dt / (2.0 * r));
+                let sat = if r * r >= 128.0 {
+                    libm::exp(-libm::sqrt(128.0) / 2.0)
+                } else {
+                    0.0
+                };
+                THESIS_KERNEL_ERROR + 0.5 * dx + trunc + sat
+            }
+            Kernel::Gaussian => {
+                // k = exp(-t/2), t = -2 ln k.
+                let sat = if ln >= 128.0 { libm::exp(-64.0) } else { 0.0 };
+                GAUSSIAN_KERNEL_ERROR + libm::exp(-0.5) * dx + 0.5 * dt + sat
+            }
+        })
+    }
 }

@@ -586,3 +586,45 @@ fn the_test_policies_respond_to_the_state() {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(500))]
+
+    /// Every RBF feature of the general search is within `Controller::feature_error` of its
+    /// f64 value (the bound the export report sums over a comparison's features), for any
+    /// readings and search point.
+    #[test]
+    fn rbf_features_are_within_their_stated_error(s in state(4), hs in proptest::collection::vec(0u32..512, 4)) {
+        for (name, p) in policies() {
+            if !matches!(p.features(), Features::Rbf { .. }) {
+                continue;
+            }
+            let mut buf = vec![0u8; 64 * 1024];
+            let n = p.to_blob(&mut buf).unwrap();
+            let controller = bas_embedded::AnyController::from_blob(&buf[..n]).unwrap();
+            let float = p.dequantise();
+            let len = usize::from(p.state_len());
+            let x: Vec<I16F16> = s[..len].iter().map(|&v| input_from_f64(v)).collect();
+            let xf: Vec<f64> = x.iter().map(|v| v.to_num()).collect();
+            let h: Vec<u32> = p
+                .action()
+                .dims
+                .iter()
+                .zip(&hs)
+                .map(|(d, &k)| k % (2 * u32::from(d.max_code()) + 1))
+                .collect();
+            let mut fx = vec![fixed::types::I2F30::ZERO; p.feature_len()];
+            let mut ff = vec![0.0; p.feature_len()];
+            p.features_at(&x, &h, &mut fx).unwrap();
+            float.features_at(&xf, &h, &mut ff).unwrap();
+            for (i, (a, b)) in fx.iter().zip(&ff).enumerate().skip(1) {
+                let bound = controller.feature_error(*b).unwrap();
+                prop_assert!(
+                    (a.to_num::<f64>() - b).abs() <= bound,
+                    "{}: feature {} is {} in fixed point, {} in f64 (bound {:e})",
+                    name, i, a.to_num::<f64>(), b, bound
+                );
+            }
+        }
+    }
+}

@@ -1,6 +1,6 @@
 //! Quantise a model to the blob bas-embedded loads, and say what the rounding cost.
 use anyhow::{anyhow, Result};
-use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64};
+use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64, DecisionPath, Features, Search};
 use clap::ValueEnum as _;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -240,12 +240,41 @@ impl Twins<'_> {
             Ok(out)
         };
         let (model, blob) = (diffs(self.float)?, diffs(self.blob)?);
+        // The general search of an RBF map in the V form: a bound for each comparison, from
+        // the features at its two children (far below the level's worst case).
+        let per_node = self.controller.path() == DecisionPath::General
+            && self.blob.search() == Search::BinaryV
+            && matches!(self.blob.features(), Features::Rbf { .. });
+        let dims = &self.blob.action().dims;
+        let mut h: Vec<u32> = dims.iter().map(|d| d.middle()).collect();
+        let (mut dim, mut k) = (0usize, 0u32);
+        let mut phi = vec![0.0; self.blob.feature_len()];
         for (&(level, d), &(_, d_blob)) in model.iter().zip(&blob) {
-            let bound = self
+            let mut bound = self
                 .bounds
                 .get(level as usize - 1)
                 .copied()
                 .unwrap_or(f64::INFINITY);
+            if per_node {
+                while k >= u32::from(dims[dim].bits) {
+                    (dim, k) = (dim + 1, 0);
+                }
+                k += 1;
+                let step = 1u32 << (u32::from(dims[dim].bits) - k);
+                let here = h[dim];
+                let mut b = 0.0;
+                for x in [here - step, here + step] {
+                    h[dim] = x;
+                    self.blob
+                        .features_at(r, &h, &mut phi)
+                        .map_err(|e| anyhow!("{e}"))?;
+                    for (w, f) in self.blob.weights().iter().zip(&phi).skip(1) {
+                        b += w.abs() * self.controller.feature_error(*f).unwrap_or(f64::INFINITY);
+                    }
+                }
+                bound = bound.min(b);
+                h[dim] = if d > 0.0 { here - step } else { here + step };
+            }
             if d.abs() <= (d - d_blob).abs() + bound {
                 return Ok(true);
             }
