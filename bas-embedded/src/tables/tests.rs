@@ -204,39 +204,12 @@ fn tables_travel_in_the_blob() {
 /// tables' rounding (half a unit of 2^-22 of their level's largest row) add up to it.
 #[test]
 fn node_diffs_are_within_the_bound_of_f64() {
-    for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
-        let p = if amplitude == 0.0 {
-            policy_peaked(seed)
-        } else {
-            policy_scaled(seed, 1, amplitude)
-        };
-        let b = blob(&p);
-        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
+    for (seed, what, p) in error_policies() {
         let float = p.dequantise();
-        // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q10.22.
-        let scale = |node: usize| {
-            let q = lat.node_shifts[node_level(node)];
-            libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
-        };
-        let dim = &p.action.dims[0];
         let mut worst = 0.0f64;
-        for s in states(150) {
-            let mut terms = StateTerms::<Fixed, 512>::new();
-            p.state_factors(&mut terms, &s);
-            let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
-            let mut node = 0;
-            for_each_node(dim, 6, |here, step| {
-                let fast = lat.node_diff(node, &k) as f64 * scale(node);
-                let exact = f64_diff(&float, &s, here, step);
-                worst = worst.max((fast - exact).abs() / sum_w(&float));
-                node += 1;
-            });
-        }
-        let what = if amplitude == 0.0 {
-            "peaked".to_string()
-        } else {
-            format!("|w| ≤ {amplitude:e}")
-        };
+        node_diff_errors(&p, 6, 150, |_, fast, exact| {
+            worst = worst.max((fast - exact).abs() / sum_w(&float));
+        });
         println!("seed {seed}, {what}: worst error {worst:e} of Σ|w|");
         assert!(worst <= 1e-6, "seed {seed}: worst error {worst:e} of Σ|w|");
     }
@@ -249,41 +222,59 @@ fn node_diffs_are_within_the_bound_of_f64() {
 #[cfg(feature = "host")]
 #[test]
 fn node_diffs_are_within_the_controllers_bound() {
-    for (seed, amplitude) in [(1, 8e6), (2, 0.0), (3, 2.1e9)] {
-        let p = if amplitude == 0.0 {
-            policy_peaked(seed)
-        } else {
-            policy_scaled(seed, 1, amplitude)
-        };
+    for (seed, _, p) in error_policies() {
         let b = blob(&p);
-        let lat = Tables::from_blob(&b, &p).unwrap().unwrap();
         let controller = crate::AnyController::from_blob(&b).unwrap();
-        let float = p.dequantise();
-        let scale = |node: usize| {
-            let q = lat.node_shifts[node_level(node)];
-            libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
-        };
-        let dim = &p.action.dims[0];
         let mut worst = 0.0f64;
-        for s in states(100) {
-            let mut terms = StateTerms::<Fixed, 512>::new();
-            p.state_factors(&mut terms, &s);
-            let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
-            let mut node = 0;
-            for_each_node(dim, 8, |here, step| {
-                let fast = lat.node_diff(node, &k) as f64 * scale(node);
-                let exact = f64_diff(&float, &s, here, step);
-                let bound = controller.comparison_bound(node_level(node) as u32 + 1);
-                assert!(
-                    (fast - exact).abs() <= bound,
-                    "seed {seed}, node {node}: error {:e} above the bound {bound:e}",
-                    (fast - exact).abs()
-                );
-                worst = worst.max((fast - exact).abs() / bound);
-                node += 1;
-            });
-        }
+        node_diff_errors(&p, 8, 100, |node, fast, exact| {
+            let bound = controller.comparison_bound(node_level(node) as u32 + 1);
+            assert!(
+                (fast - exact).abs() <= bound,
+                "seed {seed}, node {node}: error {:e} above the bound {bound:e}",
+                (fast - exact).abs()
+            );
+            worst = worst.max((fast - exact).abs() / bound);
+        });
         println!("seed {seed}: the largest error is {worst:.3} of its level's bound");
+    }
+}
+
+/// The policies the node-difference tests sweep: random weights (LSPI-like and at the i32
+/// extremes) and a peaked policy, with their seed and a label.
+fn error_policies() -> [(u64, std::string::String, AnyPolicy); 3] {
+    [
+        (1, "|w| ≤ 8e6".into(), policy_scaled(1, 1, 8e6)),
+        (2, "peaked".into(), policy_peaked(2)),
+        (3, "|w| ≤ 2.1e9".into(), policy_scaled(3, 1, 2.1e9)),
+    ]
+}
+
+/// `visit(node, fast, exact)` for every node of the top `levels` levels and `n` states:
+/// the node table's `V(l) - V(r)` in value units and the dequantised policy's in f64 (the
+/// same readings).
+fn node_diff_errors(p: &AnyPolicy, levels: u32, n: usize, mut visit: impl FnMut(usize, f64, f64)) {
+    let b = blob(p);
+    let lat = Tables::from_blob(&b, p).unwrap().unwrap();
+    let float = p.dequantise();
+    // Entries in units of 2^(q - 30) raw weights (q per level), factors in Q10.22.
+    let scale = |node: usize| {
+        let q = lat.node_shifts[node_level(node)];
+        libm::exp2(f64::from(q) - 52.0 - f64::from(p.weight_exp))
+    };
+    let dim = &p.action.dims[0];
+    for s in states(n) {
+        let mut terms = StateTerms::<Fixed, 512>::new();
+        p.state_factors(&mut terms, &s);
+        let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
+        let mut node = 0;
+        for_each_node(dim, levels, |here, step| {
+            visit(
+                node,
+                lat.node_diff(node, &k) as f64 * scale(node),
+                f64_diff(&float, &s, here, step),
+            );
+            node += 1;
+        });
     }
 }
 
