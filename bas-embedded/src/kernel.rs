@@ -219,35 +219,7 @@ mod tests {
     /// interpolation's product fits an i32).
     #[test]
     fn cortex_m0_bit_scan_and_tables() {
-        let mut x = 0x1234_5678u64;
-        let mut next = || {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (x >> 32) as u32
-        };
-        let edges = [
-            0u32,
-            1,
-            2,
-            0xFF,
-            0x100,
-            0xFFFF,
-            0x1_0000,
-            0x7FFF_FFFF,
-            0x8000_0000,
-            0xFFFF_FFFF,
-        ];
-        let mut pairs: std::vec::Vec<(u32, u32)> = vec![];
-        for &a in &edges {
-            for &b in &edges {
-                pairs.push((a, b));
-            }
-        }
-        for _ in 0..200_000 {
-            pairs.push((next(), next()));
-        }
-        for &(a, b) in &pairs {
+        for &(a, b) in &crate::num::branchless::probe_pairs() {
             for t in [a, a >> (b & 31)] {
                 let c = (t | 1).leading_zeros();
                 assert_eq!(normalise_v6m(t), (c, t << c), "t = {t}");

@@ -113,6 +113,44 @@ pub(crate) fn clamp_i64(x: i64, lim: i64) -> i64 {
     select_i64(neg_mask_i64(hi.wrapping_sub(lo)), lo, hi)
 }
 
+/// Edge values of a 32-bit word, for the tests of the Cortex-M0 forms.
+#[cfg(test)]
+pub(crate) const EDGES: [u32; 10] = [
+    0,
+    1,
+    2,
+    0xFF,
+    0x100,
+    0xFFFF,
+    0x1_0000,
+    0x7FFF_FFFF,
+    0x8000_0000,
+    0xFFFF_FFFF,
+];
+
+/// Every pair of [`EDGES`], then 200,000 pseudo-random pairs (a fixed LCG): the operands
+/// the Cortex-M0 forms are tested on.
+#[cfg(test)]
+pub(crate) fn probe_pairs() -> std::vec::Vec<(u32, u32)> {
+    let mut x = 0x1234_5678u64;
+    let mut next = || {
+        x = x
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (x >> 32) as u32
+    };
+    let mut pairs = std::vec::Vec::new();
+    for &a in &EDGES {
+        for &b in &EDGES {
+            pairs.push((a, b));
+        }
+    }
+    for _ in 0..200_000 {
+        pairs.push((next(), next()));
+    }
+    pairs
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -121,41 +159,13 @@ mod tests {
     /// and a pseudo-random sweep.
     #[test]
     fn cortex_m0_arithmetic_is_exact() {
-        let edges = [
-            0u32,
-            1,
-            2,
-            0xFF,
-            0x100,
-            0xFFFF,
-            0x1_0000,
-            0x7FFF_FFFF,
-            0x8000_0000,
-            0xFFFF_FFFF,
-        ];
-        let mut x = 0x1234_5678u64;
-        let mut next = || {
-            x = x
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (x >> 32) as u32
-        };
-        let mut pairs: std::vec::Vec<(u32, u32)> = vec![];
-        for &a in &edges {
-            for &b in &edges {
-                pairs.push((a, b));
-            }
-        }
-        for _ in 0..200_000 {
-            pairs.push((next(), next()));
-        }
-        for &(a, b) in &pairs {
+        for &(a, b) in &probe_pairs() {
             assert_eq!(mul_u32_halves(a, b), u64::from(a) * u64::from(b));
             let (ia, ib) = (a as i32, b as i32);
             assert_eq!(mul_i32_halves(ia, ib), i64::from(ia) * i64::from(ib));
             assert_eq!(abs_v6m(ia), ia.unsigned_abs());
         }
-        for &a in &edges {
+        for &a in &EDGES {
             assert_eq!(abs_v6m(a as i32), (a as i32).unsigned_abs(), "a = {a}");
         }
         for hi in (0..=1u32 << 30)
