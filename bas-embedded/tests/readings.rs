@@ -23,7 +23,7 @@ use fixed::types::I16F16;
 use proptest::prelude::*;
 
 type Any = Policy<Fixed, 8, 4, 512>;
-type AnyF64 = Policy<F64, 8, 4, 512>;
+type Parts = PolicyParts<F64, 8, 4, 512>;
 
 fn grid(n: usize) -> Vec<f64> {
     (0..n)
@@ -66,6 +66,7 @@ fn action_axes(spec: &[(f32, f32, u8)], norm: &[f64]) -> heapless::Vec<ActionAxi
         .collect()
 }
 
+/// The parts of an RBF policy (built into one, or changed first, by the caller).
 fn rbf(
     rows: &[Vec<f64>],
     offsets: &[f64],
@@ -76,26 +77,7 @@ fn rbf(
     kernel: Kernel,
     search: Search,
     seed: u64,
-) -> AnyF64 {
-    Policy::from_parts(rbf_parts(
-        rows, offsets, limit, acts, norm, centres, kernel, search, seed,
-    ))
-    .unwrap()
-}
-
-/// The parts of [`rbf`]'s policy (to be changed before they make one).
-#[allow(clippy::too_many_arguments)]
-fn rbf_parts(
-    rows: &[Vec<f64>],
-    offsets: &[f64],
-    limit: f64,
-    acts: &[(f32, f32, u8)],
-    norm: &[f64],
-    centres: &[usize],
-    kernel: Kernel,
-    search: Search,
-    seed: u64,
-) -> PolicyParts<F64, 8, 4, 512> {
+) -> Parts {
     let centres: heapless::Vec<heapless::Vec<f64, 8>, 6> = centres
         .iter()
         .map(|&n| grid(n).into_iter().collect())
@@ -171,7 +153,7 @@ fn rbf_weights(
 }
 
 /// The double integrator's 12 terms over (p, v, a), identity projection, limit 1.25.
-fn poly(search: Search, seed: u64) -> AnyF64 {
+fn poly(search: Search, seed: u64) -> Parts {
     let terms = [
         [0, 0, 0],
         [1, 0, 0],
@@ -206,7 +188,7 @@ fn poly(search: Search, seed: u64) -> AnyF64 {
         *x += 0.05 * e;
     }
     let acts = [(-1.0, 1.0, 8)];
-    Policy::from_parts(PolicyParts {
+    PolicyParts {
         action: dims(&acts),
         search,
         state_len: 2,
@@ -222,8 +204,7 @@ fn poly(search: Search, seed: u64) -> AnyF64 {
         features,
         weights: w.into_iter().collect(),
         weight_exp: 0,
-    })
-    .unwrap()
+    }
 }
 
 /// Policies of every shape the trainer makes: the pendulum's and the bicycle's RBF maps
@@ -239,7 +220,7 @@ fn build_policies() -> Vec<(&'static str, Any)> {
     let bike = [(-2.0, 2.0, 8), (-0.02, 0.02, 8)];
     let row2 = vec![vec![3.1, 0.62]];
     let row4 = vec![vec![80.0, 4.0, -600.0, -25.0]];
-    let list: Vec<(&str, AnyF64)> = vec![
+    let list: Vec<(&str, Parts)> = vec![
         (
             "pendulum V",
             rbf(
@@ -329,10 +310,15 @@ fn build_policies() -> Vec<(&'static str, Any)> {
     ];
     let mut out: Vec<(&str, Any)> = list
         .into_iter()
-        .map(|(name, p)| (name, Any::quantise(&p).unwrap()))
+        .map(|(name, p)| {
+            (
+                name,
+                Any::quantise(&Policy::from_parts(p).unwrap()).unwrap(),
+            )
+        })
         .collect();
     // The coarse baseline: 3 actions, state-only features.
-    let discrete = rbf_parts(
+    let mut parts = rbf(
         &row2,
         &[0.0],
         8.0,
@@ -343,7 +329,6 @@ fn build_policies() -> Vec<(&'static str, Any)> {
         Search::Discrete { count: 3 },
         9,
     );
-    let mut parts = discrete;
     parts.features = Features::Rbf {
         kernel: Kernel::Thesis,
         centres: [grid(5).into_iter().collect()].into_iter().collect(),
