@@ -246,14 +246,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             .map(|w| f64::from(w.unsigned_abs()))
             .sum::<f64>()
             * scale;
-        // A coordinate's rounding: one 2^-24 truncation per product of the projection (state
-        // axes), one for a search point (action axes).
-        let state_dx = f64::from(p.state_len) * libm::exp2(-24.0);
-        let axes = p.state_axes.len().saturating_add(p.action_axes.len()) as f64;
-        let dx =
-            p.state_axes.len() as f64 * state_dx + p.action_axes.len() as f64 * libm::exp2(-24.0);
-        // A squared distance is truncated to 2^-24 per axis.
-        let dt = axes * libm::exp2(-24.0);
+        let Rounding { state_dx, dx, dt } = self.rounding();
         let gaussian_slope = libm::exp(-0.5);
         let feature_error = match &p.features {
             Features::Rbf {
@@ -294,10 +287,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         use crate::kernel::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
         use crate::Kernel;
         let p = &self.policy;
-        let unit = libm::exp2(-24.0);
-        let dx = (p.state_axes.len() as f64 * f64::from(p.state_len) + p.action_axes.len() as f64)
-            * unit;
-        let dt = p.state_axes.len().saturating_add(p.action_axes.len()) as f64 * unit;
+        let Rounding { dx, dt, .. } = self.rounding();
         // A distance whose square reaches 128 (the saturation of one axis's square) may be
         // computed as 128: the kernel's value there bounds the difference.
         let Features::Rbf { kernel, .. } = &p.features else {
@@ -327,4 +317,28 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             }
         })
     }
+
+    /// What fixed point rounds before a kernel sees it (see [`Rounding`]).
+    #[cfg(feature = "host")]
+    fn rounding(&self) -> Rounding {
+        let p = &self.policy;
+        let unit = libm::exp2(-24.0);
+        let state_dx = f64::from(p.state_len) * unit;
+        Rounding {
+            state_dx,
+            dx: p.state_axes.len() as f64 * state_dx + p.action_axes.len() as f64 * unit,
+            dt: p.state_axes.len().saturating_add(p.action_axes.len()) as f64 * unit,
+        }
+    }
+}
+
+/// The rounding of a feature's inputs in fixed point, the terms of the error bounds.
+#[cfg(feature = "host")]
+struct Rounding {
+    /// One state coordinate's: a 2^-24 truncation per product of its projection.
+    state_dx: f64,
+    /// All coordinates' together: the state axes', plus 2^-24 per search point (action axis).
+    dx: f64,
+    /// A squared distance's: 2^-24 per axis, summed over the axes.
+    dt: f64,
 }
