@@ -223,44 +223,39 @@ impl Twins<'_> {
     /// and D_blob the same with the blob's weights (so the weights' rounding counts exactly),
     /// up to the node where the two f64 searches part.
     fn near_tie(&self, r: &[f64]) -> Result<bool> {
-        let diffs = |p: &AnyPolicyF64| -> Result<Vec<(u32, f64)>> {
-            let before: Vec<u32> = p
-                .action()
-                .dims
-                .iter()
-                .scan(0u32, |acc, d| {
-                    let start = *acc;
-                    *acc += u32::from(d.bits);
-                    Some(start)
-                })
-                .collect();
+        // Every comparison of a search: its dimension, level within it, V(left) - V(right).
+        let diffs = |p: &AnyPolicyF64| -> Result<Vec<(usize, u32, f64)>> {
             let mut out = Vec::new();
-            p.decide_with(r, |x| out.push((before[x.dim] + x.level, x.left - x.right)))
+            p.decide_with(r, |x| out.push((x.dim, x.level, x.left - x.right)))
                 .map_err(|e| anyhow!("{e}"))?;
             Ok(out)
         };
         let (model, blob) = (diffs(self.float)?, diffs(self.blob)?);
+        let dims = &self.blob.action().dims;
+        // Levels of the dimensions searched before each one.
+        let before: Vec<u32> = dims
+            .iter()
+            .scan(0u32, |acc, d| {
+                let start = *acc;
+                *acc += u32::from(d.bits);
+                Some(start)
+            })
+            .collect();
         // The general search of an RBF map in the V form: a bound for each comparison, from
         // the features at its two children (far below the level's worst case).
         let per_node = self.controller.path() == DecisionPath::General
             && self.blob.search() == Search::BinaryV
             && matches!(self.blob.features(), Features::Rbf { .. });
-        let dims = &self.blob.action().dims;
         let mut h: Vec<u32> = dims.iter().map(|d| d.middle()).collect();
-        let (mut dim, mut k) = (0usize, 0u32);
         let mut phi = vec![0.0; self.blob.feature_len()];
-        for (&(level, d), &(_, d_blob)) in model.iter().zip(&blob) {
+        for (&(dim, level, d), &(_, _, d_blob)) in model.iter().zip(&blob) {
             let mut bound = self
                 .bounds
-                .get(level as usize - 1)
+                .get((before[dim] + level) as usize - 1)
                 .copied()
                 .unwrap_or(f64::INFINITY);
             if per_node {
-                while k >= u32::from(dims[dim].bits) {
-                    (dim, k) = (dim + 1, 0);
-                }
-                k += 1;
-                let step = 1u32 << (u32::from(dims[dim].bits) - k);
+                let step = 1u32 << (u32::from(dims[dim].bits) - level);
                 let here = h[dim];
                 let mut b = 0.0;
                 for x in [here - step, here + step] {
