@@ -731,11 +731,7 @@ impl PlantSpec {
         cfg.zscore = zscore;
         let l = &self.learn;
         if l.epsilon.is_some() || l.max_iterations.is_some() || l.ridge.is_some() {
-            let base = match method {
-                Method::BasFqi => LearnOptions::fqi(),
-                Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
-                _ => LearnOptions::lspi(),
-            };
+            let base = method.learn_options();
             cfg.learn = Some(LearnOptions {
                 epsilon: l.epsilon.as_ref().map_or(base.epsilon, |e| *e.get_ref()),
                 max_iterations: l.max_iterations.unwrap_or(base.max_iterations),

@@ -24,6 +24,16 @@ pub enum Method {
 }
 
 impl Method {
+    /// The method's default stopping rule and regularisation: FQI's, the baselines' plain
+    /// LSPI, or LSPI with the ridge chosen from the data.
+    pub fn learn_options(self) -> LearnOptions {
+        match self {
+            Method::BasFqi => LearnOptions::fqi(),
+            Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
+            Method::BasLspi => LearnOptions::lspi(),
+        }
+    }
+
     /// Command-line name.
     pub fn name(self) -> &'static str {
         match self {
@@ -76,11 +86,7 @@ pub enum FeatureSet {
 impl TrainConfig {
     /// The stopping rule in force: the configured one or the learner's default.
     pub fn learn_options(&self) -> LearnOptions {
-        self.learn.unwrap_or_else(|| match self.method {
-            Method::BasFqi => LearnOptions::fqi(),
-            Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
-            _ => LearnOptions::lspi(),
-        })
+        self.learn.unwrap_or_else(|| self.method.learn_options())
     }
 
     /// The thesis's choices for a domain.
