@@ -61,29 +61,8 @@ fn train_export_inspect_act() {
     ] {
         assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
     }
-    let mut child = bin()
-        .args(["act", "--policy"])
-        .arg(&blob)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(b"0 0\n0.1, 0.3\nbanana 1\n\n0.05 0.1 9\n-0.1\t-0.3\n")
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        !out.status.success(),
-        "bad lines must give a non-zero exit status at EOF"
-    );
-    let lines: Vec<String> = String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(String::from)
-        .collect();
+    let (ok, lines) = act(&blob, "0 0\n0.1, 0.3\nbanana 1\n\n0.05 0.1 9\n-0.1\t-0.3\n");
+    assert!(!ok, "bad lines must give a non-zero exit status at EOF");
     assert_eq!(lines.len(), 6, "one answer per input line: {lines:?}");
     for i in [0, 1, 5] {
         let f: Vec<&str> = lines[i].split_whitespace().collect();
