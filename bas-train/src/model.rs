@@ -496,8 +496,14 @@ mod tests {
                 }
             }
             assert_eq!(got.len(), want.len());
+            // The thesis kernel is its table's interpolant of the formula (within 2.5e-5 of
+            // it, see bas-embedded's kernel module); the Gaussian is the formula itself.
+            let tol = match kernel {
+                Kernel::Thesis => 2.5e-5,
+                Kernel::Gaussian => 1e-12,
+            };
             for (i, (g, w)) in got.iter().zip(&want).enumerate() {
-                assert!((g - w).abs() < 1e-12, "{kernel:?} feature {i}: {g} vs {w}");
+                assert!((g - w).abs() < tol, "{kernel:?} feature {i}: {g} vs {w}");
             }
         }
     }

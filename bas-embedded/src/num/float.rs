@@ -45,7 +45,7 @@ impl Arith for F64 {
     fn kernel_sum(kernel: Kernel, s: f64, a: f64) -> f64 {
         let t = s + a;
         match kernel {
-            Kernel::Thesis => libm::exp(-libm::sqrt(t) / 2.0),
+            Kernel::Thesis => crate::kernel::thesis_f64(t),
             Kernel::Gaussian => libm::exp(-t / 2.0),
         }
     }
