@@ -130,7 +130,9 @@ pub(crate) fn thesis_f64(t: f64) -> f64 {
     let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
     let xi = x as u64;
     // Segment width 2^shift: 1 below 2^6 LSB, 2^(e - 5) in the octave [2^e, 2^(e+1)).
-    let shift = 63u32.wrapping_sub((xi | 1).leading_zeros()).saturating_sub(5);
+    let shift = 63u32
+        .wrapping_sub((xi | 1).leading_zeros())
+        .saturating_sub(5);
     let a = ((xi >> shift) << shift) as f64;
     let w = (1u64 << shift) as f64;
     let node = |raw: f64| libm::exp(-libm::sqrt(raw / RAW_PER_UNIT) / 2.0);

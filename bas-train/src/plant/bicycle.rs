@@ -10,7 +10,7 @@ use std::f64::consts::PI;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{sgn, ActionVariable, Plant, Step};
+use super::{component, sgn, ActionVariable, Plant, Step};
 
 /// Control and integration step Δt \[s\] (one Euler step per action).
 pub const DT: f64 = 0.01;
@@ -57,49 +57,29 @@ pub const TAU_MAX: f64 = 2.0;
 /// Largest rider displacement \[m\].
 pub const D_MAX: f64 = 0.02;
 
-/// Euler variant used for one 10 ms step (spec §3.4).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum BicycleIntegrator {
-    /// Randløv / LSPI: update rates first, then angles with the new rates; θ clipped to
-    /// ±1.3963 with θ̇ kept (\[DEFAULT\]: the LSPI code is the thesis's likely ancestor).
-    #[default]
-    SemiImplicit,
-    /// Ernst et al. 2005 / rlpy: angles advance with the old rates; if θ leaves ±80° it is
-    /// clipped and θ̇ is reset to 0.
-    Explicit,
+plant_choice! {
+    /// Euler variant used for one 10 ms step (spec §3.4).
+    pub enum BicycleIntegrator {
+        /// Randløv / LSPI: update rates first, then angles with the new rates; θ clipped to
+        /// ±1.3963 with θ̇ kept (\[DEFAULT\]: the LSPI code is the thesis's likely ancestor).
+        #[default]
+        SemiImplicit,
+        /// Ernst et al. 2005 / rlpy: angles advance with the old rates; if θ leaves ±80° it is
+        /// clipped and θ̇ is reset to 0.
+        Explicit,
+    }
 }
 
-/// Start-state distribution for training and test episodes (spec §3.6).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum BicycleStart {
-    /// LSPI-MATLAB `bicycle_initialize_state.m`: θ ~ U±π/100, θ̇ ~ U±0.1, ω ~ U±π/1200,
-    /// ω̇ ~ U±0.05 (\[DEFAULT\]).
-    #[default]
-    Perturbed,
-    /// All zeros (Randløv, rlpy, mips); the d-noise still makes episodes stochastic.
-    Zero,
+plant_choice! {
+    /// Start-state distribution for training and test episodes (spec §3.6).
+    pub enum BicycleStart {
+        /// LSPI-MATLAB `bicycle_initialize_state.m`: θ ~ U±π/100, θ̇ ~ U±0.1, ω ~ U±π/1200,
+        /// ω̇ ~ U±0.05 (\[DEFAULT\]).
+        #[default]
+        Perturbed,
+        /// All zeros (Randløv, rlpy, mips); the d-noise still makes episodes stochastic.
+        Zero,
+    }
 }
 
 /// The bicycle plant. `Default` is the spec's \[DEFAULT\] configuration.
@@ -148,11 +128,6 @@ pub fn accelerations(state: &[f64; 4], tau: f64, d_plus_w: f64) -> (f64, f64) {
         / I_BC;
     let theta_ddot = (tau - I_DV * SIGMA_DOT * omega_dot) / I_DL;
     (theta_ddot, omega_ddot)
-}
-
-/// Reads component `i`, or NaN if the slice is too short (no panics on any input).
-fn component(xs: &[f64], i: usize) -> f64 {
-    xs.get(i).copied().unwrap_or(f64::NAN)
 }
 
 impl Bicycle {
@@ -291,12 +266,8 @@ impl Plant for Bicycle {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_rng as rng;
     use super::*;
-    use rand::SeedableRng;
-
-    fn rng(seed: u64) -> ChaCha8Rng {
-        ChaCha8Rng::seed_from_u64(seed)
-    }
 
     fn semi() -> Bicycle {
         Bicycle::default()

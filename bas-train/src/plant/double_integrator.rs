@@ -7,55 +7,35 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{ActionVariable, Plant, Step};
+use super::{component, ActionVariable, Plant, Step};
 
 /// Control interval Δt \[s\] (thesis: 500 ms "to make the problem more challenging").
 pub const DT: f64 = 0.5;
 /// Bound on |p| and on |v| (thesis §6.2).
 pub const LIMIT: f64 = 1.0;
 
-/// How the continuous dynamics are turned into a 0.5 s transition (spec §2.2).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum Discretisation {
-    /// Exact zero-order hold: p′ = p + vΔt + aΔt²/2, v′ = v + aΔt (\[DEFAULT\]; RK4 agrees).
-    #[default]
-    ExactZoh,
-    /// Explicit Euler: p′ = p + vΔt with the old v (not exact at Δt = 0.5).
-    ExplicitEuler,
-    /// Semi-implicit Euler: p′ = p + v′Δt with the new v (not exact at Δt = 0.5).
-    SemiImplicitEuler,
+plant_choice! {
+    /// How the continuous dynamics are turned into a 0.5 s transition (spec §2.2).
+    pub enum Discretisation {
+        /// Exact zero-order hold: p′ = p + vΔt + aΔt²/2, v′ = v + aΔt (\[DEFAULT\]; RK4 agrees).
+        #[default]
+        ExactZoh,
+        /// Explicit Euler: p′ = p + vΔt with the old v (not exact at Δt = 0.5).
+        ExplicitEuler,
+        /// Semi-implicit Euler: p′ = p + v′Δt with the new v (not exact at Δt = 0.5).
+        SemiImplicitEuler,
+    }
 }
 
-/// Which position enters the cost p² + a² (the thesis does not say; spec §2.3).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum RewardConvention {
-    /// r_t = −(p_t² + a_t²): the position of the state the action is taken in (\[DEFAULT\]).
-    #[default]
-    CurrentPosition,
-    /// r_t = −(p_{t+1}² + a_t²): the position of the next state.
-    NextPosition,
+plant_choice! {
+    /// Which position enters the cost p² + a² (the thesis does not say; spec §2.3).
+    pub enum RewardConvention {
+        /// r_t = −(p_t² + a_t²): the position of the state the action is taken in (\[DEFAULT\]).
+        #[default]
+        CurrentPosition,
+        /// r_t = −(p_{t+1}² + a_t²): the position of the next state.
+        NextPosition,
+    }
 }
 
 /// What happens when the next state leaves |p| ≤ 1, |v| ≤ 1 (not in the thesis; spec §2.4).
@@ -88,11 +68,6 @@ pub struct DoubleIntegrator {
     pub reward: RewardConvention,
     /// Handling of constraint violations.
     pub violation: ViolationRule,
-}
-
-/// Reads component `i`, or NaN if the slice is too short (no panics on any input).
-fn component(xs: &[f64], i: usize) -> f64 {
-    xs.get(i).copied().unwrap_or(f64::NAN)
 }
 
 impl DoubleIntegrator {
@@ -199,12 +174,8 @@ impl Plant for DoubleIntegrator {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_rng as rng;
     use super::*;
-    use rand::SeedableRng;
-
-    fn rng(seed: u64) -> ChaCha8Rng {
-        ChaCha8Rng::seed_from_u64(seed)
-    }
 
     fn grid() -> Vec<f64> {
         (0..256).map(|k| -1.0 + 2.0 * k as f64 / 255.0).collect()

@@ -1,6 +1,20 @@
 //! The plants of the thesis's chapter 6 behind one trait, so that sampling, learning and
 //! evaluation are written once and a new plant is a new implementation of [`Plant`].
 
+/// A plant's named choice (noise, integrator, start distribution...): a command-line value
+/// (kebab-case) recorded in the model's provenance, with the specification's default.
+macro_rules! plant_choice {
+    ($(#[$meta:meta])* pub enum $name:ident { $($body:tt)* }) => {
+        $(#[$meta])*
+        #[derive(
+            Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize,
+            serde::Deserialize,
+        )]
+        #[serde(rename_all = "kebab-case")]
+        pub enum $name { $($body)* }
+    };
+}
+
 pub mod bicycle;
 pub mod double_integrator;
 pub mod options;
@@ -57,6 +71,18 @@ pub trait Plant: Send + Sync {
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step;
     /// The next state without noise (for linearisation and model-based references).
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64>;
+}
+
+/// Component `i` of a state or action, or NaN if the slice is too short (no panics on any
+/// input: a plant stepped with too few numbers falls, it does not crash).
+fn component(xs: &[f64], i: usize) -> f64 {
+    xs.get(i).copied().unwrap_or(f64::NAN)
+}
+
+/// The seeded generator of the plants' tests.
+#[cfg(test)]
+fn test_rng(seed: u64) -> ChaCha8Rng {
+    rand::SeedableRng::seed_from_u64(seed)
 }
 
 /// The sign function with `sgn(0) = 0` (Rust's `f64::signum(0.0)` is `1.0`).

@@ -10,7 +10,7 @@ use std::f64::consts::FRAC_PI_2;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{ActionVariable, Plant, Step};
+use super::{component, ActionVariable, Plant, Step};
 
 /// Gravity g \[m/s²\] (spec §1.2).
 pub const G: f64 = 9.8;
@@ -35,29 +35,19 @@ pub const THETA_LIMIT: f64 = FRAC_PI_2;
 /// `pendulum_initialize_state.m`, spec §1.7 \[DEFAULT\]).
 pub const START_HALF_WIDTH: f64 = 0.2;
 
-/// How the force disturbance w is drawn (once per control interval) before it is added
-/// to the chosen force. The thesis says uniform; the public LSPI-MATLAB copies and the
-/// Java port use Gaussian (spec §1.5).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    clap::ValueEnum,
-    serde::Serialize,
-    serde::Deserialize,
-)]
-#[serde(rename_all = "kebab-case")]
-pub enum PendulumNoise {
-    /// w ~ U\[−m, m\] with m = `noise_magnitude` (thesis, \[DEFAULT\], m = 10 N).
-    #[default]
-    Uniform,
-    /// w ~ N(0, σ²) with σ = `noise_magnitude` (LSPI-MATLAB copies, Java port).
-    Gaussian,
-    /// w = 0: deterministic dynamics (used by tests and diagnostics).
-    None,
+plant_choice! {
+    /// How the force disturbance w is drawn (once per control interval) before it is added
+    /// to the chosen force. The thesis says uniform; the public LSPI-MATLAB copies and the
+    /// Java port use Gaussian (spec §1.5).
+    pub enum PendulumNoise {
+        /// w ~ U\[−m, m\] with m = `noise_magnitude` (thesis, \[DEFAULT\], m = 10 N).
+        #[default]
+        Uniform,
+        /// w ~ N(0, σ²) with σ = `noise_magnitude` (LSPI-MATLAB copies, Java port).
+        Gaussian,
+        /// w = 0: deterministic dynamics (used by tests and diagnostics).
+        None,
+    }
 }
 
 /// The inverted pendulum plant. `Default` is the spec's \[DEFAULT\] configuration:
@@ -112,11 +102,6 @@ pub fn integrate(state: [f64; 2], u_applied: f64) -> [f64; 2] {
         ];
     }
     s
-}
-
-/// Reads component `i`, or NaN if the slice is too short (no panics on any input).
-fn component(xs: &[f64], i: usize) -> f64 {
-    xs.get(i).copied().unwrap_or(f64::NAN)
 }
 
 /// A standard normal draw by Box–Muller (rand 0.8 has no `Normal` without `rand_distr`).
@@ -217,12 +202,8 @@ impl Plant for Pendulum {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_rng as rng;
     use super::*;
-    use rand::SeedableRng;
-
-    fn rng(seed: u64) -> ChaCha8Rng {
-        ChaCha8Rng::seed_from_u64(seed)
-    }
 
     fn quiet() -> Pendulum {
         Pendulum {
