@@ -280,7 +280,7 @@ fn print_train(model: &Model, out: &Path) {
 }
 
 fn train_logged_cmd(data: &Path, spec: &Path, out: &Path) -> Result<()> {
-    let (model, report) = bas_train::logged::train_from_files(data, spec, |_| {})?;
+    let (model, report) = bas_train::import::train_from_files(data, spec, |_| {})?;
     model.save(out)?;
     println!("{}: {report}", data.display());
     let p = &model.provenance;
@@ -309,7 +309,7 @@ fn sample_cmd(
     out: &Path,
     spec_out: Option<&Path>,
 ) -> Result<()> {
-    let r = bas_train::logged::sample_to_csv(domain, episodes, seed, out, spec_out)?;
+    let r = bas_train::import::sample_to_csv(domain, episodes, seed, out, spec_out)?;
     println!(
         "wrote {} ({episodes} random episodes of the {} plant, seed {seed}, {} transitions) and its plant spec {}",
         out.display(),

@@ -1,0 +1,363 @@
+//! The checks of a spec's values, each error located at `file:line:column`.
+use std::fmt;
+use std::path::Path;
+
+use anyhow::{anyhow, Context, Result};
+
+use super::monomials::monomials;
+use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
+
+/// Most state variables a spec may have (the host tools' capacity).
+pub const MAX_STATES: usize = 8;
+/// Most action dimensions a spec may have.
+pub const MAX_ACTIONS: usize = 4;
+
+/// 1-based line and column (in characters) of byte `at` of `text`.
+pub fn line_col(text: &str, at: usize) -> (usize, usize) {
+    let at = at.min(text.len());
+    let mut at = at;
+    while !text.is_char_boundary(at) {
+        at -= 1;
+    }
+    let before = &text[..at];
+    let line = before.matches('\n').count() + 1;
+    let start = before.rfind('\n').map(|i| i + 1).unwrap_or(0);
+    (line, before[start..].chars().count() + 1)
+}
+
+pub(super) fn located(path: &Path, text: &str, at: usize, msg: impl fmt::Display) -> anyhow::Error {
+    let (l, c) = line_col(text, at);
+    anyhow!("{}:{l}:{c}: {msg}", path.display())
+}
+
+impl PlantSpec {
+    /// Parse and check a spec; errors are `file:line:column: what was expected`.
+    pub fn parse(text: &str, path: &Path) -> Result<PlantSpec> {
+        let spec: PlantSpec = toml::from_str(text).map_err(|e| {
+            let at = e.span().map(|s| s.start).unwrap_or(0);
+            located(path, text, at, e.message().trim_end())
+        })?;
+        spec.check(text, path)?;
+        Ok(spec)
+    }
+
+    /// Read and parse a spec file.
+    pub fn load(path: &Path) -> Result<PlantSpec> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read plant spec {}", path.display()))?;
+        PlantSpec::parse(&text, path)
+    }
+
+    fn check(&self, text: &str, path: &Path) -> Result<()> {
+        let at = |s: std::ops::Range<usize>, msg: String| located(path, text, s.start, msg);
+        let gamma = *self.gamma.get_ref();
+        if !(gamma > 0.0 && gamma < 1.0) {
+            return Err(at(
+                self.gamma.span(),
+                format!("gamma: expected a discount factor in (0, 1), found {gamma}"),
+            ));
+        }
+        let states = self.state.get_ref();
+        if states.is_empty() || states.len() > MAX_STATES {
+            return Err(at(
+                self.state.span(),
+                format!(
+                    "state: expected 1 to {MAX_STATES} [[state]] tables, found {}",
+                    states.len()
+                ),
+            ));
+        }
+        let actions = self.action.get_ref();
+        if actions.is_empty() || actions.len() > MAX_ACTIONS {
+            return Err(at(
+                self.action.span(),
+                format!(
+                    "action: expected 1 to {MAX_ACTIONS} [[action]] tables, found {}",
+                    actions.len()
+                ),
+            ));
+        }
+        for a in actions {
+            let bits = *a.bits.get_ref();
+            if !(1..=16).contains(&bits) {
+                return Err(at(
+                    a.bits.span(),
+                    format!("action {:?}: bits: expected 1 to 16, found {bits}", a.name),
+                ));
+            }
+            let (min, max) = (*a.min.get_ref(), *a.max.get_ref());
+            if !(min.is_finite() && max.is_finite() && min < max) {
+                return Err(at(
+                    a.max.span(),
+                    format!(
+                        "action {:?}: expected finite min < max, found min = {min}, max = {max}",
+                        a.name
+                    ),
+                ));
+            }
+            // bas-embedded keeps the range in f32.
+            if min.abs() > 1e30 || max.abs() > 1e30 {
+                return Err(at(
+                    a.min.span(),
+                    format!("action {:?}: min and max must be within ±1e30", a.name),
+                ));
+            }
+        }
+        // Every CSV column named once.
+        let mut names: Vec<(String, &str)> = Vec::new();
+        for s in states {
+            names.push((s.column.clone(), "a state column"));
+            names.push((s.next_column(), "a next-state column"));
+        }
+        for a in actions {
+            names.push((a.column.clone(), "an action column"));
+        }
+        names.push((self.columns.reward.clone(), "the reward column"));
+        names.push((self.columns.terminal.clone(), "the terminal column"));
+        for (i, (n, what)) in names.iter().enumerate() {
+            if n.trim().is_empty() {
+                return Err(at(
+                    self.state.span(),
+                    format!("{what}: expected a column name, found an empty one"),
+                ));
+            }
+            if let Some((_, other)) = names[..i].iter().find(|(m, _)| m == n) {
+                return Err(at(
+                    self.state.span(),
+                    format!("column {n:?} is named twice (as {other} and as {what})"),
+                ));
+            }
+        }
+        let fat = |msg: String| at(self.features.span(), format!("[features]: {msg}"));
+        let coords = self.coordinates();
+        let (projection, components, state_norm, action_norm, limit) = match self.features.get_ref()
+        {
+            FeaturesSpec::Rbf {
+                projection,
+                components,
+                state_norm,
+                action_norm,
+                limit,
+                ..
+            }
+            | FeaturesSpec::Polynomial {
+                projection,
+                components,
+                state_norm,
+                action_norm,
+                limit,
+                ..
+            } => (projection, components, state_norm, action_norm, limit),
+        };
+        if *projection == ProjectionKind::Pca && !(1..=states.len()).contains(components) {
+            return Err(fat(format!(
+                "components: expected 1 to {} (the number of state variables), found {components}",
+                states.len()
+            )));
+        }
+        if coords + actions.len() > bas_embedded::features::MAX_AXES {
+            return Err(fat(format!(
+                "{coords} state coordinates and {} actions: at most {} axes in all",
+                actions.len(),
+                bas_embedded::features::MAX_AXES
+            )));
+        }
+        per_axis(state_norm, coords, "state_norm", "state coordinate").map_err(fat)?;
+        if let Some(n) = action_norm {
+            per_axis(n, actions.len(), "action_norm", "action").map_err(fat)?;
+        }
+        if !(limit.is_finite() && *limit > 0.0) {
+            return Err(fat(format!(
+                "limit: expected a positive number, found {limit}"
+            )));
+        }
+        match self.features.get_ref() {
+            FeaturesSpec::Rbf {
+                state_centres,
+                action_centres,
+                sigma,
+                ..
+            } => {
+                if !(sigma.is_finite() && *sigma > 0.0) {
+                    return Err(fat(format!(
+                        "sigma: expected a positive number, found {sigma}"
+                    )));
+                }
+                centre_axes(state_centres, coords, "state_centres", "state coordinate")
+                    .map_err(fat)?;
+                centre_axes(action_centres, actions.len(), "action_centres", "action")
+                    .map_err(fat)?;
+            }
+            FeaturesSpec::Polynomial { terms, degree, .. } => {
+                if *limit > 1.25 {
+                    return Err(fat(format!(
+                        "limit: polynomial features take at most 1.25 (fixed point), found {limit}"
+                    )));
+                }
+                let axes = coords + actions.len();
+                let terms = match (terms, degree) {
+                    (Some(t), None) => t.clone(),
+                    (None, Some(d)) => monomials(axes, *d),
+                    _ => {
+                        return Err(fat(
+                            "expected exactly one of `terms` and `degree`".to_string()
+                        ))
+                    }
+                };
+                if terms.is_empty() || terms.len() > bas_embedded::features::MAX_TERMS {
+                    return Err(fat(format!(
+                        "expected 1 to {} polynomial terms, found {}",
+                        bas_embedded::features::MAX_TERMS,
+                        terms.len()
+                    )));
+                }
+                if let Some((i, t)) = terms.iter().enumerate().find(|(_, t)| t.len() != axes) {
+                    return Err(fat(format!(
+                        "terms[{i}]: expected {axes} exponents ({coords} state coordinates, then {} actions), found {}",
+                        actions.len(),
+                        t.len()
+                    )));
+                }
+                if terms.iter().flatten().any(|&e| e > 4) {
+                    return Err(fat("terms: exponents above 4 are not supported".into()));
+                }
+            }
+        }
+        if let Some(e) = &self.learn.epsilon {
+            let v = *e.get_ref();
+            if !(v.is_finite() && v > 0.0) {
+                return Err(at(
+                    e.span(),
+                    format!("[learn] epsilon: expected a positive number, found {v}"),
+                ));
+            }
+        }
+        if let Some(r) = &self.learn.ridge {
+            let v = *r.get_ref();
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(at(
+                    r.span(),
+                    format!("[learn] ridge: expected a non-negative number, found {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn per_axis(p: &PerAxis, n: usize, field: &str, what: &str) -> std::result::Result<(), String> {
+    let xs = match p {
+        PerAxis::All(x) => vec![*x],
+        PerAxis::Each(xs) => {
+            if xs.len() != n {
+                return Err(format!(
+                    "{field}: expected one number per {what} ({n}), found {}",
+                    xs.len()
+                ));
+            }
+            xs.clone()
+        }
+    };
+    match xs.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+        Some(x) => Err(format!("{field}: expected positive numbers, found {x}")),
+        None => Ok(()),
+    }
+}
+
+fn centre_axes(c: &Centres, n: usize, field: &str, what: &str) -> std::result::Result<(), String> {
+    if let Centres::Each(axes) = c {
+        if axes.len() != n {
+            return Err(format!(
+                "{field}: expected one entry per {what} ({n}), found {}",
+                axes.len()
+            ));
+        }
+        for (i, a) in axes.iter().enumerate() {
+            if let CentreAxis::At(xs) = a {
+                if xs.is_empty() || xs.len() > bas_embedded::features::MAX_CENTRES {
+                    return Err(format!(
+                        "{field}[{i}]: expected 1 to {} centre positions, found {}",
+                        bas_embedded::features::MAX_CENTRES,
+                        xs.len()
+                    ));
+                }
+                if let Some(x) = xs.iter().find(|x| !(x.is_finite() && x.abs() <= 64.0)) {
+                    return Err(format!(
+                        "{field}[{i}]: expected positions within ±64, found {x}"
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::import::fixtures::pendulum_spec;
+
+    fn err(text: &str) -> String {
+        format!(
+            "{:#}",
+            PlantSpec::parse(text, Path::new("p.toml")).unwrap_err()
+        )
+    }
+
+    #[test]
+    fn spec_errors_have_locations() {
+        let good = pendulum_spec();
+        let e = err(&good.replace("bits = 8", "bits = 17"));
+        assert!(
+            e.starts_with("p.toml:") && e.contains("bits: expected 1 to 16"),
+            "{e}"
+        );
+        let line = good.lines().position(|l| l.starts_with("bits")).unwrap() + 1;
+        assert!(e.starts_with(&format!("p.toml:{line}:8:")), "{e}");
+
+        let e = err(&good.replace("gamma = 0.98", "gamma = 1.5"));
+        assert!(
+            e.contains("p.toml:") && e.contains("gamma: expected a discount factor"),
+            "{e}"
+        );
+        let e = err(&good.replace("gamma = 0.98", "gamma = \"high\""));
+        assert!(
+            e.contains("invalid type: string \"high\", expected f64"),
+            "{e}"
+        );
+        let e = err(&good.replace("kernel = \"thesis\"", "kernel = \"box\""));
+        assert!(
+            e.contains("unknown variant `box`, expected `thesis` or `gaussian`"),
+            "{e}"
+        );
+        let e = err(&good.replace("family = \"rbf\"", "family = \"rbf\"\nbogus = 1"));
+        assert!(e.contains("unknown field `bogus`"), "{e}");
+        let e = err(&good.replace("action_centres = [6]", "action_centres = [6, 3]"));
+        assert!(
+            e.contains("action_centres: expected one entry per action (1), found 2"),
+            "{e}"
+        );
+        let e = err(&good.replace("state_centres = [5]", "state_centres = [9]"));
+        assert!(
+            e.contains("expected a number of centres from 1 to 8, found 9"),
+            "{e}"
+        );
+        let e = err(&good.replace("[[action]]", "[[action]]\nmin = 3"));
+        assert!(e.contains("duplicate key"), "{e}");
+        let e = err("gamma = 0.9\n[[state]]\nname = \"x\"\n");
+        assert!(
+            e.starts_with("p.toml:") && e.contains("missing field `column`"),
+            "{e}"
+        );
+        let e = err(&format!("{good}\n[learn]\nepsilon = -1.0\n"));
+        let line = good.lines().count() + 3;
+        assert!(
+            e.starts_with(&format!(
+                "p.toml:{line}:11: [learn] epsilon: expected a positive"
+            )),
+            "{e}"
+        );
+        let e = err(&good.replace("column = \"force\"", "column = \"theta\""));
+        assert!(e.contains("column \"theta\" is named twice"), "{e}");
+    }
+}

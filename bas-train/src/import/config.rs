@@ -1,0 +1,190 @@
+//! From a spec to what training needs: the action variables, the training configuration
+//! and the feature map fitted to the training states.
+use anyhow::{bail, Result};
+use bas_embedded::Kernel;
+
+use super::monomials::monomials;
+use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
+use super::spec::{SpecFormulation, SpecKernel};
+use crate::learn::{LearnOptions, Ridge};
+use crate::model::{grid, FeatureSpec, Projection};
+use crate::plant::{ActionVariable, Domain};
+use crate::train::{Formulation, TrainConfig};
+
+impl PlantSpec {
+    /// The action variables of the model.
+    pub fn action_variables(&self) -> Vec<ActionVariable> {
+        self.action
+            .get_ref()
+            .iter()
+            .map(|a| ActionVariable {
+                name: a.name.clone(),
+                min: *a.min.get_ref(),
+                max: *a.max.get_ref(),
+                bits: *a.bits.get_ref(),
+            })
+            .collect()
+    }
+
+    /// The training configuration the spec describes.
+    pub fn train_config(&self) -> TrainConfig {
+        let method = self.method.method();
+        // Start from a built-in configuration so fields added later get their defaults.
+        let mut cfg = TrainConfig::thesis(Domain::Pendulum, method);
+        cfg.formulation = match self.formulation {
+            SpecFormulation::V => Formulation::V,
+            SpecFormulation::Q => Formulation::Q,
+        };
+        let (kernel, zscore) = match self.features.get_ref() {
+            FeaturesSpec::Rbf { kernel, zscore, .. } => (kernel_of(*kernel), *zscore),
+            FeaturesSpec::Polynomial { zscore, .. } => (Kernel::Thesis, *zscore),
+        };
+        cfg.kernel = kernel;
+        cfg.zscore = zscore;
+        let l = &self.learn;
+        if l.epsilon.is_some() || l.max_iterations.is_some() || l.ridge.is_some() {
+            let base = method.learn_options();
+            cfg.learn = Some(LearnOptions {
+                epsilon: l.epsilon.as_ref().map_or(base.epsilon, |e| *e.get_ref()),
+                max_iterations: l.max_iterations.unwrap_or(base.max_iterations),
+                ridge: l
+                    .ridge
+                    .as_ref()
+                    .map_or(base.ridge, |r| Ridge::Fixed(*r.get_ref())),
+            });
+        }
+        cfg
+    }
+
+    /// The feature map fitted to the training states.
+    pub fn feature_spec(&self, states: &[Vec<f64>]) -> Result<FeatureSpec> {
+        let n = self.state.get_ref().len();
+        let coords = self.coordinates();
+        let actions = self.action.get_ref();
+        let (projection, zscore, components, state_norm, action_norm, limit) =
+            match self.features.get_ref() {
+                FeaturesSpec::Rbf {
+                    projection,
+                    zscore,
+                    components,
+                    state_norm,
+                    action_norm,
+                    limit,
+                    ..
+                }
+                | FeaturesSpec::Polynomial {
+                    projection,
+                    zscore,
+                    components,
+                    state_norm,
+                    action_norm,
+                    limit,
+                    ..
+                } => (
+                    projection,
+                    zscore,
+                    components,
+                    state_norm,
+                    action_norm,
+                    limit,
+                ),
+            };
+        let projection = match projection {
+            ProjectionKind::Pca => Projection::pca(states, *components, *zscore)?,
+            ProjectionKind::Identity if *zscore => {
+                let p = Projection::pca(states, 0, true)?;
+                Projection::identity(p.mean, p.scale)
+            }
+            ProjectionKind::Identity => Projection::identity(vec![0.0; n], vec![1.0; n]),
+        };
+        let state_norm = expand(state_norm, coords);
+        let action_norm = match action_norm {
+            Some(a) => expand(a, actions.len()),
+            None => actions
+                .iter()
+                .map(|a| (a.max.get_ref() - a.min.get_ref()) / 2.0)
+                .collect(),
+        };
+        Ok(match self.features.get_ref() {
+            FeaturesSpec::Rbf {
+                state_centres,
+                action_centres,
+                sigma,
+                kernel,
+                ..
+            } => FeatureSpec::Rbf {
+                projection,
+                state_centres: centres_of(state_centres, coords, |_| (-1.0, 1.0)),
+                action_centres: centres_of(action_centres, actions.len(), |j| {
+                    let a = &actions[j];
+                    (
+                        a.min.get_ref() / action_norm[j],
+                        a.max.get_ref() / action_norm[j],
+                    )
+                }),
+                state_norm,
+                action_norm,
+                sigma: *sigma,
+                kernel: kernel_of(*kernel),
+                limit: *limit,
+            },
+            FeaturesSpec::Polynomial { terms, degree, .. } => FeatureSpec::Poly {
+                projection,
+                state_norm,
+                action_norm,
+                terms: match (terms, degree) {
+                    (Some(t), _) => t.clone(),
+                    (None, Some(d)) => monomials(coords + actions.len(), *d),
+                    (None, None) => bail!("[features]: expected `terms` or `degree`"),
+                },
+                limit: *limit,
+            },
+        })
+    }
+}
+
+fn kernel_of(k: SpecKernel) -> Kernel {
+    match k {
+        SpecKernel::Thesis => Kernel::Thesis,
+        SpecKernel::Gaussian => Kernel::Gaussian,
+    }
+}
+
+fn expand(p: &PerAxis, n: usize) -> Vec<f64> {
+    match p {
+        PerAxis::All(x) => vec![*x; n],
+        PerAxis::Each(xs) => xs.clone(),
+    }
+}
+
+/// Equally spaced positions from `lo` to `hi` (both included); the middle for one.
+pub(super) fn spread(n: usize, lo: f64, hi: f64) -> Vec<f64> {
+    if n == 1 {
+        return vec![(lo + hi) / 2.0];
+    }
+    (0..n)
+        .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+        .collect()
+}
+
+fn centres_of(c: &Centres, n: usize, range: impl Fn(usize) -> (f64, f64)) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|j| {
+            let (lo, hi) = range(j);
+            let count = |k: usize| {
+                if (lo, hi) == (-1.0, 1.0) {
+                    grid(k)
+                } else {
+                    spread(k, lo, hi)
+                }
+            };
+            match c {
+                Centres::All(k) => count(*k),
+                Centres::Each(axes) => match &axes[j] {
+                    CentreAxis::Count(k) => count(*k),
+                    CentreAxis::At(xs) => xs.clone(),
+                },
+            }
+        })
+        .collect()
+}

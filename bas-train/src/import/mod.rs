@@ -1,0 +1,91 @@
+//! Your own plant: train from logged transitions (a CSV) described by a plant spec (TOML).
+//!
+//! The CSV has a header row and one transition per line: the state columns, the action
+//! columns, the reward, the next-state columns and a terminal flag (other columns are
+//! allowed and ignored). The spec names those columns and describes the plant: state
+//! variables, action dimensions (range and resolution bits), γ, the feature map, the
+//! formulation and the learner. Learning reuses [`crate::train::fit`] — the same code that
+//! trains the built-in plants — so a log of a built-in plant with its generated spec gives
+//! the same model, bit for bit, as training on the plant directly.
+//!
+//! ```toml
+//! name = "pendulum"
+//! gamma = 0.98
+//! method = "bas-lspi"        # bas-lspi | bas-fqi
+//! formulation = "v"          # v | q
+//!
+//! [columns]                  # the defaults
+//! reward = "reward"
+//! terminal = "terminal"      # 0/1 or true/false
+//!
+//! [[state]]
+//! name = "theta [rad]"
+//! column = "theta"
+//! next = "next_theta"        # default: "next_" + column
+//!
+//! [[state]]
+//! name = "theta_dot [rad/s]"
+//! column = "theta_dot"
+//!
+//! [[action]]
+//! name = "force [N]"
+//! column = "force"
+//! min = -50.0
+//! max = 50.0
+//! bits = 8
+//!
+//! [features]
+//! family = "rbf"             # rbf | polynomial
+//! projection = "pca"         # pca | identity
+//! zscore = true              # standardise each state variable first
+//! components = 1             # principal components kept
+//! state_norm = 1.5           # n_pc: coordinate = pc / n_pc (one number, or one per coordinate)
+//! state_centres = 5          # per coordinate: a count (grid on [-1, 1]) or a list of positions
+//! action_norm = [50.0]       # n_u per action: coordinate = u / n_u
+//! action_centres = [6]       # per action: a count (spread over the action's range) or positions
+//! sigma = 1.0
+//! kernel = "thesis"          # thesis: exp(-|x-c|/2σ²) | gaussian: exp(-|x-c|²/2σ²)
+//! limit = 8.0                # state coordinates saturate at ± this (normalised units)
+//! ```
+//!
+//! A `polynomial` feature map takes `terms` (exponents per coordinate, state coordinates then
+//! actions, e.g. `[[0, 0, 0], [1, 0, 0], [0, 0, 2]]`) or `degree` (every monomial up to it),
+//! defaults to `projection = "identity"`, `zscore = false` and `limit = 1.25` (the most the
+//! fixed-point format takes). An optional `[learn]` table sets `epsilon`, `max_iterations`
+//! and `ridge` of the learner (a fixed ridge instead of the one chosen from the data).
+//!
+//! Every error names the file, line and column and says what was expected; NaN, infinite
+//! and missing values are errors, never dropped. Logged actions are snapped to the nearest
+//! code of the action grid; how many were off the grid, and by how much, is reported.
+//!
+//! The parts, one per file: `spec` (the schema serde reads), `check` (its located checks),
+//! `config` (spec → training configuration and feature map), `monomials`, `csv` (reading
+//! the transitions), `snap` (how far logged actions were off the code grid), `report`,
+//! `train` (the entry points) and `write` (a built-in plant's spec and transitions, for
+//! `bas-train sample`).
+
+mod check;
+mod config;
+mod csv;
+#[cfg(test)]
+mod fixtures;
+mod monomials;
+mod report;
+mod snap;
+mod spec;
+mod train;
+mod write;
+
+pub use check::{line_col, MAX_ACTIONS, MAX_STATES};
+pub use csv::read_transitions;
+pub use monomials::monomials;
+pub use report::Report;
+pub use snap::{SnapReport, ON_GRID};
+pub use spec::{
+    ActionSpec, CentreAxis, Centres, Columns, FeaturesSpec, LearnSpec, PerAxis, PlantSpec,
+    ProjectionKind, SpecFormulation, SpecKernel, SpecMethod, StateSpec,
+};
+pub use train::{train_from_files, train_spec};
+pub use write::{
+    column_name, default_spec_path, sample_to_csv, spec_for_domain, transitions_csv, SampleReport,
+};

@@ -1,0 +1,45 @@
+//! How far logged actions were off the code grid.
+/// A logged action within this fraction of a code step of a grid point counts as on the grid.
+pub const ON_GRID: f64 = 1e-6;
+
+/// How the logged actions of one dimension met the code grid.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SnapReport {
+    /// Action name.
+    pub name: String,
+    /// Logged values more than [`ON_GRID`] code steps from a grid point.
+    pub off_grid: usize,
+    /// Largest distance to the nearest code, in code steps (≤ 0.5 inside the range).
+    pub max_steps: f64,
+    /// The same in the action's units.
+    pub max_distance: f64,
+    /// `file:line:column` of the farthest value.
+    pub worst_at: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::import::fixtures::{read, HEADER};
+
+    #[test]
+    fn off_grid_actions_are_snapped_and_counted() {
+        let csv = format!(
+            "{HEADER},note\n0.1,0.2,50,1,0.1,0.2,0,\"a, b\"\n0.1,0.2,0.1,1,0.1,0.2,1,x\n 0.1 , 0.2 ,-50,1,0.1,0.2,true,y\n"
+        );
+        let (data, report) = read(&csv).unwrap();
+        assert_eq!(data.len(), 3);
+        assert_eq!(data[0].codes, vec![255]);
+        // 0.1 N is nearest to code 128 (0.196 N): 0.245 code steps away.
+        assert_eq!(data[1].codes, vec![128]);
+        assert_eq!(data[2].codes, vec![0]);
+        assert!(data[2].terminal && data[1].terminal && !data[0].terminal);
+        assert_eq!(report.ignored_columns, vec!["note".to_string()]);
+        let s = &report.snapped[0];
+        assert_eq!(s.off_grid, 1);
+        assert!((s.max_steps - 0.245).abs() < 1e-3, "{s:?}");
+        assert_eq!(s.worst_at.as_deref(), Some("d.csv:3:9"));
+        assert!(report
+            .to_string()
+            .contains("1 of 3 logged values were off the code grid"));
+    }
+}

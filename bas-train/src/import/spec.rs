@@ -1,0 +1,397 @@
+//! The plant spec as written in the TOML file: the types serde reads it into.
+//!
+//! Serde checks the shape (types, names, unknown and missing fields); [`PlantSpec::parse`]
+//! then checks the values (see `check`).
+use std::fmt;
+
+use serde::de::{self, Deserializer, SeqAccess, Visitor};
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::train::Method;
+
+/// The learner a spec may choose (the action-search learners).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpecMethod {
+    /// Action search with LSPI.
+    #[default]
+    BasLspi,
+    /// Action search with fitted iteration.
+    BasFqi,
+}
+
+impl SpecMethod {
+    pub(super) fn method(self) -> Method {
+        match self {
+            SpecMethod::BasLspi => Method::BasLspi,
+            SpecMethod::BasFqi => Method::BasFqi,
+        }
+    }
+}
+
+/// V or Q formulation, as the spec spells it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpecFormulation {
+    /// V values over the tree's nodes.
+    #[default]
+    V,
+    /// Q values of the binary choice.
+    Q,
+}
+
+/// The RBF kernel, as the spec spells it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpecKernel {
+    /// exp(-‖x-c‖/2σ²), as printed in the thesis.
+    #[default]
+    Thesis,
+    /// exp(-‖x-c‖²/2σ²).
+    Gaussian,
+}
+
+/// How the state becomes coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProjectionKind {
+    /// The first `components` principal directions.
+    Pca,
+    /// Every state variable is a coordinate.
+    Identity,
+}
+
+/// One number for every axis, or one per axis.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PerAxis {
+    /// The same value for every axis.
+    All(f64),
+    /// One value per axis.
+    Each(Vec<f64>),
+}
+
+/// The centres of one axis.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CentreAxis {
+    /// So many equally spaced centres (both ends included).
+    Count(usize),
+    /// Explicit positions, in normalised units.
+    At(Vec<f64>),
+}
+
+/// Centres: one count for every axis, or one [`CentreAxis`] per axis.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Centres {
+    /// The same count on every axis.
+    All(usize),
+    /// One entry per axis.
+    Each(Vec<CentreAxis>),
+}
+
+fn count_from<E: de::Error>(v: i128) -> Result<usize, E> {
+    if (1..=i128::from(bas_embedded::features::MAX_CENTRES as u32)).contains(&v) {
+        Ok(v as usize)
+    } else {
+        Err(E::custom(format!(
+            "expected a number of centres from 1 to {}, found {v}",
+            bas_embedded::features::MAX_CENTRES
+        )))
+    }
+}
+
+impl<'de> Deserialize<'de> for PerAxis {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = PerAxis;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number, or a list of numbers (one per axis)")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<PerAxis, E> {
+                Ok(PerAxis::All(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<PerAxis, E> {
+                Ok(PerAxis::All(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<PerAxis, E> {
+                Ok(PerAxis::All(v as f64))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<PerAxis, A::Error> {
+                let mut out = Vec::new();
+                while let Some(x) = seq.next_element::<f64>()? {
+                    out.push(x);
+                }
+                Ok(PerAxis::Each(out))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl<'de> Deserialize<'de> for CentreAxis {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = CentreAxis;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number of centres, or a list of centre positions")
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<CentreAxis, E> {
+                count_from(i128::from(v)).map(CentreAxis::Count)
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<CentreAxis, E> {
+                count_from(i128::from(v)).map(CentreAxis::Count)
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<CentreAxis, A::Error> {
+                let mut out = Vec::new();
+                while let Some(x) = seq.next_element::<f64>()? {
+                    out.push(x);
+                }
+                Ok(CentreAxis::At(out))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl<'de> Deserialize<'de> for Centres {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Centres;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str(
+                    "a number of centres, or a list with a count or a list of positions per axis",
+                )
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Centres, E> {
+                count_from(i128::from(v)).map(Centres::All)
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Centres, E> {
+                count_from(i128::from(v)).map(Centres::All)
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Centres, A::Error> {
+                let mut out = Vec::new();
+                while let Some(x) = seq.next_element::<CentreAxis>()? {
+                    out.push(x);
+                }
+                Ok(Centres::Each(out))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// One state variable of the spec.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateSpec {
+    /// Name with unit (kept in the model file).
+    pub name: String,
+    /// CSV column of the state before the action.
+    pub column: String,
+    /// CSV column of the state after it (default `"next_" + column`).
+    pub next: Option<String>,
+}
+
+impl StateSpec {
+    /// The next-state column.
+    pub fn next_column(&self) -> String {
+        self.next
+            .clone()
+            .unwrap_or_else(|| format!("next_{}", self.column))
+    }
+}
+
+/// One action dimension of the spec.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionSpec {
+    /// Name with unit.
+    pub name: String,
+    /// CSV column.
+    pub column: String,
+    /// Value of code 0.
+    pub min: Spanned<f64>,
+    /// Value of the largest code.
+    pub max: Spanned<f64>,
+    /// Resolution bits, 1 to 16.
+    pub bits: Spanned<u8>,
+}
+
+/// Column names of the reward and the terminal flag.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Columns {
+    /// Reward column.
+    #[serde(default = "default_reward")]
+    pub reward: String,
+    /// Terminal-flag column (0/1, true/false).
+    #[serde(default = "default_terminal")]
+    pub terminal: String,
+}
+
+fn default_reward() -> String {
+    "reward".into()
+}
+fn default_terminal() -> String {
+    "terminal".into()
+}
+
+impl Default for Columns {
+    fn default() -> Self {
+        Columns {
+            reward: default_reward(),
+            terminal: default_terminal(),
+        }
+    }
+}
+
+fn yes() -> bool {
+    true
+}
+fn one() -> usize {
+    1
+}
+fn pca() -> ProjectionKind {
+    ProjectionKind::Pca
+}
+fn identity() -> ProjectionKind {
+    ProjectionKind::Identity
+}
+fn unit() -> PerAxis {
+    PerAxis::All(1.0)
+}
+fn sigma_one() -> f64 {
+    1.0
+}
+fn rbf_limit() -> f64 {
+    8.0
+}
+fn poly_limit() -> f64 {
+    1.25
+}
+
+/// The feature map of the spec.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(tag = "family", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum FeaturesSpec {
+    /// A constant plus an RBF grid over the state coordinates and the actions.
+    Rbf {
+        /// State → coordinates (default PCA).
+        #[serde(default = "pca")]
+        projection: ProjectionKind,
+        /// Standardise each state variable first (default true).
+        #[serde(default = "yes")]
+        zscore: bool,
+        /// Principal components kept (PCA only; default 1).
+        #[serde(default = "one")]
+        components: usize,
+        /// Divisor of each state coordinate (the thesis's n_pc; default 1).
+        #[serde(default = "unit")]
+        state_norm: PerAxis,
+        /// Centres per state coordinate.
+        state_centres: Centres,
+        /// Divisor of each action (the thesis's n_u; default half of the range).
+        action_norm: Option<PerAxis>,
+        /// Centres per action.
+        action_centres: Centres,
+        /// Width σ (default 1).
+        #[serde(default = "sigma_one")]
+        sigma: f64,
+        /// The kernel (default thesis).
+        #[serde(default)]
+        kernel: SpecKernel,
+        /// Saturation of the normalised state coordinates (default 8).
+        #[serde(default = "rbf_limit")]
+        limit: f64,
+    },
+    /// Monomials of the coordinates and the actions.
+    Polynomial {
+        /// State → coordinates (default identity).
+        #[serde(default = "identity")]
+        projection: ProjectionKind,
+        /// Standardise each state variable first (default false).
+        #[serde(default)]
+        zscore: bool,
+        /// Principal components kept (PCA only; default 1).
+        #[serde(default = "one")]
+        components: usize,
+        /// Divisor of each state coordinate (default 1).
+        #[serde(default = "unit")]
+        state_norm: PerAxis,
+        /// Divisor of each action (default half of the range).
+        action_norm: Option<PerAxis>,
+        /// Exponents per term: one per coordinate, then one per action.
+        terms: Option<Vec<Vec<u8>>>,
+        /// Every monomial of total degree up to this (instead of `terms`).
+        degree: Option<u8>,
+        /// Saturation of the normalised state coordinates (default 1.25, the most allowed).
+        #[serde(default = "poly_limit")]
+        limit: f64,
+    },
+}
+
+/// Optional learner settings.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnSpec {
+    /// Stop when the weights change by less than this.
+    pub epsilon: Option<Spanned<f64>>,
+    /// Iteration limit.
+    pub max_iterations: Option<usize>,
+    /// A fixed ridge of the least-squares problems (default: chosen from the data).
+    pub ridge: Option<Spanned<f64>>,
+}
+
+/// A plant spec as written in the TOML file.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// Name of the plant (kept in the model's provenance).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Discount factor, in (0, 1).
+    pub gamma: Spanned<f64>,
+    /// The learner.
+    #[serde(default)]
+    pub method: SpecMethod,
+    /// The formulation.
+    #[serde(default)]
+    pub formulation: SpecFormulation,
+    /// Reward and terminal columns.
+    #[serde(default)]
+    pub columns: Columns,
+    /// State variables, in input order.
+    pub state: Spanned<Vec<StateSpec>>,
+    /// Action dimensions, in search order.
+    pub action: Spanned<Vec<ActionSpec>>,
+    /// The feature map.
+    pub features: Spanned<FeaturesSpec>,
+    /// Learner settings.
+    #[serde(default)]
+    pub learn: LearnSpec,
+}
+
+impl PlantSpec {
+    /// Number of state coordinates the feature map has.
+    pub fn coordinates(&self) -> usize {
+        let n = self.state.get_ref().len();
+        match self.features.get_ref() {
+            FeaturesSpec::Rbf {
+                projection,
+                components,
+                ..
+            }
+            | FeaturesSpec::Polynomial {
+                projection,
+                components,
+                ..
+            } => match projection {
+                ProjectionKind::Pca => *components,
+                ProjectionKind::Identity => n,
+            },
+        }
+    }
+}

@@ -1,0 +1,334 @@
+//! Writing a built-in plant's spec (TOML) and transitions (CSV), for `bas-train sample`.
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use bas_embedded::Kernel;
+
+use super::config::spread;
+use crate::data::{code_value, collect_random, Transition};
+use crate::model::{grid, FeatureSpec, Projection};
+use crate::plant::Domain;
+use crate::train::{self, Formulation, Method, TrainConfig};
+
+/// A CSV column name for a variable name with a unit: `"theta_dot [rad/s]"` → `theta_dot`.
+pub fn column_name(name: &str) -> String {
+    let base = name.split('[').next().unwrap_or(name).trim();
+    let s: String = base
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if s.is_empty() {
+        "x".into()
+    } else {
+        s
+    }
+}
+
+fn toml_str(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if c.is_control() => out.push_str(&format!("\\u{:04X}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+fn toml_list(xs: &[f64]) -> String {
+    let items: Vec<String> = xs.iter().map(|x| format!("{x:?}")).collect();
+    format!("[{}]", items.join(", "))
+}
+
+/// The spec of a built-in plant in the TOML format, with the thesis's feature map (the one
+/// `bas-train train --domain` fits), fitted to nothing: a starting point for your own.
+///
+/// `states` are the training states, used only to read the shape of the thesis's map.
+pub fn spec_for_domain(domain: Domain, states: &[Transition]) -> Result<String> {
+    let plant = domain.plant();
+    let cfg = TrainConfig::thesis(domain, Method::BasLspi);
+    let features = train::thesis_features(domain, states, &cfg)?;
+    let mut t = String::new();
+    t.push_str(&format!(
+        "# Plant spec for `bas-train train --data {name}.csv --spec {name}.toml`: written by\n\
+         # `bas-train sample --domain {name}`. It describes the columns of the CSV and the\n\
+         # controller to learn; the feature map is the thesis's for this plant.\n\n",
+        name = plant.name()
+    ));
+    t.push_str(&format!("name = {}\n", toml_str(plant.name())));
+    t.push_str(&format!("gamma = {:?}\n", plant.gamma()));
+    t.push_str("method = \"bas-lspi\"        # bas-lspi | bas-fqi\n");
+    t.push_str(&format!(
+        "formulation = \"{}\"          # v | q\n\n",
+        match cfg.formulation {
+            Formulation::V => "v",
+            Formulation::Q => "q",
+        }
+    ));
+    t.push_str(
+        "[columns]\nreward = \"reward\"\nterminal = \"terminal\"      # 0/1 or true/false\n\n",
+    );
+    for name in plant.state_names() {
+        let c = column_name(&name);
+        t.push_str(&format!(
+            "[[state]]\nname = {}\ncolumn = {}\nnext = {}\n\n",
+            toml_str(&name),
+            toml_str(&c),
+            toml_str(&format!("next_{c}"))
+        ));
+    }
+    let vars = plant.action_variables();
+    for v in &vars {
+        t.push_str(&format!(
+            "[[action]]\nname = {}\ncolumn = {}\nmin = {:?}\nmax = {:?}\nbits = {}\n\n",
+            toml_str(&v.name),
+            toml_str(&column_name(&v.name)),
+            v.min,
+            v.max,
+            v.bits
+        ));
+    }
+    t.push_str("[features]\n");
+    match &features {
+        FeatureSpec::Rbf {
+            projection,
+            state_norm,
+            action_norm,
+            state_centres,
+            action_centres,
+            sigma,
+            kernel,
+            limit,
+        } => {
+            t.push_str("family = \"rbf\"\nprojection = \"pca\"\n");
+            t.push_str(&format!(
+                "zscore = {}\ncomponents = {}\n",
+                cfg.zscore,
+                projection.components.len()
+            ));
+            t.push_str(&format!(
+                "state_norm = {}  # n_pc: coordinate = pc / n_pc\n",
+                toml_list(state_norm)
+            ));
+            let sc: Vec<String> = state_centres
+                .iter()
+                .map(|c| {
+                    if *c == grid(c.len()) {
+                        c.len().to_string()
+                    } else {
+                        toml_list(c)
+                    }
+                })
+                .collect();
+            t.push_str(&format!(
+                "state_centres = [{}]  # per coordinate: a count (grid on [-1, 1]) or positions\n",
+                sc.join(", ")
+            ));
+            t.push_str(&format!(
+                "action_norm = {}  # n_u: coordinate = u / n_u\n",
+                toml_list(action_norm)
+            ));
+            let ac: Vec<String> = action_centres
+                .iter()
+                .zip(vars.iter().zip(action_norm))
+                .map(|(c, (v, n))| {
+                    let (lo, hi) = (v.min / n, v.max / n);
+                    let counted = if (lo, hi) == (-1.0, 1.0) {
+                        grid(c.len())
+                    } else {
+                        spread(c.len(), lo, hi)
+                    };
+                    if *c == counted {
+                        c.len().to_string()
+                    } else {
+                        toml_list(c)
+                    }
+                })
+                .collect();
+            t.push_str(&format!(
+                "action_centres = [{}]  # per action: a count (over its range) or positions\n",
+                ac.join(", ")
+            ));
+            t.push_str(&format!(
+                "sigma = {sigma:?}\nkernel = \"{}\"\nlimit = {limit:?}\n",
+                match kernel {
+                    Kernel::Thesis => "thesis",
+                    Kernel::Gaussian => "gaussian",
+                }
+            ));
+        }
+        FeatureSpec::Poly {
+            projection,
+            state_norm,
+            action_norm,
+            terms,
+            limit,
+        } => {
+            let n = projection.mean.len();
+            let plain = projection.mean.iter().all(|&m| m == 0.0)
+                && projection.scale.iter().all(|&s| s == 1.0)
+                && *projection == Projection::identity(vec![0.0; n], vec![1.0; n]);
+            if !plain {
+                bail!(
+                    "the {} plant's polynomial map is not an identity projection",
+                    plant.name()
+                );
+            }
+            t.push_str("family = \"polynomial\"\nprojection = \"identity\"\nzscore = false\n");
+            t.push_str(&format!(
+                "state_norm = {}\naction_norm = {}\n",
+                toml_list(state_norm),
+                toml_list(action_norm)
+            ));
+            t.push_str("# exponents of (state coordinates..., actions...) per term\nterms = [\n");
+            for term in terms {
+                let e: Vec<String> = term.iter().map(u8::to_string).collect();
+                t.push_str(&format!("    [{}],\n", e.join(", ")));
+            }
+            t.push_str(&format!("]\nlimit = {limit:?}\n"));
+        }
+    }
+    Ok(t)
+}
+
+/// The header and rows of a CSV of transitions of a built-in plant.
+pub fn transitions_csv(domain: Domain, data: &[Transition]) -> String {
+    let plant = domain.plant();
+    let states: Vec<String> = plant.state_names().iter().map(|n| column_name(n)).collect();
+    let vars = plant.action_variables();
+    let mut header = vec!["episode".to_string(), "step".to_string()];
+    header.extend(states.iter().cloned());
+    header.extend(vars.iter().map(|v| column_name(&v.name)));
+    header.push("reward".into());
+    header.extend(states.iter().map(|s| format!("next_{s}")));
+    header.push("terminal".into());
+    let mut out = header.join(",");
+    out.push('\n');
+    let (mut episode, mut step) = (0usize, 0usize);
+    for (i, t) in data.iter().enumerate() {
+        if i > 0 {
+            let prev = &data[i - 1];
+            if prev.terminal || prev.next != t.state {
+                episode += 1;
+                step = 0;
+            }
+        }
+        let mut row = vec![episode.to_string(), step.to_string()];
+        row.extend(t.state.iter().map(|x| format!("{x:?}")));
+        row.extend(
+            vars.iter()
+                .zip(&t.codes)
+                .map(|(v, &c)| format!("{:?}", code_value(v, c))),
+        );
+        row.push(format!("{:?}", t.reward));
+        row.extend(t.next.iter().map(|x| format!("{x:?}")));
+        row.push(if t.terminal { "1" } else { "0" }.into());
+        out.push_str(&row.join(","));
+        out.push('\n');
+        step += 1;
+    }
+    out
+}
+
+/// What [`sample_to_csv`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SampleReport {
+    /// Transitions written.
+    pub transitions: usize,
+    /// Where the spec went.
+    pub spec: std::path::PathBuf,
+}
+
+/// The default spec path for a CSV: the same name with `.toml`.
+pub fn default_spec_path(csv: &Path) -> std::path::PathBuf {
+    csv.with_extension("toml")
+}
+
+/// Log `episodes` random-policy episodes of a built-in plant (as `bas-train train --domain`
+/// collects them, same seed, same transitions) to a CSV at `out`, and write the matching
+/// spec to `spec_out` (default: `out` with the extension `.toml`). Both files are written
+/// whole or not at all; an existing file is replaced.
+pub fn sample_to_csv(
+    domain: Domain,
+    episodes: usize,
+    seed: u64,
+    out: &Path,
+    spec_out: Option<&Path>,
+) -> Result<SampleReport> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let spec_path = spec_out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| default_spec_path(out));
+    if spec_path == out {
+        bail!(
+            "the spec and the CSV would both be {}: give --spec-out another name",
+            out.display()
+        );
+    }
+    let plant = domain.plant();
+    let data = collect_random(plant.as_ref(), episodes, seed);
+    let spec = spec_for_domain(domain, &data)?;
+    let csv = transitions_csv(domain, &data);
+    let spec_existed = spec_path.exists();
+    crate::write_atomic(&spec_path, spec.as_bytes())?;
+    if let Err(e) = crate::write_atomic(out, csv.as_bytes()) {
+        if !spec_existed {
+            let _ = std::fs::remove_file(&spec_path);
+        }
+        return Err(e);
+    }
+    Ok(SampleReport {
+        transitions: data.len(),
+        spec: spec_path,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::import::{read_transitions, PlantSpec};
+
+    #[test]
+    fn generated_specs_parse() {
+        for d in [Domain::Pendulum, Domain::Bicycle, Domain::DoubleIntegrator] {
+            let data = collect_random(d.plant().as_ref(), 20, 1);
+            let text = spec_for_domain(d, &data).unwrap();
+            let spec = PlantSpec::parse(&text, Path::new("x.toml"))
+                .unwrap_or_else(|e| panic!("{d:?}: {e:#}\n{text}"));
+            let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
+            let cfg = TrainConfig::thesis(d, Method::BasLspi);
+            assert_eq!(
+                spec.feature_spec(&states).unwrap(),
+                train::thesis_features(d, &data, &cfg).unwrap(),
+                "{d:?}"
+            );
+            assert_eq!(spec.train_config().formulation, cfg.formulation);
+        }
+    }
+
+    #[test]
+    fn csv_round_trips_the_transitions() {
+        let d = Domain::Bicycle;
+        let data = collect_random(d.plant().as_ref(), 30, 2);
+        let spec =
+            PlantSpec::parse(&spec_for_domain(d, &data).unwrap(), Path::new("b.toml")).unwrap();
+        let csv = transitions_csv(d, &data);
+        let (back, report) =
+            read_transitions(&format!("\u{feff}{csv}"), Path::new("b.csv"), &spec).unwrap();
+        assert_eq!(back, data);
+        assert_eq!(report.episodes, 30);
+        assert!(report.snapped.iter().all(|s| s.off_grid == 0));
+        assert_eq!(report.ignored_columns, vec!["episode", "step"]);
+    }
+}
