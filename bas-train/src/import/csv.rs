@@ -4,9 +4,9 @@ use std::path::Path;
 use anyhow::{anyhow, bail, Result};
 
 use super::report::Report;
-use super::snap::{SnapReport, ON_GRID};
+use super::snap::{snap, SnapReport};
 use super::spec::PlantSpec;
-use crate::data::{code_value, Transition};
+use crate::data::Transition;
 
 /// At most this many problems are listed in one error.
 const MAX_LISTED: usize = 10;
@@ -253,16 +253,7 @@ pub fn read_transitions(
         .map(|(_, f)| f.text.clone())
         .collect();
     let vars = spec.action_variables();
-    let mut snapped: Vec<SnapReport> = actions
-        .iter()
-        .map(|a| SnapReport {
-            name: a.name.clone(),
-            off_grid: 0,
-            max_steps: 0.0,
-            max_distance: 0.0,
-            worst_at: None,
-        })
-        .collect();
+    let mut snapped: Vec<SnapReport> = actions.iter().map(|a| SnapReport::new(&a.name)).collect();
     let mut problems = Problems {
         list: Vec::new(),
         total: 0,
@@ -322,11 +313,8 @@ pub fn read_transitions(
             if x.is_nan() {
                 continue; // already reported
             }
-            let max_code = ((1u32 << v.bits) - 1) as f64;
-            let step = (v.max - v.min) / max_code;
-            let k = ((x - v.min) / step).round();
-            if k < 0.0 || k > max_code {
-                let f = &fields[layout.action[j]];
+            let f = &fields[layout.action[j]];
+            let Some(s) = snap(v, x) else {
                 problems.push(at(
                     n,
                     f.column,
@@ -337,24 +325,11 @@ pub fn read_transitions(
                 ));
                 ok = false;
                 continue;
-            }
-            let code = k as u16;
-            let d = (x - code_value(v, code)).abs();
-            let steps = d / step;
-            let s = &mut snapped[j];
-            if steps > ON_GRID {
-                s.off_grid += 1;
-            }
-            if steps > s.max_steps {
-                s.max_steps = steps;
-                s.max_distance = d;
-                s.worst_at = Some(
-                    at(n, fields[layout.action[j]].column, "")
-                        .trim_end_matches(": ")
-                        .to_string(),
-                );
-            }
-            codes.push(code);
+            };
+            snapped[j].record(&s, || {
+                at(n, f.column, "").trim_end_matches(": ").to_string()
+            });
+            codes.push(s.code);
         }
         if ok {
             data.push(Transition {

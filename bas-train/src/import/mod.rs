@@ -60,7 +60,7 @@
 //!
 //! The parts, one per file: `spec` (the schema serde reads), `check` (its located checks),
 //! `config` (spec → training configuration and feature map), `monomials`, `csv` (reading
-//! the transitions), `snap` (how far logged actions were off the code grid), `report`,
+//! the transitions), `snap` (logged actions → codes, and how far off they were), `report`,
 //! `train` (the entry points) and `write` (a built-in plant's spec and transitions, for
 //! `bas-train sample`).
 

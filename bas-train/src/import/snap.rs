@@ -1,4 +1,7 @@
-//! How far logged actions were off the code grid.
+//! Logged actions onto the code grid: the nearest code, and how far off the values were.
+use crate::data::code_value;
+use crate::plant::ActionVariable;
+
 /// A logged action within this fraction of a code step of a grid point counts as on the grid.
 pub const ON_GRID: f64 = 1e-6;
 
@@ -15,6 +18,60 @@ pub struct SnapReport {
     pub max_distance: f64,
     /// `file:line:column` of the farthest value.
     pub worst_at: Option<String>,
+}
+
+/// A logged action value on the grid of its dimension.
+pub(super) struct Snap {
+    /// The nearest code.
+    pub(super) code: u16,
+    /// Distance to the code's value, in the action's units.
+    pub(super) distance: f64,
+    /// The same in code steps.
+    pub(super) steps: f64,
+}
+
+/// The nearest code of `x` on the grid of `v`, or `None` if `x` is outside the range by
+/// more than half a code step.
+pub(super) fn snap(v: &ActionVariable, x: f64) -> Option<Snap> {
+    let max_code = ((1u32 << v.bits) - 1) as f64;
+    let step = (v.max - v.min) / max_code;
+    let k = ((x - v.min) / step).round();
+    if k < 0.0 || k > max_code {
+        return None;
+    }
+    let code = k as u16;
+    let distance = (x - code_value(v, code)).abs();
+    Some(Snap {
+        code,
+        distance,
+        steps: distance / step,
+    })
+}
+
+impl SnapReport {
+    /// Nothing snapped yet, for the action dimension `name`.
+    pub(super) fn new(name: &str) -> SnapReport {
+        SnapReport {
+            name: name.to_string(),
+            off_grid: 0,
+            max_steps: 0.0,
+            max_distance: 0.0,
+            worst_at: None,
+        }
+    }
+
+    /// Count one logged value; `at` (its `file:line:column`) is asked for only if the value
+    /// is the farthest from the grid so far.
+    pub(super) fn record(&mut self, s: &Snap, at: impl FnOnce() -> String) {
+        if s.steps > ON_GRID {
+            self.off_grid += 1;
+        }
+        if s.steps > self.max_steps {
+            self.max_steps = s.steps;
+            self.max_distance = s.distance;
+            self.worst_at = Some(at());
+        }
+    }
 }
 
 #[cfg(test)]
