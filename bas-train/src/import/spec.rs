@@ -89,6 +89,12 @@ pub enum Centres {
     Each(Vec<CentreAxis>),
 }
 
+// `PerAxis`, `CentreAxis` and `Centres` have hand-written visitors, not `#[serde(untagged)]`
+// enums (nor such enums behind `try_from`): an untagged enum reports any mistake inside it
+// as one fixed message ("data did not match any variant …" or its `expecting` text), so a
+// spec would lose "expected a number of centres from 1 to 8, found 9" for `[9]` and
+// serde's "invalid type: …, expected …" (e.g. for `state_centres = "five"`).
+
 fn count_from<E: de::Error>(v: i128) -> Result<usize, E> {
     if (1..=i128::from(bas_embedded::features::MAX_CENTRES as u32)).contains(&v) {
         Ok(v as usize)
@@ -98,6 +104,15 @@ fn count_from<E: de::Error>(v: i128) -> Result<usize, E> {
             bas_embedded::features::MAX_CENTRES
         )))
     }
+}
+
+/// Every element of a sequence, in order.
+fn elements<'de, T: Deserialize<'de>, A: SeqAccess<'de>>(mut seq: A) -> Result<Vec<T>, A::Error> {
+    let mut out = Vec::new();
+    while let Some(x) = seq.next_element::<T>()? {
+        out.push(x);
+    }
+    Ok(out)
 }
 
 impl<'de> Deserialize<'de> for PerAxis {
@@ -117,12 +132,8 @@ impl<'de> Deserialize<'de> for PerAxis {
             fn visit_u64<E: de::Error>(self, v: u64) -> Result<PerAxis, E> {
                 Ok(PerAxis::All(v as f64))
             }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<PerAxis, A::Error> {
-                let mut out = Vec::new();
-                while let Some(x) = seq.next_element::<f64>()? {
-                    out.push(x);
-                }
-                Ok(PerAxis::Each(out))
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<PerAxis, A::Error> {
+                elements(seq).map(PerAxis::Each)
             }
         }
         d.deserialize_any(V)
@@ -143,12 +154,8 @@ impl<'de> Deserialize<'de> for CentreAxis {
             fn visit_u64<E: de::Error>(self, v: u64) -> Result<CentreAxis, E> {
                 count_from(i128::from(v)).map(CentreAxis::Count)
             }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<CentreAxis, A::Error> {
-                let mut out = Vec::new();
-                while let Some(x) = seq.next_element::<f64>()? {
-                    out.push(x);
-                }
-                Ok(CentreAxis::At(out))
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<CentreAxis, A::Error> {
+                elements(seq).map(CentreAxis::At)
             }
         }
         d.deserialize_any(V)
@@ -171,12 +178,8 @@ impl<'de> Deserialize<'de> for Centres {
             fn visit_u64<E: de::Error>(self, v: u64) -> Result<Centres, E> {
                 count_from(i128::from(v)).map(Centres::All)
             }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Centres, A::Error> {
-                let mut out = Vec::new();
-                while let Some(x) = seq.next_element::<CentreAxis>()? {
-                    out.push(x);
-                }
-                Ok(Centres::Each(out))
+            fn visit_seq<A: SeqAccess<'de>>(self, seq: A) -> Result<Centres, A::Error> {
+                elements(seq).map(Centres::Each)
             }
         }
         d.deserialize_any(V)
