@@ -1,6 +1,7 @@
 //! A blob the firmware cannot run is refused with an error that says why: a newer format
 //! version, another action dimensionality, more state variables or weights than the
-//! build's capacities; and every bit flip and truncation of a blob is refused.
+//! build's capacities. (Every bit flip and truncation of a real blob, and which check
+//! refuses it, is the workspace's end-to-end test `tests/tests/blobs.rs`.)
 // Tests may panic and index: that is how they fail.
 #![allow(
     clippy::unwrap_used,
@@ -187,41 +188,4 @@ fn a_blob_with_more_weights_than_the_build_is_refused() {
     }
     reseal(&mut broken);
     assert_eq!(PendulumPolicy::from_blob(&broken), Err(err));
-}
-
-/// Every single-bit flip and every truncation of a blob of each shape is refused, each
-/// with an error of the blob (never a decision error, never a panic).
-#[test]
-fn every_bit_flip_and_truncation_is_refused() {
-    for b in [pendulum_blob(), blob(4, 2, &[3, 3, 3]), blob(2, 1, &[8, 8])] {
-        for i in 0..b.len() {
-            for bit in 0..8 {
-                let mut c = b.clone();
-                c[i] ^= 1 << bit;
-                let e = AnyPolicy::from_blob(&c).unwrap_err();
-                assert!(
-                    matches!(
-                        e,
-                        Error::BadMagic
-                            | Error::UnsupportedVersion { .. }
-                            | Error::Truncated { .. }
-                            | Error::TrailingBytes { .. }
-                            | Error::BadChecksum { .. }
-                            | Error::Invalid(_)
-                    ),
-                    "byte {i} bit {bit}: {e:?}"
-                );
-            }
-        }
-        for n in 0..b.len() {
-            let e = AnyPolicy::from_blob(&b[..n]).unwrap_err();
-            assert!(
-                matches!(
-                    e,
-                    Error::Truncated { .. } | Error::BadMagic | Error::UnsupportedVersion { .. }
-                ),
-                "truncated to {n}: {e:?}"
-            );
-        }
-    }
 }

@@ -111,17 +111,20 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
             bits,
         };
         let actions = 1usize << bits;
+        let train = |method| {
+            let cfg = TrainConfig::thesis(Domain::Pendulum, method);
+            train_domain(
+                Domain::Pendulum,
+                &plant,
+                episodes,
+                seed,
+                &cfg,
+                vec![],
+                |_| {},
+            )
+        };
         let t = Instant::now();
-        let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
-        let bas = train_domain(
-            Domain::Pendulum,
-            &plant,
-            episodes,
-            seed,
-            &cfg,
-            vec![],
-            |_| {},
-        )?;
+        let bas = train(Method::BasLspi)?;
         let bas_train = t.elapsed().as_secs_f64();
         let bas_fixed = AnyPolicy::quantise(&bas.compile()?).map_err(|e| anyhow!("{e}"))?;
         let bas_decide = decision_seconds(&bas_fixed, &states, 0.2)?;
@@ -132,17 +135,8 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
         let exh_fixed = AnyPolicy::quantise(&exh_model.compile()?).map_err(|e| anyhow!("{e}"))?;
         let exh_decide = decision_seconds(&exh_fixed, &states[..8], 0.2)?;
         let exh_train = if actions <= EXHAUSTIVE_MAX_ACTIONS {
-            let cfg = TrainConfig::thesis(Domain::Pendulum, Method::ExhaustiveLspi);
             let t = Instant::now();
-            train_domain(
-                Domain::Pendulum,
-                &plant,
-                episodes,
-                seed,
-                &cfg,
-                vec![],
-                |_| {},
-            )?;
+            train(Method::ExhaustiveLspi)?;
             format!("{:.3}", t.elapsed().as_secs_f64())
         } else {
             "(memory)".to_string()

@@ -141,8 +141,8 @@ pub enum FeatureSpec {
     },
 }
 
-/// Where a model came from.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Where a model came from (`Default`: nothing known, for models made by hand).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
     /// Learner, e.g. `"bas-lspi"`.
     pub method: String,
@@ -453,18 +453,7 @@ mod tests {
                     limit: 8.0,
                 },
                 weights: vec![],
-                provenance: Provenance {
-                    method: String::new(),
-                    source: String::new(),
-                    episodes: 0,
-                    seed: 0,
-                    transitions: 0,
-                    samples: 0,
-                    iterations: 0,
-                    converged: false,
-                    options: vec![],
-                    tool: String::new(),
-                },
+                provenance: Provenance::default(),
                 calibration_states: vec![],
             };
             let p = model.compile().unwrap();

@@ -157,6 +157,17 @@ pub fn reference(domain: Domain, plant: &dyn Plant) -> Reference {
         .map(|v| (v.min, v.max))
         .collect();
     let (a, b) = linearise(plant);
+    // LQR with diagonal costs on the linearisation, then tuned on the plant itself.
+    let tuned_lqr = |q: &[f64], r: &[f64], gamma: f64, episodes: usize, rounds: usize| {
+        let q = DMatrix::from_diagonal(&DVector::from_vec(q.to_vec()));
+        let r = DMatrix::from_diagonal(&DVector::from_vec(r.to_vec()));
+        let k = lqr(&a, &b, &q, &r, gamma);
+        let law = LinearFeedback {
+            gain: to_rows(&k),
+            ranges: ranges.clone(),
+        };
+        tune(plant, law, episodes, rounds)
+    };
     match domain {
         Domain::DoubleIntegrator => {
             let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.0]));
@@ -166,24 +177,13 @@ pub fn reference(domain: Domain, plant: &dyn Plant) -> Reference {
                 label: format!("discounted LQR, K = ({:.6}, {:.6})", k[(0, 0)], k[(0, 1)]),
                 law: LinearFeedback {
                     gain: to_rows(&k),
-                    ranges,
+                    ranges: ranges.clone(),
                 },
             }
         }
         Domain::Pendulum => {
             // Start from LQR on the linearisation (angle cost, force cost as in the reward).
-            let q = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 0.0]));
-            let r = DMatrix::from_element(1, 1, 1.0 / 2500.0);
-            let k = lqr(&a, &b, &q, &r, plant.gamma());
-            let law = tune(
-                plant,
-                LinearFeedback {
-                    gain: to_rows(&k),
-                    ranges,
-                },
-                6,
-                4,
-            );
+            let law = tuned_lqr(&[1.0, 0.0], &[1.0 / 2500.0], plant.gamma(), 6, 4);
             Reference {
                 label: format!(
                     "tuned linear state feedback, u = {:.1} θ + {:.1} θ̇",
@@ -193,15 +193,10 @@ pub fn reference(domain: Domain, plant: &dyn Plant) -> Reference {
             }
         }
         Domain::Bicycle => {
-            let q = DMatrix::from_diagonal(&DVector::from_vec(vec![0.0, 0.0, 1.0, 0.0]));
-            let r = DMatrix::from_diagonal(&DVector::from_vec(vec![1.0 / 4.0, 1.0 / 0.0004]));
-            let k = lqr(&a, &b, &q, &r, plant.gamma().max(0.99));
-            let law = tune(
-                plant,
-                LinearFeedback {
-                    gain: to_rows(&k),
-                    ranges,
-                },
+            let law = tuned_lqr(
+                &[0.0, 0.0, 1.0, 0.0],
+                &[1.0 / 4.0, 1.0 / 0.0004],
+                plant.gamma().max(0.99),
                 3,
                 2,
             );

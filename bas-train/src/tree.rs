@@ -264,14 +264,8 @@ mod tests {
             provenance: Provenance {
                 method: "test".into(),
                 source: "test".into(),
-                episodes: 0,
-                seed: 0,
-                transitions: 0,
-                samples: 0,
-                iterations: 0,
-                converged: false,
-                options: vec![],
                 tool: "test".into(),
+                ..Provenance::default()
             },
             calibration_states: vec![],
         }

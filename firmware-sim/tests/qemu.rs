@@ -10,6 +10,9 @@
 //! say how to install them (`firmware-sim/setup-embedded.sh`). Every firmware build is a
 //! release build whose panic handler is an undefined symbol, so a build that links is a
 //! build with no panic path left.
+mod common;
+
+use common::json_last;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -115,36 +118,6 @@ fn check(r: &QemuReport) {
     );
 }
 
-#[test]
-fn pendulum_on_cortex_m3_matches_the_host_in_constant_time() {
-    check(&run(pendulum(), Target::Thumbv7m));
-}
-
-#[test]
-fn pendulum_on_cortex_m0_matches_the_host_in_constant_time() {
-    check(&run(pendulum(), Target::Thumbv6m));
-}
-
-#[test]
-fn bicycle_on_cortex_m3_matches_the_host_in_constant_time() {
-    check(&run(bicycle(), Target::Thumbv7m));
-}
-
-#[test]
-fn bicycle_on_cortex_m0_matches_the_host_in_constant_time() {
-    check(&run(bicycle(), Target::Thumbv6m));
-}
-
-#[test]
-fn gaussian_pendulum_on_cortex_m3_matches_the_host_in_constant_time() {
-    check(&run(pendulum_gaussian(), Target::Thumbv7m));
-}
-
-#[test]
-fn gaussian_pendulum_on_cortex_m0_matches_the_host_in_constant_time() {
-    check(&run(pendulum_gaussian(), Target::Thumbv6m));
-}
-
 fn exhaustive(target: Target) {
     require_tools(target);
     let mut opts = QemuOptions::new(pendulum(), target);
@@ -157,15 +130,36 @@ fn exhaustive(target: Target) {
     assert_eq!(r.instructions_min, r.instructions_max, "{r:?}");
 }
 
-#[test]
-fn exhaustive_search_on_cortex_m3_matches_the_host() {
-    exhaustive(Target::Thumbv7m);
+/// Two tests per case, `…::on_cortex_m3` and `…::on_cortex_m0`: `|t| body` with t the target.
+macro_rules! on_both_cores {
+    ($($(#[$doc:meta])* $name:ident => |$t:ident| $body:expr;)*) => {
+        $(
+            $(#[$doc])*
+            mod $name {
+                use super::*;
+                #[test]
+                fn on_cortex_m3() {
+                    let $t = Target::Thumbv7m;
+                    $body;
+                }
+                #[test]
+                fn on_cortex_m0() {
+                    let $t = Target::Thumbv6m;
+                    $body;
+                }
+            }
+        )*
+    };
 }
 
-/// 256 leaves per decision, about 780,000 instructions: within SysTick's 24-bit window.
-#[test]
-fn exhaustive_search_on_cortex_m0_matches_the_host_in_constant_time() {
-    exhaustive(Target::Thumbv6m);
+on_both_cores! {
+    pendulum_matches_the_host_in_constant_time => |t| check(&run(pendulum(), t));
+    bicycle_matches_the_host_in_constant_time => |t| check(&run(bicycle(), t));
+    gaussian_pendulum_matches_the_host_in_constant_time =>
+        |t| check(&run(pendulum_gaussian(), t));
+    /// 256 leaves per decision (on the M0 about 780,000 instructions: within SysTick's 24-bit
+    /// window).
+    exhaustive_search_matches_the_host_in_constant_time => |t| exhaustive(t);
 }
 
 #[test]
@@ -357,13 +351,7 @@ fn act_equals_the_firmware_thesis_pendulum_on_cortex_m3_via_the_cli() {
         .arg(&codes_out)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
-    let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let (text, v) = json_last(out);
     assert_eq!(v["mismatches"], 0, "{text}");
     assert_eq!(v["trace_file"], trace.display().to_string(), "{text}");
     let want = act_output(blob, &trace);
@@ -376,54 +364,16 @@ fn act_equals_the_firmware_thesis_pendulum_on_cortex_m0() {
     act_equals_firmware(pendulum(), Domain::Pendulum, Target::Thumbv6m);
 }
 
-#[test]
-fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m3() {
-    let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv7m);
-    assert_eq!(r.decision_path, "NodeTables", "the fast path ran: {r:?}");
-}
-
-#[test]
-fn act_equals_the_firmware_gaussian_pendulum_on_cortex_m0() {
-    let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, Target::Thumbv6m);
-    assert_eq!(r.decision_path, "NodeTables", "the fast path ran: {r:?}");
-}
-
-#[test]
-fn act_equals_the_firmware_full_pendulum_on_cortex_m3() {
-    act_equals_firmware(pendulum_full(), Domain::Pendulum, Target::Thumbv7m);
-}
-
-#[test]
-fn act_equals_the_firmware_full_pendulum_on_cortex_m0() {
-    act_equals_firmware(pendulum_full(), Domain::Pendulum, Target::Thumbv6m);
-}
-
-#[test]
-fn act_equals_the_firmware_bicycle_on_cortex_m3() {
-    act_equals_firmware(bicycle(), Domain::Bicycle, Target::Thumbv7m);
-}
-
-#[test]
-fn act_equals_the_firmware_bicycle_on_cortex_m0() {
-    act_equals_firmware(bicycle(), Domain::Bicycle, Target::Thumbv6m);
-}
-
-#[test]
-fn act_equals_the_firmware_double_integrator_on_cortex_m3() {
-    act_equals_firmware(
-        double_integrator(),
-        Domain::DoubleIntegrator,
-        Target::Thumbv7m,
-    );
-}
-
-#[test]
-fn act_equals_the_firmware_double_integrator_on_cortex_m0() {
-    act_equals_firmware(
-        double_integrator(),
-        Domain::DoubleIntegrator,
-        Target::Thumbv6m,
-    );
+on_both_cores! {
+    act_equals_the_firmware_gaussian_pendulum => |t| {
+        let r = act_equals_firmware(pendulum_gaussian(), Domain::Pendulum, t);
+        assert_eq!(r.decision_path, "NodeTables", "the fast path ran: {r:?}");
+    };
+    act_equals_the_firmware_full_pendulum =>
+        |t| act_equals_firmware(pendulum_full(), Domain::Pendulum, t);
+    act_equals_the_firmware_bicycle => |t| act_equals_firmware(bicycle(), Domain::Bicycle, t);
+    act_equals_the_firmware_double_integrator =>
+        |t| act_equals_firmware(double_integrator(), Domain::DoubleIntegrator, t);
 }
 
 /// A line `act` would refuse: an error naming file:line and the field, nothing run or written.
@@ -435,34 +385,32 @@ fn a_bad_trace_line_is_an_error_naming_file_line_and_field() {
     std::fs::write(&trace, "0 0\nnan -inf\n0.1 banana\n").unwrap();
     let codes_out = blob.with_extension("bad.codes");
     let _ = std::fs::remove_file(&codes_out);
-    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
-        .args(["qemu", "--target", "thumbv7m-none-eabi", "--policy"])
-        .arg(blob)
-        .arg("--trace")
-        .arg(&trace)
-        .arg("--codes-out")
-        .arg(&codes_out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
+    // The firmware over the trace on the M3: its stderr and whether it succeeded.
+    let run = || {
+        let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args(["qemu", "--target", "thumbv7m-none-eabi", "--policy"])
+            .arg(blob)
+            .arg("--trace")
+            .arg(&trace)
+            .arg("--codes-out")
+            .arg(&codes_out)
+            .output()
+            .unwrap();
+        (
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+            out.status.success(),
+        )
+    };
+    let (err, ok) = run();
     let at = format!("{}:3: field 2: \"banana\" is not a number", trace.display());
     assert!(
-        !out.status.success() && err.contains(&at) && !err.contains("panicked"),
+        !ok && err.contains(&at) && !err.contains("panicked"),
         "{err}"
     );
     assert!(!codes_out.exists(), "a codes file was written");
     std::fs::write(&trace, "0 0\n0 0 0\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
-        .args(["qemu", "--target", "thumbv7m-none-eabi", "--policy"])
-        .arg(blob)
-        .arg("--trace")
-        .arg(&trace)
-        .arg("--codes-out")
-        .arg(&codes_out)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
+    let (err, ok) = run();
     let at = format!("{}:2: expected 2 numbers, got 3", trace.display());
-    assert!(!out.status.success() && err.contains(&at), "{err}");
+    assert!(!ok && err.contains(&at), "{err}");
     assert!(!codes_out.exists(), "a codes file was written");
 }

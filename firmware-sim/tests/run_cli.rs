@@ -1,4 +1,7 @@
 //! `firmware-sim run --json`: the closed loop's contract.
+mod common;
+
+use common::json_last;
 use std::process::Command;
 
 #[test]
@@ -34,14 +37,7 @@ fn run_prints_the_summary_as_json_last() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8(out.stdout).unwrap();
-    let last = text.lines().last().unwrap();
-    let v: serde_json::Value = serde_json::from_str(last).unwrap();
+    let (text, v) = json_last(out);
     for k in [
         "episodes",
         "mean_return",
@@ -50,7 +46,7 @@ fn run_prints_the_summary_as_json_last() {
         "balanced_fraction",
         "decisions_per_second",
     ] {
-        assert!(v.get(k).is_some(), "missing {k} in {last}");
+        assert!(v.get(k).is_some(), "missing {k} in {text}");
     }
     assert_eq!(v["episodes"], 3);
 

@@ -3,6 +3,7 @@
 //! over real pendulum, bicycle and double-integrator blobs (the long run is `fuzz/`).
 use std::sync::OnceLock;
 
+use bas_e2e::corrupt::assert_every_corruption_refused;
 use bas_e2e::fuzz::{blob_case, Mutator, Stats};
 use bas_embedded::{AnyPolicy, BicyclePolicy, Error, Kernel, PendulumPolicy};
 use bas_train::export::export;
@@ -45,20 +46,6 @@ fn bicycle() -> &'static [u8] {
     &blobs()[1].1
 }
 
-fn is_blob_error(e: &Error) -> bool {
-    matches!(
-        e,
-        Error::BadMagic
-            | Error::UnsupportedVersion { .. }
-            | Error::Truncated { .. }
-            | Error::TrailingBytes { .. }
-            | Error::BadChecksum { .. }
-            | Error::Capacity { .. }
-            | Error::Decode
-            | Error::Invalid(_)
-    )
-}
-
 #[test]
 fn the_bicycle_blob_loads_in_its_build_and_is_refused_by_the_pendulum_build() {
     let b = bicycle();
@@ -74,53 +61,32 @@ fn the_bicycle_blob_loads_in_its_build_and_is_refused_by_the_pendulum_build() {
     );
 }
 
+/// Every single-bit flip and truncation of every real blob (pendulum, bicycle, double
+/// integrator, and the Gaussian pendulum's, whose trailer of tables is 4 KB) is refused by
+/// the check that must catch it: a flip in the payload, the trailer, the counts or the CRC by
+/// the CRC, in a length field or a truncation by the length check.
 #[test]
-fn every_bit_flip_and_truncation_of_the_bicycle_blob_is_refused() {
-    walk(bicycle());
+fn every_flip_and_truncation_of_a_real_blob_is_refused_by_its_check() {
+    for (domain, b) in blobs() {
+        let trailer = u16::from_le_bytes([b[10], b[11]]);
+        eprintln!(
+            "{domain:?} blob: {} bytes, trailer {trailer} bytes",
+            b.len()
+        );
+        walk(b);
+    }
 }
 
-#[test]
-fn every_bit_flip_and_truncation_of_a_blob_with_a_trailer_is_refused() {
-    let b = &blobs()[3].1;
-    let trailer = u16::from_le_bytes([b[10], b[11]]);
-    eprintln!(
-        "Gaussian pendulum blob: {} bytes, trailer {trailer} bytes",
-        b.len()
-    );
-    walk(b);
-}
-
+/// Every flip and truncation of `b`, refused by the check that must catch it, in both the
+/// bicycle's build and the widest one.
 fn walk(b: &[u8]) {
-    assert!(AnyPolicy::from_blob(b).is_ok());
-    for i in 0..b.len() {
-        for bit in 0..8 {
-            let mut c = b.to_vec();
-            c[i] ^= 1 << bit;
-            for e in [
-                BicyclePolicy::from_blob(&c).unwrap_err(),
-                AnyPolicy::from_blob(&c).unwrap_err(),
-            ] {
-                assert!(is_blob_error(&e), "byte {i} bit {bit}: {e:?}");
-            }
-        }
-    }
-    for n in 0..b.len() {
-        for e in [
-            BicyclePolicy::from_blob(&b[..n]).unwrap_err(),
-            AnyPolicy::from_blob(&b[..n]).unwrap_err(),
-        ] {
-            assert!(
-                matches!(e, Error::Truncated { .. }),
-                "truncated to {n}: {e:?}"
-            );
-        }
-    }
-    let mut longer = b.to_vec();
-    longer.push(0);
-    assert!(matches!(
-        BicyclePolicy::from_blob(&longer),
-        Err(Error::TrailingBytes { .. })
-    ));
+    let by_bicycle =
+        assert_every_corruption_refused(b, |c| BicyclePolicy::from_blob(c).map(|_| ()));
+    let by_any = assert_every_corruption_refused(b, |c| AnyPolicy::from_blob(c).map(|_| ()));
+    assert_eq!(by_bicycle, by_any);
+    eprintln!("refused by magic, version, length, CRC: {by_any:?}");
+    // Every flip past the header's first six bytes that is not in a length is the CRC's.
+    assert_eq!(by_any[3], 8 * (b.len() - 6 - 6));
 }
 
 #[test]

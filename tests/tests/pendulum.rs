@@ -9,22 +9,27 @@ use bas_train::model::Model;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, Method, TrainConfig};
 
+/// The model of the README's commands: the pendulum, 1000 episodes, seed 1.
+fn train_readme_model() -> Model {
+    let plant = Domain::Pendulum.plant();
+    let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
+    train_domain(
+        Domain::Pendulum,
+        plant.as_ref(),
+        1000,
+        1,
+        &cfg,
+        vec![],
+        |_| {},
+    )
+    .unwrap()
+}
+
 /// The model and blob of the README's commands (1000 episodes, seed 1), trained once.
 fn trained() -> &'static (Model, Vec<u8>) {
     static CELL: OnceLock<(Model, Vec<u8>)> = OnceLock::new();
     CELL.get_or_init(|| {
-        let plant = Domain::Pendulum.plant();
-        let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
-        let model = train_domain(
-            Domain::Pendulum,
-            plant.as_ref(),
-            1000,
-            1,
-            &cfg,
-            vec![],
-            |_| {},
-        )
-        .unwrap();
+        let model = train_readme_model();
         let (blob, _) = export(&model).unwrap();
         (model, blob)
     })
@@ -112,18 +117,7 @@ fn every_bit_flip_and_truncation_of_the_blob_is_refused() {
 #[test]
 fn same_seed_gives_the_same_model_and_blob() {
     let (model, blob) = trained();
-    let plant = Domain::Pendulum.plant();
-    let cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
-    let again = train_domain(
-        Domain::Pendulum,
-        plant.as_ref(),
-        1000,
-        1,
-        &cfg,
-        vec![],
-        |_| {},
-    )
-    .unwrap();
+    let again = train_readme_model();
     assert_eq!(
         serde_json::to_string(&again).unwrap(),
         serde_json::to_string(model).unwrap()

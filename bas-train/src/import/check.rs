@@ -130,25 +130,9 @@ impl PlantSpec {
         }
         let fat = |msg: String| at(self.features.span(), format!("[features]: {msg}"));
         let coords = self.coordinates();
-        let (projection, components, state_norm, action_norm, limit) = match self.features.get_ref()
-        {
-            FeaturesSpec::Rbf {
-                projection,
-                components,
-                state_norm,
-                action_norm,
-                limit,
-                ..
-            }
-            | FeaturesSpec::Polynomial {
-                projection,
-                components,
-                state_norm,
-                action_norm,
-                limit,
-                ..
-            } => (projection, components, state_norm, action_norm, limit),
-        };
+        let c = self.features.get_ref().coordinates();
+        let (projection, components, limit) = (c.projection, c.components, c.limit);
+        let (state_norm, action_norm) = (c.state_norm, c.action_norm);
         if *projection == ProjectionKind::Pca && !(1..=states.len()).contains(components) {
             return Err(fat(format!(
                 "components: expected 1 to {} (the number of state variables), found {components}",

@@ -61,44 +61,18 @@ impl PlantSpec {
         let n = self.state.get_ref().len();
         let coords = self.coordinates();
         let actions = self.action.get_ref();
-        let (projection, zscore, components, state_norm, action_norm, limit) =
-            match self.features.get_ref() {
-                FeaturesSpec::Rbf {
-                    projection,
-                    zscore,
-                    components,
-                    state_norm,
-                    action_norm,
-                    limit,
-                    ..
-                }
-                | FeaturesSpec::Polynomial {
-                    projection,
-                    zscore,
-                    components,
-                    state_norm,
-                    action_norm,
-                    limit,
-                    ..
-                } => (
-                    projection,
-                    zscore,
-                    components,
-                    state_norm,
-                    action_norm,
-                    limit,
-                ),
-            };
-        let projection = match projection {
-            ProjectionKind::Pca => Projection::pca(states, *components, *zscore)?,
-            ProjectionKind::Identity if *zscore => {
+        let c = self.features.get_ref().coordinates();
+        let limit = c.limit;
+        let projection = match c.projection {
+            ProjectionKind::Pca => Projection::pca(states, *c.components, *c.zscore)?,
+            ProjectionKind::Identity if *c.zscore => {
                 let p = Projection::pca(states, 0, true)?;
                 Projection::identity(p.mean, p.scale)
             }
             ProjectionKind::Identity => Projection::identity(vec![0.0; n], vec![1.0; n]),
         };
-        let state_norm = expand(state_norm, coords);
-        let action_norm = match action_norm {
+        let state_norm = expand(c.state_norm, coords);
+        let action_norm = match c.action_norm {
             Some(a) => expand(a, actions.len()),
             None => actions
                 .iter()

@@ -377,24 +377,62 @@ pub struct PlantSpec {
     pub learn: LearnSpec,
 }
 
-impl PlantSpec {
-    /// Number of state coordinates the feature map has.
-    pub fn coordinates(&self) -> usize {
-        let n = self.state.get_ref().len();
-        match self.features.get_ref() {
+/// The fields both feature families have: how the state becomes coordinates.
+pub struct Coordinates<'a> {
+    /// State → coordinates.
+    pub projection: &'a ProjectionKind,
+    /// Standardise each state variable first.
+    pub zscore: &'a bool,
+    /// Principal components kept (PCA only).
+    pub components: &'a usize,
+    /// Divisor of each state coordinate.
+    pub state_norm: &'a PerAxis,
+    /// Divisor of each action.
+    pub action_norm: &'a Option<PerAxis>,
+    /// Saturation of the normalised state coordinates.
+    pub limit: &'a f64,
+}
+
+impl FeaturesSpec {
+    /// The fields both families have.
+    pub fn coordinates(&self) -> Coordinates<'_> {
+        match self {
             FeaturesSpec::Rbf {
                 projection,
+                zscore,
                 components,
+                state_norm,
+                action_norm,
+                limit,
                 ..
             }
             | FeaturesSpec::Polynomial {
                 projection,
+                zscore,
                 components,
+                state_norm,
+                action_norm,
+                limit,
                 ..
-            } => match projection {
-                ProjectionKind::Pca => *components,
-                ProjectionKind::Identity => n,
+            } => Coordinates {
+                projection,
+                zscore,
+                components,
+                state_norm,
+                action_norm,
+                limit,
             },
+        }
+    }
+}
+
+impl PlantSpec {
+    /// Number of state coordinates the feature map has.
+    pub fn coordinates(&self) -> usize {
+        let c = self.features.get_ref().coordinates();
+        match c.projection {
+            ProjectionKind::Pca => *c.components,
+            ProjectionKind::Identity => self.state.get_ref().len(),
         }
     }
 }

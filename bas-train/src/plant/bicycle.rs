@@ -180,18 +180,8 @@ impl Plant for Bicycle {
     /// 16 comparisons); τ first is the spec's \[DEFAULT\] search order.
     fn action_variables(&self) -> Vec<ActionVariable> {
         vec![
-            ActionVariable {
-                name: "torque [N m]".into(),
-                min: -TAU_MAX,
-                max: TAU_MAX,
-                bits: 8,
-            },
-            ActionVariable {
-                name: "displacement [m]".into(),
-                min: -D_MAX,
-                max: D_MAX,
-                bits: 8,
-            },
+            ActionVariable::new("torque [N m]", -TAU_MAX, TAU_MAX, 8),
+            ActionVariable::new("displacement [m]", -D_MAX, D_MAX, 8),
         ]
     }
 
@@ -251,16 +241,7 @@ impl Plant for Bicycle {
         ];
         let next = self.integrate(s, tau, d + w);
         let terminal = next[2].abs() > OMEGA_LIMIT;
-        let reward = if terminal {
-            0.0
-        } else {
-            1.0 - next[2].abs() / OMEGA_LIMIT
-        };
-        Step {
-            next: next.to_vec(),
-            reward,
-            terminal,
-        }
+        Step::falls_or(&next, terminal, || 1.0 - next[2].abs() / OMEGA_LIMIT)
     }
 }
 

@@ -96,12 +96,7 @@ impl Plant for DoubleIntegrator {
 
     /// One variable, 8 bits on \[−1, 1\] (thesis §6.2).
     fn action_variables(&self) -> Vec<ActionVariable> {
-        vec![ActionVariable {
-            name: "acceleration".into(),
-            min: -1.0,
-            max: 1.0,
-            bits: 8,
-        }]
+        vec![ActionVariable::new("acceleration", -1.0, 1.0, 8)]
     }
 
     /// γ = 0.98 (thesis §6.2).

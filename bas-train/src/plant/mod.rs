@@ -35,6 +35,18 @@ pub struct ActionVariable {
     pub bits: u8,
 }
 
+impl ActionVariable {
+    /// A variable named `name` on `[min, max]` with `bits` of resolution.
+    pub fn new(name: &str, min: f64, max: f64, bits: u8) -> ActionVariable {
+        ActionVariable {
+            name: name.into(),
+            min,
+            max,
+            bits,
+        }
+    }
+}
+
 /// The outcome of one control interval.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Step {
@@ -44,6 +56,18 @@ pub struct Step {
     pub reward: f64,
     /// The next state is absorbing (value 0). Hitting a step limit is *not* terminal.
     pub terminal: bool,
+}
+
+impl Step {
+    /// The step to `next`: a fall (`terminal`) earns 0, any other step `reward()` (the
+    /// pendulum's and the bicycle's rule).
+    pub fn falls_or(next: &[f64], terminal: bool, reward: impl FnOnce() -> f64) -> Step {
+        Step {
+            next: next.to_vec(),
+            reward: if terminal { 0.0 } else { reward() },
+            terminal,
+        }
+    }
 }
 
 /// A simulated plant: dynamics, noise, reward, termination and start distributions.

@@ -139,12 +139,7 @@ impl Plant for Pendulum {
 
     /// One variable, 8 bits on \[−50, 50\] N (thesis §6.1).
     fn action_variables(&self) -> Vec<ActionVariable> {
-        vec![ActionVariable {
-            name: "force [N]".into(),
-            min: -U_MAX,
-            max: U_MAX,
-            bits: 8,
-        }]
+        vec![ActionVariable::new("force [N]", -U_MAX, U_MAX, 8)]
     }
 
     /// γ = 0.98 (thesis §6.1).
@@ -187,16 +182,7 @@ impl Plant for Pendulum {
         let w = self.draw_noise(rng);
         let next = integrate([component(state, 0), component(state, 1)], u + w);
         let terminal = next[0].abs() > THETA_LIMIT;
-        let reward = if terminal {
-            0.0
-        } else {
-            1.0 - (u / U_MAX).powi(2)
-        };
-        Step {
-            next: next.to_vec(),
-            reward,
-            terminal,
-        }
+        Step::falls_or(&next, terminal, || 1.0 - (u / U_MAX).powi(2))
     }
 }
 
@@ -229,15 +215,7 @@ mod tests {
     }
 
     fn single_rk4(s: [f64; 2], u: f64) -> [f64; 2] {
-        let h = DT;
-        let k1 = derivative(s, u);
-        let k2 = derivative([s[0] + 0.5 * h * k1[0], s[1] + 0.5 * h * k1[1]], u);
-        let k3 = derivative([s[0] + 0.5 * h * k2[0], s[1] + 0.5 * h * k2[1]], u);
-        let k4 = derivative([s[0] + h * k3[0], s[1] + h * k3[1]], u);
-        [
-            s[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            s[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-        ]
+        single_rk4_h(s, u, DT)
     }
 
     /// H(θ, θ̇) = ½ θ̇² (4l/3 − αml cos²θ) + g cos θ, conserved when u_applied = 0.
