@@ -44,15 +44,12 @@ impl Dimension {
         self.codes().wrapping_sub(1)
     }
     /// Physical value of a code (a convenience; the controller hands out codes).
-    pub fn value(&self, code: u16) -> f32 {
-        let span = self.max - self.min;
-        self.min + span * f32::from(code) / f32::from(self.max_code().max(1))
+    pub fn value(&self, code: u16) -> f64 {
+        self.value_at(u32::from(code).wrapping_mul(2))
     }
     /// Physical value of a search point in half-codes.
     pub fn value_at(&self, h: u32) -> f64 {
-        let span = f64::from(self.max) - f64::from(self.min);
-        f64::from(self.min)
-            + span * f64::from(h) / (2.0 * f64::from(u32::from(self.max_code()).max(1)))
+        point_value(f64::from(self.min), f64::from(self.max), self.max_code(), h)
     }
     /// The nearest code to a physical value (clamped to the range; NaN gives code 0).
     pub fn nearest_code(&self, value: f64) -> u16 {
@@ -65,6 +62,21 @@ impl Dimension {
             r as u16
         }
     }
+}
+
+/// The physical value of the search point `h` (half-codes) of a dimension on `[min, max]`
+/// whose largest code is `max_code`: `min + (max - min) · h / (2 · max_code)`, so code k
+/// (h = 2k) is `min + (max - min) · k / max_code` to the bit. The one definition of code →
+/// value, for the policy's dimensions and for the trainer's action variables alike.
+///
+/// ```
+/// use bas_embedded::action::point_value;
+/// assert_eq!(point_value(-50.0, 50.0, 255, 0), -50.0);
+/// assert_eq!(point_value(-50.0, 50.0, 255, 255), 0.0);
+/// assert_eq!(point_value(-50.0, 50.0, 255, 510), 50.0);
+/// ```
+pub fn point_value(min: f64, max: f64, max_code: u16, h: u32) -> f64 {
+    min + (max - min) * f64::from(h) / (2.0 * f64::from(max_code.max(1)))
 }
 
 /// The joint action space: dimensions searched one after the other, dimension 0 first.

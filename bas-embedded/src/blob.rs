@@ -33,12 +33,10 @@ pub const CRC_LEN: usize = 4;
 
 const CRC32: Crc<u32, NoTable> = Crc::<u32, NoTable>::new(&CRC_32_ISO_HDLC);
 
-fn le16(b: &[u8], at: usize) -> u16 {
-    let x = b
-        .get(at..at.saturating_add(2))
-        .and_then(|s| <[u8; 2]>::try_from(s).ok())
-        .unwrap_or_default();
-    u16::from_le_bytes(x)
+/// The little-endian u16 at `at`, if `b` has it (the blob's and the trailer's reader).
+pub(crate) fn le16(b: &[u8], at: usize) -> Option<u16> {
+    let x = b.get(at..at.checked_add(2)?)?;
+    Some(u16::from_le_bytes(<[u8; 2]>::try_from(x).ok()?))
 }
 
 fn le32(b: &[u8], at: usize) -> u32 {
@@ -83,7 +81,7 @@ impl Header {
         if blob.get(0..4) != Some(&MAGIC[..]) {
             return Err(Error::BadMagic);
         }
-        let version = le16(blob, 4);
+        let version = le16(blob, 4).unwrap_or(0);
         if version != FORMAT_VERSION {
             return Err(Error::UnsupportedVersion {
                 found: version,
@@ -91,7 +89,7 @@ impl Header {
             });
         }
         let payload_len = le32(blob, 12);
-        let trailer_len = le16(blob, 10);
+        let trailer_len = le16(blob, 10).unwrap_or(0);
         let body = HEADER_LEN
             .saturating_add(payload_len as usize)
             .saturating_add(usize::from(trailer_len));
@@ -117,7 +115,7 @@ impl Header {
             version,
             state_len: blob.get(6).copied().unwrap_or(0),
             action_dims: blob.get(7).copied().unwrap_or(0),
-            weights: le16(blob, 8),
+            weights: le16(blob, 8).unwrap_or(0),
             payload_len,
             trailer_len,
         })

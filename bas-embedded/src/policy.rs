@@ -255,12 +255,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             return f64::NAN;
         };
         match self.search {
-            Search::Discrete { count } => {
-                let span = f64::from(d.max) - f64::from(d.min);
-                f64::from(d.min)
-                    + span * f64::from(code) / f64::from(count.saturating_sub(1).max(1))
-            }
-            _ => d.value_at(u32::from(code).wrapping_mul(2)),
+            // The coarse baseline's `count` actions span the dimension's range.
+            Search::Discrete { count } => crate::action::point_value(
+                f64::from(d.min),
+                f64::from(d.max),
+                u16::from(count.saturating_sub(1)),
+                u32::from(code).wrapping_mul(2),
+            ),
+            _ => d.value(code),
         }
     }
 

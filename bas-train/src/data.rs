@@ -23,8 +23,8 @@ pub struct Transition {
 
 /// Physical value of code `k` of an action variable.
 pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
-    let max = ((1u32 << var.bits) - 1) as f64;
-    var.min + (var.max - var.min) * f64::from(code) / max
+    let max_code = ((1u32 << var.bits) - 1) as u16;
+    bas_embedded::action::point_value(var.min, var.max, max_code, 2 * u32::from(code))
 }
 
 /// Collect `episodes` random-policy episodes (uniform over every dimension's codes) from the

@@ -126,10 +126,7 @@ pub(crate) struct Tables<'a> {
     free: bool,
 }
 
-pub(super) fn rd16(b: &[u8], at: usize) -> Option<u16> {
-    let x = b.get(at..at.checked_add(2)?)?;
-    Some(u16::from_le_bytes(<[u8; 2]>::try_from(x).ok()?))
-}
+pub(super) use crate::blob::le16;
 
 /// Bits needed for `x` (a loop, at load time: a 64-bit count of leading zeros links a
 /// library routine on Cortex-M0; the opaque step keeps the compiler from turning the loop
@@ -150,17 +147,12 @@ pub(super) fn factor_q30(k: usize, step: f64) -> i32 {
     libm::round(libm::exp(-x * x / 2.0) * f64::from(1u32 << 30)) as i32
 }
 
-/// The state cells of an RBF grid (the product of the state axes' centre counts) and its
-/// action cells (the product of the rest).
-pub(super) fn cells(
+/// The state cells of an RBF grid: the product of the state axes' centre counts.
+pub(super) fn state_cells(
     centres: &[heapless::Vec<I8F24, MAX_CENTRES>],
     state_axes: usize,
-) -> (usize, usize) {
-    let (s, a) = centres.split_at(state_axes.min(centres.len()));
-    let product = |c: &[heapless::Vec<I8F24, MAX_CENTRES>]| {
-        c.iter().fold(1usize, |n, x| n.saturating_mul(x.len()))
-    };
-    (product(s), product(a))
+) -> usize {
+    crate::features::cells(centres.get(..state_axes).unwrap_or(centres))
 }
 
 /// Every node of the top `levels` levels of `dim`'s search tree in heap order (root first,

@@ -82,8 +82,8 @@ impl<'a> Tables<'a> {
             .enumerate()
             .take(nd)
         {
-            let n = usize::from(rd16(t, at).ok_or(bad)?);
-            let len = usize::from(rd16(t, at.saturating_add(2)).ok_or(bad)?);
+            let n = usize::from(le16(t, at).ok_or(bad)?);
+            let len = usize::from(le16(t, at.saturating_add(2)).ok_or(bad)?);
             let cs = action_centres.get(j).ok_or(bad)?;
             if n != cs.len() || n == 0 || n > MAX_CENTRES {
                 return Err(bad);
@@ -111,7 +111,7 @@ impl<'a> Tables<'a> {
             // Every search point of the dimension must find its distance in the table.
             let top = i32::from(policy.action.dims.get(j).ok_or(bad)?.max_code()).saturating_mul(2);
             for c in 0..slot.centres {
-                let o = rd16(t, off.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16;
+                let o = le16(t, off.saturating_add(c.saturating_mul(2))).ok_or(bad)? as i16;
                 let reach = i32::from(o).max(top.saturating_sub(i32::from(o)));
                 if reach < 0 || (len > 0 && reach as usize >= len) {
                     return Err(bad);
@@ -124,14 +124,14 @@ impl<'a> Tables<'a> {
             let (Some(dim), 1) = (policy.action.dims.first(), nd) else {
                 return Err(bad);
             };
-            let levels = u32::from(rd16(t, at).ok_or(bad)?);
-            if rd16(t, at.saturating_add(2)) != Some(NODE_TAG) {
+            let levels = u32::from(le16(t, at).ok_or(bad)?);
+            if le16(t, at.saturating_add(2)) != Some(NODE_TAG) {
                 return Err(Error::Invalid(
                     "trailer: tables of another layout (export the model again)",
                 ));
             }
-            let m = usize::from(rd16(t, at.saturating_add(4)).ok_or(bad)?);
-            let (state_cells, _) = cells(centres, policy.state_axes.len());
+            let m = usize::from(le16(t, at.saturating_add(4)).ok_or(bad)?);
+            let state_cells = state_cells(centres, policy.state_axes.len());
             if levels == 0
                 || levels > u32::from(dim.bits)
                 || m != state_cells

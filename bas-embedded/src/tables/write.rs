@@ -136,7 +136,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             return None;
         }
         let action_centres = centres.get(self.state_axes.len()..)?;
-        let (state_cells, _) = cells(centres, self.state_axes.len());
+        let state_cells = state_cells(centres, self.state_axes.len());
         // One dimension: as many levels of node tables as `node_bytes` holds.
         let levels = match (nd, self.action.dims.first()) {
             (1, Some(dim)) => (0..=u32::from(dim.bits))
