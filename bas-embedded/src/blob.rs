@@ -16,8 +16,6 @@
 //! The header's counts are checked against the build's capacities *before* decoding, so a
 //! blob for another board says which capacity it exceeds. Loading never allocates and never
 //! panics; every single-bit flip is caught by the CRC.
-use crc::{Crc, NoTable, CRC_32_ISO_HDLC};
-
 use crate::error::Error;
 use crate::num::Fixed;
 use crate::policy::Policy;
@@ -31,7 +29,43 @@ pub const HEADER_LEN: usize = 16;
 /// Checksum size in bytes.
 pub const CRC_LEN: usize = 4;
 
-const CRC32: Crc<u32, NoTable> = Crc::<u32, NoTable>::new(&CRC_32_ISO_HDLC);
+/// CRC-32/ISO-HDLC (the zlib, PNG and Ethernet CRC: reflected polynomial 0xEDB88320,
+/// initial value and final XOR all ones) of `bytes`, four bits at a time from a 16-entry
+/// table (64 bytes of flash): a quarter of the bitwise loop's steps, for a twentieth of the
+/// flash a 256-entry table takes. The start-up cost of a blob is this loop over its bytes.
+///
+/// ```
+/// assert_eq!(bas_embedded::blob::crc32(b"123456789"), 0xCBF4_3926);
+/// ```
+pub fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = u32::MAX;
+    for &b in bytes {
+        crc ^= u32::from(b);
+        // Two nibbles: each shifts four bits out and folds in their remainder.
+        for _ in 0..2 {
+            let k = (crc & 0xF) as usize;
+            crc = (crc >> 4) ^ CRC32_NIBBLES.get(k).copied().unwrap_or(0);
+        }
+    }
+    !crc
+}
+
+/// The CRC of each nibble value: 4 steps of the bitwise reflected CRC-32 from it.
+const CRC32_NIBBLES: [u32; 16] = {
+    let mut t = [0u32; 16];
+    let mut i = 0;
+    while i < 16 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 4 {
+            c = if c & 1 == 1 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
 
 /// The little-endian u16 at `at`, if `b` has it (the blob's and the trailer's reader).
 pub(crate) fn le16(b: &[u8], at: usize) -> Option<u16> {
@@ -107,7 +141,7 @@ impl Header {
             });
         }
         let stored = le32(blob, body);
-        let computed = CRC32.checksum(blob.get(..body).unwrap_or(&[]));
+        let computed = crc32(blob.get(..body).unwrap_or(&[]));
         if stored != computed {
             return Err(Error::BadChecksum { stored, computed });
         }
@@ -244,10 +278,36 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         buf.get_mut(at..body)
             .ok_or(Error::BufferTooSmall)?
             .copy_from_slice(trailer);
-        let crc = CRC32.checksum(buf.get(..body).ok_or(Error::BufferTooSmall)?);
+        let crc = crc32(buf.get(..body).ok_or(Error::BufferTooSmall)?);
         buf.get_mut(body..body.saturating_add(CRC_LEN))
             .ok_or(Error::BufferTooSmall)?
             .copy_from_slice(&crc.to_le_bytes());
         Ok(body.saturating_add(CRC_LEN))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::crc32;
+    use proptest::prelude::*;
+
+    const REFERENCE: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+    /// The nibble-table CRC is the CRC-32/ISO-HDLC of the `crc` crate, on every single byte
+    /// and the empty input.
+    #[test]
+    fn crc32_is_iso_hdlc() {
+        assert_eq!(crc32(&[]), REFERENCE.checksum(&[]));
+        for b in 0..=255u8 {
+            assert_eq!(crc32(&[b]), REFERENCE.checksum(&[b]), "byte {b}");
+        }
+    }
+
+    proptest! {
+        /// … and on any input up to 8 KB (a blob's size).
+        #[test]
+        fn crc32_matches_the_reference(bytes in proptest::collection::vec(any::<u8>(), 0..8192)) {
+            prop_assert_eq!(crc32(&bytes), REFERENCE.checksum(&bytes));
+        }
     }
 }
