@@ -51,6 +51,8 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 }
 
 /// The CRC of each nibble value: 4 steps of the bitwise reflected CRC-32 from it.
+// Evaluated by the compiler: an index out of range would fail the build, not a decision.
+#[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
 const CRC32_NIBBLES: [u32; 16] = {
     let mut t = [0u32; 16];
     let mut i = 0;
