@@ -1,0 +1,88 @@
+//! `bas-train inspect`: show what is inside a blob.
+use std::path::PathBuf;
+
+use anyhow::Result;
+use bas_embedded::blob::Header;
+use bas_embedded::{Features, Search};
+use bas_train::eval;
+use bas_train::export::load_blob;
+
+#[derive(clap::Args)]
+pub struct InspectArgs {
+    /// The blob.
+    blob: PathBuf,
+}
+
+pub fn run(args: &InspectArgs) -> Result<()> {
+    let path = &args.blob;
+    let (policy, bytes) = load_blob(path)?;
+    let h = Header::read(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    println!(
+        "{}: {} bytes, format version {}, CRC-32 ok",
+        path.display(),
+        bytes.len(),
+        h.version
+    );
+    println!("state variables: {}", policy.state_len());
+    for (j, d) in policy.action().dims.iter().enumerate() {
+        println!(
+            "action dimension {j}: [{}, {}], {} bits = {} codes, step {}",
+            d.min,
+            d.max,
+            d.bits,
+            d.codes(),
+            (d.max - d.min) / f32::from(d.max_code())
+        );
+    }
+    let search = match policy.search() {
+        Search::BinaryV => "binary action search, V-value formulation",
+        Search::BinaryQ => "binary action search, Q-value formulation",
+        Search::Exhaustive => "exhaustive search over every action",
+        _ => "other",
+    };
+    println!(
+        "search: {search}; {} comparisons per decision",
+        policy.action().levels()
+    );
+    match &policy.features() {
+        Features::Rbf { kernel, centres } => {
+            let counts: Vec<String> = centres.iter().map(|c| c.len().to_string()).collect();
+            println!(
+                "features: constant + {} RBF grid ({:?} kernel) over {} state coordinate(s) and {} action coordinate(s) = {} features",
+                counts.join(" x "),
+                kernel,
+                policy.state_axes().len(),
+                policy.action_axes().len(),
+                policy.feature_len()
+            );
+        }
+        Features::Poly { terms } => println!("features: {} polynomial terms", terms.len()),
+    }
+    for (i, a) in policy.state_axes().iter().enumerate() {
+        let row: Vec<String> = a.row.iter().map(|c| format!("{c:.6}")).collect();
+        println!(
+            "state coordinate {i}: [{}] . s + {:.6}, saturating at ±{}",
+            row.join(", "),
+            a.offset,
+            a.limit
+        );
+    }
+    println!(
+        "weights: {} ({} block(s)), i32 with exponent {} (w = raw * 2^-{})",
+        policy.weights().len(),
+        policy.search().blocks(),
+        policy.weight_exp(),
+        policy.weight_exp()
+    );
+    match eval::load_controller(&bytes) {
+        Ok(c) if h.trailer_len > 0 => println!(
+            "decision path: {:?}; tables ({} bytes, checked against the weights): {}",
+            c.path(),
+            h.trailer_len,
+            c.tables()
+        ),
+        Ok(c) => println!("decision path: {:?}", c.path()),
+        Err(e) => println!("tables: refused ({e})"),
+    }
+    Ok(())
+}

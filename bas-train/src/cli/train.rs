@@ -1,0 +1,173 @@
+//! `bas-train train`: learn a controller from random episodes of a built-in plant
+//! (`--domain`), or from logged transitions and their plant spec (`--data`, `--spec`).
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Result};
+use bas_train::model::Model;
+use bas_train::plant::options::PlantOptions;
+use bas_train::plant::Domain;
+use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::Collection;
+
+#[derive(clap::Args)]
+#[command(mut_arg("episodes", |a| a.help("Random training episodes")))]
+pub struct TrainArgs {
+    /// The plant (or --data and --spec for your own).
+    #[arg(long, value_enum, required_unless_present = "data")]
+    domain: Option<Domain>,
+    /// Logged transitions (CSV) to learn from instead of a built-in plant; needs --spec.
+    #[arg(long, requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed"])]
+    data: Option<PathBuf>,
+    /// The plant spec (TOML): the columns of --data, the action grid, γ, features, learner.
+    #[arg(long, requires = "data")]
+    spec: Option<PathBuf>,
+    #[command(flatten)]
+    learner: Learner,
+    #[command(flatten)]
+    collection: Collection,
+    /// Where to write the model file (JSON).
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    plant: PlantOptions,
+}
+
+/// The learner and its features (`train --domain`; `demo` fixes them).
+#[derive(clap::Args)]
+pub(super) struct Learner {
+    /// The learner.
+    #[arg(long, value_enum, default_value = "bas-lspi")]
+    pub(super) method: Method,
+    /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
+    #[arg(long, value_enum)]
+    pub(super) formulation: Option<Formulation>,
+    /// The RBF kernel (default: the thesis's for `--features thesis`, Gaussian for `full`).
+    #[arg(long, value_enum)]
+    pub(super) kernel: Option<KernelArg>,
+    /// PCA on raw units instead of z-scored states (the spec explains why the default is z-scored).
+    #[arg(long)]
+    pub(super) raw_pca: bool,
+    /// The feature set: the thesis's, or the project's richer map.
+    #[arg(long, value_enum, default_value = "thesis")]
+    pub(super) features: FeatureSet,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub(super) enum KernelArg {
+    /// exp(-‖x-c‖/2σ²), distance not squared (as printed in the thesis)
+    Thesis,
+    /// exp(-‖x-c‖²/2σ²)
+    Gaussian,
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    match args {
+        TrainArgs {
+            data: Some(data),
+            spec: Some(spec),
+            out,
+            ..
+        } => train_logged(&data, &spec, &out),
+        TrainArgs {
+            domain: Some(domain),
+            learner,
+            collection,
+            out,
+            plant,
+            ..
+        } => {
+            let model = train_model(domain, &learner, &collection, &plant)?;
+            model.save(&out)?;
+            print_train(&model, &out);
+            Ok(())
+        }
+        TrainArgs { .. } => bail!("train: give --domain, or --data with --spec"),
+    }
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{msg:>12} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    pb.set_message(what.to_string());
+    pb
+}
+
+/// Collect the random episodes of `domain` and learn a controller, with a progress bar.
+pub(super) fn train_model(
+    domain: Domain,
+    learner: &Learner,
+    collection: &Collection,
+    plant_options: &PlantOptions,
+) -> Result<Model> {
+    let plant = plant_options.build(domain);
+    let mut cfg = TrainConfig::thesis(domain, learner.method);
+    if let Some(f) = learner.formulation {
+        cfg.formulation = f;
+    }
+    cfg.kernel = match (learner.kernel, learner.features) {
+        (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => bas_embedded::Kernel::Thesis,
+        (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => bas_embedded::Kernel::Gaussian,
+    };
+    cfg.zscore = !learner.raw_pca;
+    cfg.features = learner.features;
+    let limit = cfg.learn_options().max_iterations;
+    let pb = bar(limit as u64, learner.method.name());
+    let mut options = plant_options.describe(domain);
+    options.extend([
+        format!("formulation={:?}", cfg.formulation),
+        format!("kernel={:?}", cfg.kernel),
+        format!("pca={}", if cfg.zscore { "z-scored" } else { "raw" }),
+        format!("features={:?}", cfg.features),
+    ]);
+    let (episodes, seed) = (collection.episodes, collection.seed);
+    let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, options, |i| {
+        pb.set_position(i as u64)
+    })?;
+    pb.finish_and_clear();
+    Ok(model)
+}
+
+pub(super) fn print_train(model: &Model, out: &Path) {
+    let p = &model.provenance;
+    println!(
+        "trained {} on {}: {} episodes, {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
+        p.method,
+        p.source,
+        p.episodes,
+        p.transitions,
+        p.samples,
+        p.iterations,
+        if p.converged { "converged" } else { "iteration limit" },
+        model.weights.len(),
+        out.display()
+    );
+}
+
+fn train_logged(data: &Path, spec: &Path, out: &Path) -> Result<()> {
+    let (model, report) = bas_train::import::train_from_files(data, spec, |_| {})?;
+    model.save(out)?;
+    println!("{}: {report}", data.display());
+    let p = &model.provenance;
+    println!(
+        "trained {} on {}: {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
+        p.method,
+        p.source,
+        p.transitions,
+        p.samples,
+        p.iterations,
+        if p.converged {
+            "converged"
+        } else {
+            "iteration limit"
+        },
+        model.weights.len(),
+        out.display()
+    );
+    Ok(())
+}
