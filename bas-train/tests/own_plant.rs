@@ -8,25 +8,12 @@ use bas_train::eval::{blob_controller, evaluate, load_controller, EvalReport};
 use bas_train::export::load_blob;
 use bas_train::plant::Domain;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_bas-train"))
-}
+mod common;
+use common::{bin, ok};
 
+/// A fresh directory for one test.
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bas-own-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn ok(cmd: &mut Command) -> String {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    common::tmp("bas-own", name)
 }
 
 /// Runs `cmd`, which must fail without a panic; returns its stderr.
