@@ -29,7 +29,7 @@ use generated as tables;
 #[cfg_attr(test, derive(Hash))]
 pub enum Kernel {
     /// The thesis's printed form, exp(-√t / 2) (the distance is not squared), as its table
-    /// interpolates it ([`thesis_f64`]).
+    /// interpolates it: exp(-√t / 2) at its nodes, linear between them.
     Thesis,
     /// The usual Gaussian, exp(-t / 2).
     Gaussian,

@@ -5,21 +5,20 @@
 //! `bas-embedded` loads). [`eval`] runs any controller in closed loop against a plant.
 //! The feature map and the search themselves live in `bas-embedded` and are used here
 //! with `f64`, so trainer and controller cannot drift apart. [`act`] is the line format of
-//! the hardware-in-the-loop interface (`bas-train act`, `firmware-sim qemu --trace`).
+//! the hardware-in-the-loop interface (`bas-train act`, `firmware-sim qemu --trace`);
+//! [`import`] brings a user's own plant in (a TOML spec and a CSV log). [`study`] holds what
+//! measures the pipeline: the chapter-6 experiments, the benchmark, the reference controllers.
 
 pub mod act;
 pub mod baseline;
-pub mod bench;
 pub mod data;
 pub mod eval;
-pub mod experiment;
 pub mod export;
 pub mod import;
 pub mod learn;
 pub mod model;
 pub mod plant;
-pub mod plot;
-pub mod reference;
+pub mod study;
 pub mod train;
 pub mod tree;
 

@@ -22,7 +22,10 @@ enum BenchKind {
 
 pub fn run(args: &BenchArgs) -> Result<()> {
     match args.what {
-        BenchKind::Scaling => print!("{}", bas_train::bench::scaling(args.episodes, args.seed)?),
+        BenchKind::Scaling => print!(
+            "{}",
+            bas_train::study::bench::scaling(args.episodes, args.seed)?
+        ),
     }
     Ok(())
 }

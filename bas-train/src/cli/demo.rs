@@ -66,7 +66,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         angles.push(s[0]);
         forces.push(ctl(s)[0]);
     });
-    bas_train::plot::episode(
+    bas_train::study::plot::episode(
         &plot_path,
         "Inverted pendulum, fixed-point action search (first 30 s of a test episode)",
         0.1,

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use bas_train::experiment::{self, ExperimentConfig};
 use bas_train::plant::Domain;
+use bas_train::study::experiment::{self, ExperimentConfig};
 use bas_train::train::{Method, TrainConfig};
 
 #[derive(clap::Args)]

@@ -15,8 +15,8 @@ use serde::Serialize;
 
 use crate::eval::{blob_controller, evaluate, f64_controller, load_controller, mean_ci95};
 use crate::plant::Domain;
-use crate::plot::{learning_curves, Curve};
-use crate::reference::{evaluate_reference, reference};
+use crate::study::plot::{learning_curves, Curve};
+use crate::study::reference::{evaluate_reference, reference};
 use crate::train::{train_domain, Method, TrainConfig};
 
 /// What to run.

@@ -1,0 +1,8 @@
+//! The studies, apart from the pipeline they measure: the chapter-6 experiments and their
+//! learning curves, the scaling benchmark, and the reference controllers (LQR, tuned
+//! linear feedback) the learned ones are compared with.
+
+pub mod bench;
+pub mod experiment;
+pub mod plot;
+pub mod reference;
