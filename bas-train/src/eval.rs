@@ -26,6 +26,10 @@ pub struct EvalReport {
     pub returns: Vec<f64>,
     /// Length of each episode.
     pub steps: Vec<usize>,
+    /// Chatter: the mean |u_t − u_{t−1}| between consecutive decisions of an episode, per
+    /// action dimension, in the action's unit (over every step of every episode).
+    #[serde(default)]
+    pub chatter: Vec<f64>,
 }
 
 /// Mean and 95 % half-width (1.96 · s / √n) of `xs`.
@@ -51,26 +55,65 @@ pub fn episode_rng(seed: u64, i: usize) -> ChaCha8Rng {
 }
 
 /// One episode from the plant's test start; `visit` sees every state the controller acts on.
+/// Returns the total reward, the steps and whether it lasted the horizon.
 pub fn episode(
     plant: &dyn Plant,
     controller: &(dyn Fn(&[f64]) -> Vec<f64> + Sync),
     rng: &mut ChaCha8Rng,
     horizon: usize,
-    mut visit: impl FnMut(&[f64]),
+    visit: impl FnMut(&[f64]),
 ) -> (f64, usize, bool) {
+    let e = run_episode(plant, controller, rng, horizon, visit);
+    (e.total, e.steps, e.balanced)
+}
+
+/// What one episode did.
+struct Episode {
+    total: f64,
+    steps: usize,
+    balanced: bool,
+    /// Σ |u_t − u_{t−1}| per action dimension.
+    abs_du: Vec<f64>,
+}
+
+fn run_episode(
+    plant: &dyn Plant,
+    controller: &(dyn Fn(&[f64]) -> Vec<f64> + Sync),
+    rng: &mut ChaCha8Rng,
+    horizon: usize,
+    mut visit: impl FnMut(&[f64]),
+) -> Episode {
     let mut s = plant.test_start(rng);
     let mut total = 0.0;
+    let mut abs_du = vec![0.0; plant.action_variables().len()];
+    let mut last: Option<Vec<f64>> = None;
     for t in 0..horizon {
         visit(&s);
         let a = controller(&s);
+        if let Some(prev) = &last {
+            for ((d, u), p) in abs_du.iter_mut().zip(&a).zip(prev) {
+                *d += (u - p).abs();
+            }
+        }
         let step = plant.step(&s, &a, rng);
+        last = Some(a);
         total += step.reward;
         if step.terminal {
-            return (total, t + 1, false);
+            return Episode {
+                total,
+                steps: t + 1,
+                balanced: false,
+                abs_du,
+            };
         }
         s = step.next;
     }
-    (total, horizon, true)
+    Episode {
+        total,
+        steps: horizon,
+        balanced: true,
+        abs_du,
+    }
 }
 
 /// Run `episodes` test episodes (in parallel, deterministic in `seed`).
@@ -81,10 +124,10 @@ pub fn evaluate(
     seed: u64,
 ) -> EvalReport {
     let horizon = plant.test_horizon();
-    let runs: Vec<(f64, usize, bool)> = (0..episodes)
+    let runs: Vec<Episode> = (0..episodes)
         .into_par_iter()
         .map(|i| {
-            episode(
+            run_episode(
                 plant,
                 controller,
                 &mut episode_rng(seed, i),
@@ -93,17 +136,28 @@ pub fn evaluate(
             )
         })
         .collect();
-    let returns: Vec<f64> = runs.iter().map(|r| r.0).collect();
-    let steps: Vec<usize> = runs.iter().map(|r| r.1).collect();
+    let returns: Vec<f64> = runs.iter().map(|r| r.total).collect();
+    let steps: Vec<usize> = runs.iter().map(|r| r.steps).collect();
     let (mean_return, ci95) = mean_ci95(&returns);
+    // Consecutive pairs of decisions: steps − 1 per episode.
+    let pairs = steps
+        .iter()
+        .map(|n| n.saturating_sub(1))
+        .sum::<usize>()
+        .max(1) as f64;
+    let chatter = (0..plant.action_variables().len())
+        .map(|j| runs.iter().map(|r| r.abs_du[j]).sum::<f64>() / pairs)
+        .collect();
     EvalReport {
         episodes,
         mean_return,
         ci95,
         mean_steps: steps.iter().sum::<usize>() as f64 / episodes.max(1) as f64,
-        balanced_fraction: runs.iter().filter(|r| r.2).count() as f64 / episodes.max(1) as f64,
+        balanced_fraction: runs.iter().filter(|r| r.balanced).count() as f64
+            / episodes.max(1) as f64,
         returns,
         steps,
+        chatter,
     }
 }
 
@@ -204,4 +258,41 @@ pub fn closed_loop_states(
         i += 1;
     }
     states
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::Domain;
+
+    /// Chatter is the mean |u_t − u_{t−1}| over consecutive decisions: 0 for a constant
+    /// controller, and for a proportional one what its states say, episode by episode.
+    #[test]
+    fn chatter_is_the_mean_change_of_the_action() {
+        let plant = Domain::Pendulum.plant();
+        let constant = |_: &[f64]| vec![3.0];
+        assert_eq!(evaluate(plant.as_ref(), &constant, 3, 5).chatter, vec![0.0]);
+        let proportional = |s: &[f64]| vec![-100.0 * s[0] - 20.0 * s[1]];
+        let r = evaluate(plant.as_ref(), &proportional, 3, 5);
+        let (mut sum, mut pairs) = (0.0, 0usize);
+        for i in 0..3 {
+            let mut us = Vec::new();
+            episode(
+                plant.as_ref(),
+                &proportional,
+                &mut episode_rng(5, i),
+                plant.test_horizon(),
+                |s| us.push(proportional(s)[0]),
+            );
+            sum += us.windows(2).map(|w| (w[1] - w[0]).abs()).sum::<f64>();
+            pairs += us.len() - 1;
+        }
+        assert_eq!(r.chatter.len(), 1);
+        assert!(
+            (r.chatter[0] - sum / pairs as f64).abs() < 1e-9,
+            "{:?}",
+            r.chatter
+        );
+        assert!(r.chatter[0] > 0.0);
+    }
 }

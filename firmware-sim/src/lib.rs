@@ -37,6 +37,9 @@ pub struct RunSummary {
     pub comparisons_per_decision: u32,
     /// Total reward of each episode.
     pub returns: Vec<f64>,
+    /// Mean |u_t − u_{t−1}| per step, per action dimension (in the action's unit): how much
+    /// the controller chatters.
+    pub chatter: Vec<f64>,
 }
 
 /// Value comparisons one decision makes: one per resolution bit for action search, one
@@ -127,6 +130,7 @@ pub fn run_on(
         decisions_per_second: (reps * probe.len()) as f64 / secs,
         comparisons_per_decision: comparisons(policy),
         returns: report.returns.clone(),
+        chatter: report.chatter.clone(),
     };
     Ok((summary, report))
 }

@@ -91,7 +91,7 @@ fn run() -> Result<()> {
                 firmware_sim::run_on(&policy, plant.build(domain).as_ref(), episodes, seed)?;
             println!(
                 "{}: {} episodes, mean total reward {:.1} ± {:.1} (95 %), {:.0} % reached the step limit, mean {:.1} steps; \
-                 {} comparisons per decision, {:.0} decisions/s on this host",
+                 {} comparisons per decision, {:.0} decisions/s on this host; chatter (mean |Δu| a step) {:?}",
                 summary.domain,
                 summary.episodes,
                 summary.mean_return,
@@ -99,7 +99,12 @@ fn run() -> Result<()> {
                 100.0 * summary.balanced_fraction,
                 summary.mean_steps,
                 summary.comparisons_per_decision,
-                summary.decisions_per_second
+                summary.decisions_per_second,
+                summary
+                    .chatter
+                    .iter()
+                    .map(|c| (c * 1e3).round() / 1e3)
+                    .collect::<Vec<_>>()
             );
             if json {
                 println!("{}", serde_json::to_string(&summary)?);

@@ -49,6 +49,11 @@ fn run_prints_the_summary_as_json_last() {
         assert!(v.get(k).is_some(), "missing {k} in {text}");
     }
     assert_eq!(v["episodes"], 3);
+    // Chatter: one mean |Δu| per action dimension, in newtons for the pendulum.
+    let chatter = v["chatter"].as_array().expect("chatter");
+    assert_eq!(chatter.len(), 1, "{text}");
+    let c = chatter[0].as_f64().unwrap();
+    assert!(c.is_finite() && (0.0..=100.0).contains(&c), "{text}");
 
     // A blob for another plant is refused with a sentence, not a panic.
     let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))

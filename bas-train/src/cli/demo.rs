@@ -59,6 +59,10 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         100.0 * report.balanced_fraction,
         report.mean_steps
     );
+    let chatter = report.chatter.first().copied().unwrap_or(f64::NAN);
+    println!(
+        "    chatter: the force changes by {chatter:.1} N a step on average (mean |u_t - u_t-1|)"
+    );
     println!("4/4 plotting one episode");
     let mut rng = eval::episode_rng(7, 0);
     let (mut angles, mut forces) = (Vec::new(), Vec::new());
@@ -68,7 +72,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     });
     bas_train::study::plot::episode(
         &plot_path,
-        "Inverted pendulum, fixed-point action search (first 30 s of a test episode)",
+        &format!(
+            "Inverted pendulum, fixed-point action search (first 30 s of a test episode; chatter {chatter:.1} N/step)"
+        ),
         0.1,
         ("angle [rad]", &angles),
         ("force [N]", &forces),
