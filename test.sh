@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Every test of the project, from a clean clone: installs what it needs (rustup targets for
 # Cortex-M0/M3, qemu-system-arm), checks formatting, lints (clippy -D warnings, also for the
-# no_std crate on Cortex-M), builds bas-embedded for thumbv6m and thumbv7m, checks the docs,
-# and runs `cargo test --workspace` (unit, property, end-to-end and QEMU tests).
+# no_std crate on Cortex-M), builds bas-embedded for thumbv6m and thumbv7m, builds and lints
+# the board crates (boards/*/: Raspberry Pi Pico, STM32F103 blue pill) and prints each ELF's
+# flash and RAM, checks the docs, and runs `cargo test --workspace` (unit, property,
+# end-to-end and QEMU tests).
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -33,6 +35,37 @@ for f in poly,general-search kernel-thesis,general-search kernel-gaussian,genera
     --features "$f" -- -D warnings
 done
 if grep -rqs 'extern crate alloc' bas-embedded/src; then echo "bas-embedded must not use alloc"; exit 1; fi
+
+step "board crates: release builds, format, clippy, flash and RAM of each ELF"
+# Each boards/*/ crate is its own workspace for one chip (the target in its .cargo/config.toml)
+# and embeds the default blob boards/pendulum.bas (BAS_POLICY unset). build.rs and src/rig.rs
+# are the same in every board crate.
+boards=(boards/*/)
+for f in build.rs src/rig.rs; do
+  for d in "${boards[@]}"; do
+    cmp -s "${boards[0]}$f" "$d$f" || { echo "$d$f differs from ${boards[0]}$f"; exit 1; }
+  done
+done
+if command -v llvm-size >/dev/null 2>&1; then elfsize=llvm-size; else elfsize=size; fi
+sizes=()
+for d in "${boards[@]}"; do
+  triple=$(grep -o 'thumbv[0-9a-z.-]*' "$d.cargo/config.toml" | head -n 1)
+  pkg=$(sed -n 's/^name = "\(.*\)"/\1/p' "${d}Cargo.toml" | head -n 1)
+  start=$SECONDS
+  (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo build --release --quiet)
+  built=$((SECONDS - start))
+  (cd "$d" && cargo fmt --check)
+  (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo clippy --release --quiet -- -D warnings)
+  # Without the defmt log too (the features of the default blob only).
+  (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo clippy --release --quiet \
+    --no-default-features --features kernel-thesis,general-search -- -D warnings)
+  elf="${CARGO_TARGET_DIR:-${d}target}/$triple/release/$pkg"
+  # Berkeley sizes: text (code, read-only data, vector table), data, bss (with .uninit).
+  read -r text data bss _ < <("$elfsize" "$elf" | awk 'NR == 2')
+  sizes+=("$(printf '%-18s %-20s flash %6d B (text+data)   RAM %6d B (data+bss)   build %3d s' \
+    "${d%/}" "$triple" $((text + data)) $((data + bss)) "$built")")
+done
+printf '%s\n' "${sizes[@]}"
 
 step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded -p bas-train
