@@ -85,8 +85,8 @@ where
     }
 }
 
-/// Stop here for good (set-up failed): the driver stays disabled (PB12 floats low after
-/// reset; pull it down on the board).
+/// Stop here for good (set-up failed): the driver stays disabled (PB12 is a floating input
+/// until set-up drives it low: pull it down on the board).
 fn halt() -> ! {
     loop {
         cortex_m::asm::wfi();
