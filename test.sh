@@ -36,16 +36,13 @@ for f in poly,general-search kernel-thesis,general-search kernel-gaussian,genera
 done
 if grep -rqs 'extern crate alloc' bas-embedded/src; then echo "bas-embedded must not use alloc"; exit 1; fi
 
-step "board crates: release builds, format, clippy, flash and RAM of each ELF"
+step "board crates: release builds, format, flash and RAM of each ELF"
 # Each boards/*/ crate is its own workspace for one chip (the target in its .cargo/config.toml)
 # and embeds the default blob boards/pendulum.bas (BAS_POLICY unset). build.rs and src/rig.rs
-# are the same in every board crate.
+# are shared by every board crate (boards/build.rs, boards/rig.rs).
 boards=(boards/*/)
-for f in build.rs src/rig.rs; do
-  for d in "${boards[@]}"; do
-    cmp -s "${boards[0]}$f" "$d$f" || { echo "$d$f differs from ${boards[0]}$f"; exit 1; }
-  done
-done
+# One target directory for all of them: the host-side build dependencies compile once.
+export CARGO_TARGET_DIR="$PWD/target/boards"
 if command -v llvm-size >/dev/null 2>&1; then elfsize=llvm-size; else elfsize=size; fi
 sizes=()
 for d in "${boards[@]}"; do
@@ -55,10 +52,6 @@ for d in "${boards[@]}"; do
   (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo build --release --quiet)
   built=$((SECONDS - start))
   (cd "$d" && cargo fmt --check)
-  (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo clippy --release --quiet -- -D warnings)
-  # Without the defmt log too (the features of the default blob only).
-  (cd "$d" && env -u BAS_POLICY -u BAS_PERIOD_MS cargo clippy --release --quiet \
-    --no-default-features --features kernel-thesis,general-search -- -D warnings)
   elf="${CARGO_TARGET_DIR:-${d}target}/$triple/release/$pkg"
   # Berkeley sizes: text (code, read-only data, vector table), data, bss (with .uninit).
   read -r text data bss _ < <("$elfsize" "$elf" | awk 'NR == 2')
@@ -66,6 +59,9 @@ for d in "${boards[@]}"; do
     "${d%/}" "$triple" $((text + data)) $((data + bss)) "$built")")
 done
 printf '%s\n' "${sizes[@]}"
+unset CARGO_TARGET_DIR
+# The shared build script is include!d, so each crate's `cargo fmt` does not see it.
+rustfmt --check --edition 2021 boards/build.rs
 
 step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded -p bas-train

@@ -64,6 +64,8 @@ pub mod action;
 pub mod blob;
 mod controller;
 mod decode;
+#[cfg(feature = "embed")]
+pub mod embed;
 mod error;
 pub mod features;
 mod kernel;

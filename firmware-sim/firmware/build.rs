@@ -7,7 +7,6 @@
 //!   (state variables, action dimensions, weights), so the controller takes no more RAM than
 //!   it needs; the build refuses a blob whose decision path or kernel the enabled features
 //!   leave out, naming the feature.
-use std::fmt::Write as _;
 use std::{env, fs, path::PathBuf, process};
 
 fn fail(msg: &str) -> ! {
@@ -59,52 +58,22 @@ fn main() {
     println!("cargo:rerun-if-changed={}", path.display());
     let blob =
         fs::read(&path).unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
-    // The blob's header and decision path, read by bas-embedded itself.
-    let header = bas_embedded::blob::Header::read(&blob)
+    // The blob's sizes, decision path and features, read by bas-embedded itself.
+    let e = bas_embedded::embed::Embedding::of(&blob)
         .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
-    let controller = bas_embedded::AnyController::from_blob(&blob)
-        .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
-    let state_len = usize::from(header.state_len);
-    let dims = usize::from(header.action_dims);
-    let weights = usize::from(header.weights);
-    // The features this blob needs: its decision path's, and its kernel's table.
-    let kernel = match controller.policy().features() {
-        bas_embedded::Features::Rbf {
-            kernel: bas_embedded::Kernel::Thesis,
-            ..
-        } => "kernel-thesis",
-        bas_embedded::Features::Rbf { .. } => "kernel-gaussian",
-        bas_embedded::Features::Poly { .. } => "poly",
+    let enabled = |f: &str| {
+        let var = format!("CARGO_FEATURE_{}", f.to_uppercase().replace('-', "_"));
+        env::var_os(var).is_some()
     };
-    for feature in [controller.path().cargo_feature(), kernel] {
-        let var = format!("CARGO_FEATURE_{}", feature.to_uppercase().replace('-', "_"));
-        if env::var_os(&var).is_none() {
-            fail(&format!(
-                "BAS_POLICY={}: this blob decides by the {:?} path and needs the firmware feature \
-                 `{feature}` (build with --features {feature}, or let `firmware-sim qemu` pick)",
-                path.display(),
-                controller.path()
-            ));
-        }
+    if let Some(feature) = e.missing_feature(enabled) {
+        fail(&format!(
+            "BAS_POLICY={}: this blob decides by the {:?} path and needs the firmware feature \
+             `{feature}` (build with --features {feature}, or let `firmware-sim qemu` pick)",
+            path.display(),
+            e.path
+        ));
     }
     fs::write(out.join("policy.bas"), &blob).unwrap_or_else(|e| fail(&format!("policy.bas: {e}")));
-    let mut src = String::new();
-    let _ = writeln!(src, "/// State variables of the embedded policy.");
-    let _ = writeln!(src, "pub const STATE_LEN: usize = {state_len};");
-    let _ = writeln!(src, "/// Action dimensions of the embedded policy.");
-    let _ = writeln!(src, "pub const DIMS: usize = {dims};");
-    let _ = writeln!(src, "/// Weights of the embedded policy.");
-    let _ = writeln!(src, "pub const WEIGHTS: usize = {weights};");
-    let _ = writeln!(src, "/// The controller type, sized exactly for the blob.");
-    let _ = writeln!(
-        src,
-        "pub type FwController = bas_embedded::Controller<'static, STATE_LEN, DIMS, WEIGHTS>;"
-    );
-    let _ = writeln!(src, "/// The blob, in flash, 4-byte aligned.");
-    let _ = writeln!(
-        src,
-        "pub static BLOB: &crate::Aligned<[u8; {}]> = &crate::Aligned(*include_bytes!(concat!(env!(\"OUT_DIR\"), \"/policy.bas\")));",
-        blob.len()
-    );
+    let src = e.source("FwController", "policy.bas").to_string();
     fs::write(out.join("policy.rs"), src).unwrap_or_else(|e| fail(&format!("policy.rs: {e}")));
 }

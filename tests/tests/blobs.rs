@@ -131,3 +131,57 @@ fn short_fuzz_run_of_the_loader() {
     assert!(total.lattices > 10, "{total:?}");
     assert!(total.refused > total.loaded, "{total:?}");
 }
+
+/// What a firmware's build script reads from each real blob: its sizes, its decision path and
+/// the features that path and its kernel need, and the source that embeds it.
+#[test]
+fn a_firmware_build_reads_each_real_blob() {
+    use bas_embedded::embed::Embedding;
+    use bas_embedded::DecisionPath;
+    let want = [
+        (
+            2,
+            1,
+            DecisionPath::General,
+            ["general-search", "kernel-thesis"],
+        ),
+        (
+            4,
+            2,
+            DecisionPath::General,
+            ["general-search", "kernel-thesis"],
+        ),
+        (2, 1, DecisionPath::General, ["general-search", "poly"]),
+        (
+            2,
+            1,
+            DecisionPath::NodeTables,
+            ["kernel-gaussian", "kernel-gaussian"],
+        ),
+    ];
+    for ((domain, b), (s, d, path, features)) in blobs().iter().zip(want) {
+        let e = Embedding::of(b).unwrap();
+        assert_eq!(
+            (e.state_len, e.dims, e.path, e.features),
+            (s, d, path, features),
+            "{domain:?}"
+        );
+        assert_eq!(e.len, b.len());
+        assert_eq!(e.missing_feature(|f| features.contains(&f)), None);
+        assert_eq!(e.missing_feature(|_| false), Some(features[0]));
+        let src = e.source("Fw", "p.bas").to_string();
+        assert!(
+            src.contains(&format!("pub const STATE_LEN: usize = {s};")),
+            "{src}"
+        );
+        assert!(
+            src.contains(&format!("pub const WEIGHTS: usize = {};", e.weights)),
+            "{src}"
+        );
+        assert!(
+            src.contains(&format!("Aligned<[u8; {}]>", b.len())),
+            "{src}"
+        );
+    }
+    assert!(Embedding::of(b"not a blob").is_err());
+}

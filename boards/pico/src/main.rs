@@ -33,6 +33,7 @@ use panic_halt as _;
 #[cfg(feature = "defmt")]
 use panic_probe as _;
 
+#[path = "../../rig.rs"]
 mod rig;
 
 /// The second-stage bootloader for the Pico's W25Q080 flash (first 256 bytes of flash).
@@ -58,7 +59,7 @@ use policy::{BoardController, BLOB, DIMS, PERIOD_MS, STATE_LEN};
 const _: () = assert!(
     STATE_LEN == rig::READINGS && DIMS == 1,
     "this board reads two sensors and drives one PWM output: a blob of 2 state variables and \
-     1 action dimension (the pendulum's); adapt src/rig.rs and src/main.rs for another plant"
+     1 action dimension (the pendulum's); adapt boards/rig.rs and src/main.rs for another plant"
 );
 
 /// The controller, in static RAM; its tables stay in the blob, in flash.

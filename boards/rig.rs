@@ -1,5 +1,5 @@
-//! The rig around the controller, the same on every board (this file is identical in every
-//! `boards/*/` crate; `./test.sh` checks): the sensors' calibration, the pendulum's episodes
+//! The rig around the controller, the same on every board (one file, `boards/rig.rs`, that
+//! every board crate includes as its module `rig`): the sensors' calibration, the pendulum's episodes
 //! and reward, and one log line per control step in the CSV columns `bas-train train --data`
 //! reads.
 //!
