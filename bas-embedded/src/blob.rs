@@ -38,7 +38,13 @@ pub const CRC_LEN: usize = 4;
 /// assert_eq!(bas_embedded::blob::crc32(b"123456789"), 0xCBF4_3926);
 /// ```
 pub fn crc32(bytes: &[u8]) -> u32 {
-    let mut crc = u32::MAX;
+    !crc32_update(u32::MAX, bytes)
+}
+
+/// The CRC-32 register after `bytes`, from `crc`: [`crc32`] a piece at a time (start from
+/// `u32::MAX`, complement at the end), for a blob read from flash in pieces.
+#[inline(always)]
+pub(crate) fn crc32_update(mut crc: u32, bytes: &[u8]) -> u32 {
     for &b in bytes {
         crc ^= u32::from(b);
         // Two nibbles: each shifts four bits out and folds in their remainder.
@@ -47,7 +53,7 @@ pub fn crc32(bytes: &[u8]) -> u32 {
             crc = (crc >> 4) ^ CRC32_NIBBLES.get(k).copied().unwrap_or(0);
         }
     }
-    !crc
+    crc
 }
 
 /// The CRC of each nibble value: 4 steps of the bitwise reflected CRC-32 from it.

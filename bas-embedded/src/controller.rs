@@ -173,6 +173,11 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     ///
     /// `Err(StateLength)` when the count is wrong, `Err(Invalid)` when nothing is loaded.
     #[inline(never)]
+    // A build with no decision path (`--no-default-features`, e.g. only `store`) refuses.
+    #[cfg_attr(
+        not(any(feature = "kernel-gaussian", feature = "general-search")),
+        allow(unused_variables)
+    )]
     pub fn decide(&self, readings: &[I16F16]) -> Result<Action<D>, Error> {
         match self.path {
             #[cfg(feature = "kernel-gaussian")]

@@ -74,6 +74,8 @@ pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
+#[cfg(feature = "store")]
+pub mod store;
 // A build without the Gaussian, or without factor tables, leaves parts of the fast path unused.
 #[cfg_attr(
     not(all(feature = "kernel-gaussian", feature = "factor-tables")),

@@ -1,0 +1,232 @@
+//! The serial update protocol: the host sends a blob in chunks, the device writes them into
+//! the idle slot through the [`PolicyStore`] and commits only when the whole blob checks.
+//!
+//! Every message is one [`frame`] (postcard, CRC-32, COBS, closing zero), and
+//! every request gets exactly one reply:
+//!
+//! | request | device does | reply |
+//! | --- | --- | --- |
+//! | `Begin { len, crc }` | erase the idle slot ([`PolicyStore::begin`]) | `Ack { next: 0 }` |
+//! | `Chunk { offset, bytes }` | append `bytes` at `offset` | `Ack { next }`: bytes held |
+//! | `Commit` | check the blob, write the slot header | `Committed { slot, sequence }` |
+//! | `Abort` | drop the update | `Ack { next: 0 }` |
+//! | `Status` | find the active slot | `Status { sequence, len, crc }` |
+//!
+//! Anything refused is `Nack { reason, next }`, `next` the offset the device expects. The
+//! sender resends a frame that got `Nack(BadFrame)` or no reply; a chunk the device
+//! already holds (its `Ack` was lost) is acknowledged again without writing, a chunk that
+//! overlaps the end of what it holds is appended from there, and one past it is
+//! `Nack(OutOfOrder)` with the offset to resume at. `crc` is the blob's own CRC-32 (its
+//! last four bytes): the device commits only a blob whose bytes give that CRC and that
+//! passes every check of [`crate::blob::Header::read`].
+use embedded_storage::nor_flash::NorFlash;
+use serde::{Deserialize, Serialize};
+
+use super::frame::{self, Deframer, MAX_FRAME};
+use super::{PolicyStore, Slot, StoreError};
+
+/// The most blob bytes one `Chunk` carries (its frame is at most
+/// [`MAX_FRAME`] bytes).
+pub const MAX_CHUNK: usize = 128;
+
+/// What the host asks of the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Request<'a> {
+    /// Start an update of a `len`-byte blob whose CRC-32 (its last four bytes) is `crc`.
+    Begin {
+        /// Blob length.
+        len: u32,
+        /// The blob's CRC-32.
+        crc: u32,
+    },
+    /// Blob bytes at `offset` (at most [`MAX_CHUNK`]).
+    Chunk {
+        /// Where `bytes` start in the blob.
+        offset: u32,
+        /// The bytes.
+        #[serde(borrow)]
+        bytes: &'a [u8],
+    },
+    /// Check the whole blob and make it the active policy.
+    Commit,
+    /// Drop the update in progress.
+    Abort,
+    /// Which policy is active.
+    Status,
+}
+
+/// Why the device refused a request.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum NackReason {
+    /// The frame was garbled (COBS, CRC, or no message): resend it.
+    BadFrame,
+    /// A chunk or commit with no update begun (or after one failed): begin again.
+    NotStarted,
+    /// A chunk past the bytes held: resume at `next`.
+    OutOfOrder,
+    /// The blob is larger than a slot (at `Begin`), or a chunk goes past its length.
+    TooLarge,
+    /// `Commit` before every byte arrived: resume at `next`.
+    Incomplete,
+    /// The blob written is invalid, or its CRC is not the one announced: nothing changed.
+    Verify,
+    /// The flash failed: the update is over, the old policy still active.
+    Flash,
+    /// `Status` with no valid policy in either slot.
+    NoPolicy,
+}
+
+/// What the device answers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Reply {
+    /// Done; `next` is the number of blob bytes the device holds.
+    Ack {
+        /// Offset of the next chunk.
+        next: u32,
+    },
+    /// The new policy is active (from the next start-up on, or the next load).
+    Committed {
+        /// The slot it is in.
+        slot: Slot,
+        /// Its sequence number.
+        sequence: u32,
+    },
+    /// The active policy.
+    Status {
+        /// Its sequence number.
+        sequence: u32,
+        /// Its length.
+        len: u32,
+        /// Its CRC-32.
+        crc: u32,
+    },
+    /// Refused.
+    Nack {
+        /// Why.
+        reason: NackReason,
+        /// Offset of the next chunk the device expects (0 with no update in progress).
+        next: u32,
+    },
+}
+
+fn nack_for<E>(e: &StoreError<E>) -> NackReason {
+    match e {
+        StoreError::NoValidPolicy => NackReason::NoPolicy,
+        StoreError::TooLarge { .. } | StoreError::Overrun { .. } => NackReason::TooLarge,
+        StoreError::Blob(_) | StoreError::Mismatch { .. } => NackReason::Verify,
+        StoreError::NotStarted => NackReason::NotStarted,
+        StoreError::Incomplete { .. } => NackReason::Incomplete,
+        _ => NackReason::Flash,
+    }
+}
+
+fn next_of<F: NorFlash>(store: &PolicyStore<F>) -> u32 {
+    store
+        .progress()
+        .map_or(0, |p| u32::try_from(p.written).unwrap_or(u32::MAX))
+}
+
+/// Carry out one request on `store`: the device's side of the protocol.
+pub fn handle<F: NorFlash>(store: &mut PolicyStore<F>, request: &Request<'_>) -> Reply {
+    let done = match *request {
+        Request::Begin { len, crc } => store
+            .begin(len as usize, crc)
+            .map(|_| Reply::Ack { next: 0 }),
+        Request::Chunk { offset, bytes } => chunk(store, offset as usize, bytes),
+        Request::Commit => store.commit().map(|s| Reply::Committed {
+            slot: s.slot,
+            sequence: s.sequence,
+        }),
+        Request::Abort => {
+            store.abort();
+            Ok(Reply::Ack { next: 0 })
+        }
+        Request::Status => store.active_slot().map(|s| Reply::Status {
+            sequence: s.sequence,
+            len: s.blob_len,
+            crc: s.blob_crc,
+        }),
+    };
+    done.unwrap_or_else(|e| Reply::Nack {
+        reason: nack_for(&e),
+        next: next_of(store),
+    })
+}
+
+/// A chunk at `offset`: what the store holds already is acknowledged, the rest appended.
+fn chunk<F: NorFlash>(
+    store: &mut PolicyStore<F>,
+    offset: usize,
+    bytes: &[u8],
+) -> Result<Reply, StoreError<F::Error>> {
+    let held = store.progress().ok_or(StoreError::NotStarted)?.written;
+    if offset > held {
+        return Ok(Reply::Nack {
+            reason: NackReason::OutOfOrder,
+            next: next_of(store),
+        });
+    }
+    let new = bytes.get(held.saturating_sub(offset)..).unwrap_or(&[]);
+    let next = if new.is_empty() {
+        held
+    } else {
+        store.append(new)?
+    };
+    Ok(Reply::Ack {
+        next: u32::try_from(next).unwrap_or(u32::MAX),
+    })
+}
+
+/// The device's side on a serial line: bytes in, a reply frame out at the end of each
+/// request frame. Holds only the frame being received ([`MAX_FRAME`] bytes).
+///
+/// ```
+/// use bas_embedded::store::frame::{self, MAX_FRAME};
+/// use bas_embedded::store::protocol::{Receiver, Reply, Request, NackReason};
+/// use bas_embedded::store::{sim::SimFlash, Layout, PolicyStore};
+/// let mut flash = SimFlash::<4096>::new();
+/// let mut store = PolicyStore::new(&mut flash, Layout::new(0, 2048)).unwrap();
+/// let mut rx = Receiver::new();
+/// let (mut frame, mut reply) = ([0u8; MAX_FRAME], [0u8; MAX_FRAME]);
+/// let sent = frame::encode(&Request::Commit, &mut frame).unwrap();
+/// let mut answer = None;
+/// for &b in sent {
+///     if let Some(r) = rx.feed(b, &mut store, &mut reply) {
+///         answer = Some(frame::decode::<Reply>(&mut r[..r.len() - 1].to_vec()).unwrap());
+///     }
+/// }
+/// assert_eq!(answer, Some(Reply::Nack { reason: NackReason::NotStarted, next: 0 }));
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct Receiver {
+    deframer: Deframer<MAX_FRAME>,
+}
+
+impl Receiver {
+    /// A receiver waiting for a frame.
+    pub const fn new() -> Self {
+        Receiver {
+            deframer: Deframer::new(),
+        }
+    }
+
+    /// Take one byte from the line; at the end of a frame, carry out its request on `store`
+    /// and return the reply frame (in `out`, [`MAX_FRAME`] bytes) to send back. A garbled
+    /// frame gets `Nack(BadFrame)`.
+    pub fn feed<'o, F: NorFlash>(
+        &mut self,
+        byte: u8,
+        store: &mut PolicyStore<F>,
+        out: &'o mut [u8],
+    ) -> Option<&'o [u8]> {
+        let raw = self.deframer.push(byte)?;
+        let reply = match frame::decode::<Request<'_>>(raw) {
+            Ok(request) => handle(store, &request),
+            Err(_) => Reply::Nack {
+                reason: NackReason::BadFrame,
+                next: next_of(store),
+            },
+        };
+        frame::encode(&reply, out).ok()
+    }
+}
