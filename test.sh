@@ -26,6 +26,10 @@ cargo clippy --workspace --all-targets --quiet -- -D warnings
 step "bas-embedded: no_std builds and clippy on Cortex-M"
 for t in thumbv7m-none-eabi thumbv6m-none-eabi; do
   cargo build --quiet --release -p bas-embedded --target "$t"
+  # The A/B policy store and its update protocol (feature `store`, off by default).
+  cargo build --quiet --release -p bas-embedded --target "$t" --features store
+  cargo clippy --quiet -p bas-embedded --target "$t" --no-default-features --features store \
+    -- -D warnings
 done
 cargo clippy --quiet -p bas-embedded --target thumbv7m-none-eabi -- -D warnings
 # The feature sets a firmware is built with (one per decision path and kernel).
@@ -64,7 +68,8 @@ unset CARGO_TARGET_DIR
 rustfmt --check --edition 2021 boards/build.rs
 
 step "docs"
-RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded -p bas-train
+RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded -p bas-train \
+  --features bas-embedded/store
 
 step "tests"
 cargo test --workspace

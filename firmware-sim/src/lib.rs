@@ -4,7 +4,11 @@
 //! The host loop is exactly what a microcontroller would do each control interval: read
 //! the plant's state, saturate it into the fixed-point input format, run bas-embedded's
 //! search, and apply the codes' physical values to the plant.
+//!
+//! `update` sends a policy over a serial line into a device's A/B policy store (the
+//! protocol of `bas_embedded::store`), and simulates that device on the host.
 pub mod qemu;
+pub mod update;
 
 use std::path::Path;
 use std::time::Instant;

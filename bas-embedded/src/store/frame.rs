@@ -111,9 +111,9 @@ pub fn encode<'o, T: Serialize>(msg: &T, out: &'o mut [u8]) -> Result<&'o [u8], 
     out.get(..=m).ok_or(FrameError::TooLong)
 }
 
-/// Read one frame (`frame`: the bytes before its closing zero, decoded in place) as a
-/// message, after checking its CRC.
-pub fn decode<'a, T: Deserialize<'a>>(frame: &'a mut [u8]) -> Result<T, FrameError> {
+/// Check one frame (`frame`: the bytes before its closing zero, COBS-decoded in place):
+/// returns the message's bytes and their CRC.
+pub fn open(frame: &mut [u8]) -> Result<(&[u8], u32), FrameError> {
     let n = cobs_decode(frame).ok_or(FrameError::Cobs)?;
     let body_len = n.checked_sub(CRC_LEN).ok_or(FrameError::BadCrc)?;
     let (body, rest) = frame.split_at(body_len);
@@ -125,6 +125,13 @@ pub fn decode<'a, T: Deserialize<'a>>(frame: &'a mut [u8]) -> Result<T, FrameErr
     if stored != crc32(body) {
         return Err(FrameError::BadCrc);
     }
+    Ok((body, stored))
+}
+
+/// Read one frame (`frame`: the bytes before its closing zero, decoded in place) as a
+/// message, after checking its CRC.
+pub fn decode<'a, T: Deserialize<'a>>(frame: &'a mut [u8]) -> Result<T, FrameError> {
+    let (body, _) = open(frame)?;
     postcard::from_bytes(body).map_err(|_| FrameError::Decode)
 }
 

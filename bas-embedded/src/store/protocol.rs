@@ -1,8 +1,9 @@
 //! The serial update protocol: the host sends a blob in chunks, the device writes them into
 //! the idle slot through the [`PolicyStore`] and commits only when the whole blob checks.
 //!
-//! Every message is one [`frame`] (postcard, CRC-32, COBS, closing zero), and
-//! every request gets exactly one reply:
+//! Every message is one [`frame`] (postcard, CRC-32, COBS, closing zero) holding a tag and
+//! the message: `(tag: u8, Request)` from the host, `(tag, Reply)` back, and every request
+//! gets one reply with its tag:
 //!
 //! | request | device does | reply |
 //! | --- | --- | --- |
@@ -12,22 +13,45 @@
 //! | `Abort` | drop the update | `Ack { next: 0 }` |
 //! | `Status` | find the active slot | `Status { sequence, len, crc }` |
 //!
-//! Anything refused is `Nack { reason, next }`, `next` the offset the device expects. The
-//! sender resends a frame that got `Nack(BadFrame)` or no reply; a chunk the device
-//! already holds (its `Ack` was lost) is acknowledged again without writing, a chunk that
-//! overlaps the end of what it holds is appended from there, and one past it is
-//! `Nack(OutOfOrder)` with the offset to resume at. `crc` is the blob's own CRC-32 (its
-//! last four bytes): the device commits only a blob whose bytes give that CRC and that
-//! passes every check of [`crate::blob::Header::read`].
+//! Anything refused is `Nack { reason, next }`, `next` the offset the device expects. A
+//! frame too garbled to read gets `Nack(BadFrame)` with tag [`NO_TAG`] (0, which requests
+//! never use). The host numbers its requests 1, 2, … 255, 1, … and sends a request again,
+//! with the same tag, when its reply is missing, garbled or `Nack(BadFrame)`; a reply with
+//! another tag is stale (the answer to an earlier send) and skipped. The device keeps its
+//! last reply: a request repeated with the same tag and bytes is answered with it and not
+//! carried out twice (a `Begin` does not erase again, a `Commit` whose reply was lost
+//! answers `Committed` again). A chunk that overlaps the end of the bytes held is appended
+//! from there, one past it is `Nack(OutOfOrder)` with the offset to resume at. `crc` is
+//! the blob's own CRC-32 (its last four bytes): the device commits only a blob whose bytes
+//! give that CRC and that passes every check of [`crate::blob::Header::read`].
 use embedded_storage::nor_flash::NorFlash;
 use serde::{Deserialize, Serialize};
 
-use super::frame::{self, Deframer, MAX_FRAME};
+use super::frame::{self, Deframer, FrameError, MAX_FRAME};
 use super::{PolicyStore, Slot, StoreError};
 
 /// The most blob bytes one `Chunk` carries (its frame is at most
 /// [`MAX_FRAME`] bytes).
 pub const MAX_CHUNK: usize = 128;
+
+/// The tag of a reply to a frame too garbled to read its tag; no request has it.
+pub const NO_TAG: u8 = 0;
+
+/// `request` as one frame with `tag` (1 to 255; a resend keeps the tag), into `out`
+/// ([`MAX_FRAME`] bytes): the host's side.
+pub fn encode_request<'o>(
+    tag: u8,
+    request: &Request<'_>,
+    out: &'o mut [u8],
+) -> Result<&'o [u8], FrameError> {
+    frame::encode(&(tag, request), out)
+}
+
+/// The tag and reply in one frame from the device (without its closing zero): the host's
+/// side.
+pub fn decode_reply(frame: &mut [u8]) -> Result<(u8, Reply), FrameError> {
+    frame::decode(frame)
+}
 
 /// What the host asks of the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -178,28 +202,31 @@ fn chunk<F: NorFlash>(
 }
 
 /// The device's side on a serial line: bytes in, a reply frame out at the end of each
-/// request frame. Holds only the frame being received ([`MAX_FRAME`] bytes).
+/// request frame. Holds the frame being received ([`MAX_FRAME`] bytes) and the last reply.
 ///
 /// ```
-/// use bas_embedded::store::frame::{self, MAX_FRAME};
-/// use bas_embedded::store::protocol::{Receiver, Reply, Request, NackReason};
+/// use bas_embedded::store::frame::MAX_FRAME;
+/// use bas_embedded::store::protocol::{self, NackReason, Receiver, Reply, Request};
 /// use bas_embedded::store::{sim::SimFlash, Layout, PolicyStore};
 /// let mut flash = SimFlash::<4096>::new();
 /// let mut store = PolicyStore::new(&mut flash, Layout::new(0, 2048)).unwrap();
 /// let mut rx = Receiver::new();
 /// let (mut frame, mut reply) = ([0u8; MAX_FRAME], [0u8; MAX_FRAME]);
-/// let sent = frame::encode(&Request::Commit, &mut frame).unwrap();
+/// let sent = protocol::encode_request(1, &Request::Commit, &mut frame).unwrap();
 /// let mut answer = None;
 /// for &b in sent {
 ///     if let Some(r) = rx.feed(b, &mut store, &mut reply) {
-///         answer = Some(frame::decode::<Reply>(&mut r[..r.len() - 1].to_vec()).unwrap());
+///         answer = Some(protocol::decode_reply(&mut r[..r.len() - 1].to_vec()).unwrap());
 ///     }
 /// }
-/// assert_eq!(answer, Some(Reply::Nack { reason: NackReason::NotStarted, next: 0 }));
+/// let nack = Reply::Nack { reason: NackReason::NotStarted, next: 0 };
+/// assert_eq!(answer, Some((1, nack)));
 /// ```
 #[derive(Clone, Debug, Default)]
 pub struct Receiver {
     deframer: Deframer<MAX_FRAME>,
+    /// The last request's tag and frame CRC, and the reply it got.
+    last: Option<(u8, u32, Reply)>,
 }
 
 impl Receiver {
@@ -207,12 +234,13 @@ impl Receiver {
     pub const fn new() -> Self {
         Receiver {
             deframer: Deframer::new(),
+            last: None,
         }
     }
 
     /// Take one byte from the line; at the end of a frame, carry out its request on `store`
-    /// and return the reply frame (in `out`, [`MAX_FRAME`] bytes) to send back. A garbled
-    /// frame gets `Nack(BadFrame)`.
+    /// (unless it repeats the last one) and return the reply frame (in `out`,
+    /// [`MAX_FRAME`] bytes) to send back. A garbled frame gets `Nack(BadFrame)`.
     pub fn feed<'o, F: NorFlash>(
         &mut self,
         byte: u8,
@@ -220,13 +248,25 @@ impl Receiver {
         out: &'o mut [u8],
     ) -> Option<&'o [u8]> {
         let raw = self.deframer.push(byte)?;
-        let reply = match frame::decode::<Request<'_>>(raw) {
-            Ok(request) => handle(store, &request),
-            Err(_) => Reply::Nack {
-                reason: NackReason::BadFrame,
-                next: next_of(store),
-            },
+        let bad = Reply::Nack {
+            reason: NackReason::BadFrame,
+            next: next_of(store),
         };
-        frame::encode(&reply, out).ok()
+        let answer = match frame::open(raw) {
+            Ok((body, crc)) => match postcard::from_bytes::<(u8, Request<'_>)>(body) {
+                Ok((tag, request)) => match self.last {
+                    // A resend of the last request: its reply again, not the work again.
+                    Some((t, c, reply)) if (t, c) == (tag, crc) => (tag, reply),
+                    _ => {
+                        let reply = handle(store, &request);
+                        self.last = (tag != NO_TAG).then_some((tag, crc, reply));
+                        (tag, reply)
+                    }
+                },
+                Err(_) => (NO_TAG, bad),
+            },
+            Err(_) => (NO_TAG, bad),
+        };
+        frame::encode(&answer, out).ok()
     }
 }
