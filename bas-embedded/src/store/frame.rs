@@ -4,8 +4,8 @@
 //! on the wire: COBS( postcard(message) ‖ CRC-32/ISO-HDLC(postcard bytes), little endian ) 0x00
 //! ```
 //! COBS leaves no zero byte inside a frame, so a receiver that starts mid-stream, or that
-//! dropped or garbled a byte, finds the next frame at the next zero; the CRC refuses a
-//! garbled frame (every 1-, 2- and 3-bit error and every burst up to 32 bits).
+//! dropped or garbled a byte, finds the next frame at the next zero; the CRC-32 refuses a
+//! garbled frame (tested: every single-bit error of a frame).
 use serde::{Deserialize, Serialize};
 
 use crate::blob::{crc32, CRC_LEN};
@@ -91,22 +91,32 @@ pub fn cobs_decode(buf: &mut [u8]) -> Option<usize> {
 /// let mut copy = frame[..frame.len() - 1].to_vec();
 /// assert_eq!(decode(&mut copy), Ok(Request::Begin { len: 218, crc: 0x1234_5678 }));
 /// ```
+///
+/// (postcard's serializer keeps a bounds check in its varint writer, a panic path on
+/// Cortex-M: the device writes its replies with
+/// [`encode_reply`](super::protocol::encode_reply) and [`seal`] instead.)
 pub fn encode<'o, T: Serialize>(msg: &T, out: &'o mut [u8]) -> Result<&'o [u8], FrameError> {
-    let mut raw = [0u8; MAX_MESSAGE + CRC_LEN];
-    let n = postcard::to_slice(msg, raw.get_mut(..MAX_MESSAGE).unwrap_or(&mut []))
+    let mut raw = [0u8; MAX_MESSAGE];
+    let n = postcard::to_slice(msg, &mut raw)
         .map_err(|_| FrameError::TooLong)?
         .len();
-    let crc = crc32(raw.get(..n).unwrap_or(&[]));
-    let with_crc = n.saturating_add(CRC_LEN);
-    for (d, s) in raw
-        .get_mut(n..with_crc)
-        .unwrap_or(&mut [])
+    seal(raw.get(..n).unwrap_or(&[]), out)
+}
+
+/// Frame the message bytes `msg` (at most [`MAX_MESSAGE`]) into `out`: their CRC-32
+/// after them, COBS, the closing zero. Returns the frame.
+pub fn seal<'o>(msg: &[u8], out: &'o mut [u8]) -> Result<&'o [u8], FrameError> {
+    let mut raw = [0u8; MAX_MESSAGE + CRC_LEN];
+    let crc = crc32(msg);
+    let with_crc = msg.len().saturating_add(CRC_LEN);
+    let body = raw.get_mut(..with_crc).ok_or(FrameError::TooLong)?;
+    for (d, s) in body
         .iter_mut()
-        .zip(crc.to_le_bytes())
+        .zip(msg.iter().copied().chain(crc.to_le_bytes()))
     {
         *d = s;
     }
-    let m = cobs_encode(raw.get(..with_crc).unwrap_or(&[]), out).ok_or(FrameError::TooLong)?;
+    let m = cobs_encode(body, out).ok_or(FrameError::TooLong)?;
     *out.get_mut(m).ok_or(FrameError::TooLong)? = 0;
     out.get(..=m).ok_or(FrameError::TooLong)
 }
@@ -116,7 +126,7 @@ pub fn encode<'o, T: Serialize>(msg: &T, out: &'o mut [u8]) -> Result<&'o [u8], 
 pub fn open(frame: &mut [u8]) -> Result<(&[u8], u32), FrameError> {
     let n = cobs_decode(frame).ok_or(FrameError::Cobs)?;
     let body_len = n.checked_sub(CRC_LEN).ok_or(FrameError::BadCrc)?;
-    let (body, rest) = frame.split_at(body_len);
+    let (body, rest) = frame.split_at_checked(body_len).ok_or(FrameError::BadCrc)?;
     let stored = rest
         .get(..CRC_LEN)
         .and_then(|c| <[u8; 4]>::try_from(c).ok())

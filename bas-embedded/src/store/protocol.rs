@@ -47,6 +47,51 @@ pub fn encode_request<'o>(
     frame::encode(&(tag, request), out)
 }
 
+/// `(tag, reply)` as one frame into `out` ([`MAX_FRAME`] bytes): the device's side. The
+/// bytes are postcard's, written here without postcard's serializer (whose varint writer
+/// keeps a panic path on Cortex-M), so that the device never panics.
+pub fn encode_reply<'o>(tag: u8, reply: &Reply, out: &'o mut [u8]) -> Result<&'o [u8], FrameError> {
+    let mut w = Writer {
+        buf: [0; 24],
+        len: 0,
+    };
+    w.byte(tag);
+    // Variant indices and fields in declaration order, integers as LEB128 varints.
+    match *reply {
+        Reply::Ack { next } => w.varints(&[0, next]),
+        Reply::Committed { slot, sequence } => w.varints(&[1, slot as u32, sequence]),
+        Reply::Status { sequence, len, crc } => w.varints(&[2, sequence, len, crc]),
+        Reply::Nack { reason, next } => w.varints(&[3, reason as u32, next]),
+    }
+    frame::seal(w.buf.get(..w.len).unwrap_or(&[]), out)
+}
+
+/// A reply's bytes: a tag and at most four varints of 5 bytes.
+struct Writer {
+    buf: [u8; 24],
+    len: usize,
+}
+
+impl Writer {
+    fn byte(&mut self, b: u8) {
+        if let Some(d) = self.buf.get_mut(self.len) {
+            *d = b;
+            self.len = self.len.saturating_add(1);
+        }
+    }
+
+    fn varints(&mut self, values: &[u32]) {
+        for &v in values {
+            let mut v = v;
+            while v >= 0x80 {
+                self.byte((v & 0x7F) as u8 | 0x80);
+                v = v.wrapping_shr(7);
+            }
+            self.byte(v as u8);
+        }
+    }
+}
+
 /// The tag and reply in one frame from the device (without its closing zero): the host's
 /// side.
 pub fn decode_reply(frame: &mut [u8]) -> Result<(u8, Reply), FrameError> {
@@ -267,6 +312,51 @@ impl Receiver {
             },
             Err(_) => (NO_TAG, bad),
         };
-        frame::encode(&answer, out).ok()
+        encode_reply(answer.0, &answer.1, out).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replies_are_written_as_postcard_writes_them() {
+        let edge = [0, 1, 127, 128, 16383, 16384, 0x1F_FFFF, 0x20_0000, u32::MAX];
+        let reasons = [
+            NackReason::BadFrame,
+            NackReason::NotStarted,
+            NackReason::OutOfOrder,
+            NackReason::TooLarge,
+            NackReason::Incomplete,
+            NackReason::Verify,
+            NackReason::Flash,
+            NackReason::NoPolicy,
+        ];
+        let mut replies = Vec::new();
+        for &x in &edge {
+            replies.push(Reply::Ack { next: x });
+            for slot in [Slot::A, Slot::B] {
+                replies.push(Reply::Committed { slot, sequence: x });
+            }
+            replies.push(Reply::Status {
+                sequence: x,
+                len: x ^ 0x5555,
+                crc: x.rotate_left(9),
+            });
+            for reason in reasons {
+                replies.push(Reply::Nack { reason, next: x });
+            }
+        }
+        for reply in replies {
+            for tag in [0u8, 1, 200, 255] {
+                let (mut ours, mut theirs) = ([0u8; MAX_FRAME], [0u8; MAX_FRAME]);
+                let a = encode_reply(tag, &reply, &mut ours).unwrap();
+                let b = frame::encode(&(tag, reply), &mut theirs).unwrap();
+                assert_eq!(a, b, "{reply:?}");
+                let mut read = a[..a.len() - 1].to_vec();
+                assert_eq!(decode_reply(&mut read), Ok((tag, reply)));
+            }
+        }
     }
 }

@@ -54,8 +54,8 @@ fn le32(b: &[u8], at: usize) -> u32 {
 }
 
 fn put(b: &mut [u8], at: usize, bytes: &[u8]) {
-    if let Some(d) = b.get_mut(at..at.saturating_add(bytes.len())) {
-        d.copy_from_slice(bytes);
+    for (d, s) in b.iter_mut().skip(at).zip(bytes) {
+        *d = *s;
     }
 }
 

@@ -38,7 +38,7 @@ fn append_units<F: NorFlash>(
     if p.fill > 0 {
         let free = p.unit.get_mut(p.fill..).unwrap_or(&mut []);
         let take = free.len().min(rest.len());
-        let (now, later) = rest.split_at(take);
+        let (now, later) = rest.split_at_checked(take).unwrap_or((rest, &[]));
         for (d, s) in free.iter_mut().zip(now) {
             *d = *s;
         }
@@ -53,7 +53,9 @@ fn append_units<F: NorFlash>(
         }
     }
     if p.fill == 0 {
-        let (whole, tail) = rest.split_at(rest.len() & !UNIT_MASK);
+        let (whole, tail) = rest
+            .split_at_checked(rest.len() & !UNIT_MASK)
+            .unwrap_or((&[], rest));
         if !whole.is_empty() {
             flash
                 .write(offset(blob_at, p.written)?, whole)
