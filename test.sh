@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Every test of the project, from a clean clone: installs what it needs (rustup targets for
-# Cortex-M0/M3, qemu-system-arm), checks formatting, lints (clippy -D warnings, also for the
-# no_std crate on Cortex-M), builds bas-embedded for thumbv6m and thumbv7m, builds and lints
-# the board crates (boards/*/: Raspberry Pi Pico, STM32F103 blue pill) and prints each ELF's
-# flash and RAM, checks the docs, and runs `cargo test --workspace` (unit, property,
-# end-to-end and QEMU tests).
+# Cortex-M0/M3/M4F, qemu-system-arm), checks formatting, lints (clippy -D warnings, also for
+# the no_std crate on Cortex-M), builds bas-embedded for thumbv6m, thumbv7m and (with its f32
+# arithmetic) thumbv7em-none-eabihf, builds and lints the board crates (boards/*/: Raspberry
+# Pi Pico, STM32F103 blue pill) and prints each ELF's flash and RAM, checks the docs, and
+# runs `cargo test --workspace` (unit, property, end-to-end and QEMU tests).
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -14,7 +14,7 @@ step "setup: Cortex-M targets and QEMU"
 if [ -f firmware-sim/setup-embedded.sh ]; then
   bash firmware-sim/setup-embedded.sh
 else
-  rustup target add thumbv7m-none-eabi thumbv6m-none-eabi
+  rustup target add thumbv7m-none-eabi thumbv6m-none-eabi thumbv7em-none-eabihf
 fi
 
 step "format"
@@ -32,6 +32,14 @@ for t in thumbv7m-none-eabi thumbv6m-none-eabi; do
     -- -D warnings
 done
 cargo clippy --quiet -p bas-embedded --target thumbv7m-none-eabi -- -D warnings
+# The Cortex-M4F (FPU): bas-embedded with its f32 arithmetic, also with only what an f32
+# firmware enables (arith-f32: general search, one kernel).
+cargo build --quiet --release -p bas-embedded --target thumbv7em-none-eabihf --features f32
+cargo clippy --quiet -p bas-embedded --target thumbv7em-none-eabihf --features f32 -- -D warnings
+for f in f32,poly,general-search f32,kernel-thesis,general-search f32,kernel-gaussian,general-search; do
+  cargo clippy --quiet -p bas-embedded --target thumbv7em-none-eabihf --no-default-features \
+    --features "$f" -- -D warnings
+done
 # The feature sets a firmware is built with (one per decision path and kernel).
 for f in poly,general-search kernel-thesis,general-search kernel-gaussian,general-search \
          kernel-gaussian kernel-gaussian,factor-tables; do
@@ -70,6 +78,7 @@ rustfmt --check --edition 2021 boards/build.rs
 step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded -p bas-train \
   --features bas-embedded/store
+RUSTDOCFLAGS="-D warnings" cargo doc --quiet --no-deps -p bas-embedded --features f32
 
 step "tests"
 cargo test --workspace

@@ -6,7 +6,7 @@ set -euo pipefail
 if command -v rustup >/dev/null 2>&1; then
   installed=$(rustup target list --installed)
   missing=()
-  for t in thumbv7m-none-eabi thumbv6m-none-eabi; do
+  for t in thumbv7m-none-eabi thumbv6m-none-eabi thumbv7em-none-eabihf; do
     grep -qx "$t" <<<"$installed" || missing+=("$t")
   done
   if [ ${#missing[@]} -gt 0 ]; then
@@ -14,7 +14,7 @@ if command -v rustup >/dev/null 2>&1; then
     rustup target add "${missing[@]}"
   fi
 else
-  echo "setup-embedded: rustup not found; install the targets thumbv7m-none-eabi and thumbv6m-none-eabi for your toolchain" >&2
+  echo "setup-embedded: rustup not found; install the targets thumbv7m-none-eabi, thumbv6m-none-eabi and thumbv7em-none-eabihf for your toolchain" >&2
 fi
 
 if ! command -v qemu-system-arm >/dev/null 2>&1; then

@@ -9,7 +9,9 @@
 //! experiments, the export report — gives the same codes for the same readings.
 use crate::action::{Action, ActionSpace};
 use crate::error::Error;
-use crate::num::Fixed;
+#[cfg(feature = "f32")]
+use crate::num::F32;
+use crate::num::{Arith, Fixed};
 use crate::policy::Policy;
 use crate::tables::Tables;
 use fixed::types::I16F16;
@@ -48,6 +50,15 @@ impl DecisionPath {
 /// flash on a microcontroller). `S` state variables, `D` action dimensions, `F` weights at
 /// most: capacities, checked against the blob's header when it loads.
 ///
+/// The arithmetic `A` is [`Fixed`] unless said otherwise (`Controller<'a, S, D, F>`, every
+/// type alias of the crate but the `…F32` ones). With the cargo feature `f32`,
+/// `Controller<'a, S, D, F, F32>` ([`F32Controller`](crate::F32Controller)) decides in IEEE
+/// single precision, for a core with an FPU: it loads the same blob, checks it the same
+/// way, converts the policy to f32 once ([`Policy::to_f32_into`]) and decides through the
+/// general search, whatever tables the blob carries (they are integer tables of the
+/// fixed-point arithmetic: a Gaussian blob with node tables decides in f32 by the general
+/// path, [`DecisionPath::General`]).
+///
 /// Load it once, into a `static` on a microcontroller ([`new`](Self::new) is `const`, and
 /// [`load`](Self::load) fills it in place, with no copy of the policy on the stack), then
 /// call [`decide`](Self::decide) at every control step:
@@ -66,10 +77,33 @@ impl DecisionPath {
 /// }
 /// ```
 #[derive(Debug)]
-pub struct Controller<'a, const S: usize, const D: usize, const F: usize> {
-    policy: Policy<Fixed, S, D, F>,
+pub struct Controller<'a, const S: usize, const D: usize, const F: usize, A: Arith = Fixed> {
+    policy: Policy<A, S, D, F>,
+    /// The blob's tables (fixed point only: empty in an f32 controller).
     tables: Tables<'a>,
     path: DecisionPath,
+}
+
+impl<const S: usize, const D: usize, const F: usize, A: Arith> Controller<'_, S, D, F, A> {
+    /// The path [`decide`](Self::decide) takes.
+    pub fn path(&self) -> DecisionPath {
+        self.path
+    }
+
+    /// The action space (ranges and resolution of the codes [`decide`](Self::decide) returns).
+    pub fn action_space(&self) -> &ActionSpace<D> {
+        &self.policy.action
+    }
+
+    /// Number of readings a decision takes.
+    pub fn state_len(&self) -> usize {
+        usize::from(self.policy.state_len)
+    }
+
+    /// The loaded policy (for inspection; decisions go through [`decide`](Self::decide)).
+    pub fn policy(&self) -> &Policy<A, S, D, F> {
+        &self.policy
+    }
 }
 
 impl<const S: usize, const D: usize, const F: usize> Default for Controller<'_, S, D, F> {
@@ -83,7 +117,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     /// [`load`](Self::load) succeeds).
     pub const fn new() -> Self {
         Controller {
-            policy: Policy::EMPTY,
+            policy: Policy::<Fixed, S, D, F>::EMPTY,
             tables: Tables::EMPTY,
             path: DecisionPath::Unloaded,
         }
@@ -188,26 +222,6 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             DecisionPath::General => self.policy.decide_general(readings),
             _ => Err(Error::Invalid("controller: no blob loaded")),
         }
-    }
-
-    /// The path [`decide`](Self::decide) takes.
-    pub fn path(&self) -> DecisionPath {
-        self.path
-    }
-
-    /// The action space (ranges and resolution of the codes [`decide`](Self::decide) returns).
-    pub fn action_space(&self) -> &ActionSpace<D> {
-        &self.policy.action
-    }
-
-    /// Number of readings a decision takes.
-    pub fn state_len(&self) -> usize {
-        usize::from(self.policy.state_len)
-    }
-
-    /// The loaded policy (for inspection; decisions go through [`decide`](Self::decide)).
-    pub fn policy(&self) -> &Policy<Fixed, S, D, F> {
-        &self.policy
     }
 
     /// What the blob's tables hold, e.g. "node tables for the top 8 level(s), …" (empty
@@ -333,6 +347,76 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             state_dx,
             dx: p.state_axes.len() as f64 * state_dx + p.action_axes.len() as f64 * unit,
             dt: p.state_axes.len().saturating_add(p.action_axes.len()) as f64 * unit,
+        }
+    }
+}
+
+#[cfg(feature = "f32")]
+impl<const S: usize, const D: usize, const F: usize> Default for Controller<'_, S, D, F, F32> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+#[cfg(feature = "f32")]
+impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F, F32> {
+    /// An f32 controller with nothing loaded ([`decide`](Self::decide) refuses until
+    /// [`load`](Self::load) succeeds).
+    pub const fn new() -> Self {
+        Controller {
+            policy: Policy::<F32, S, D, F>::EMPTY,
+            tables: Tables::EMPTY,
+            path: DecisionPath::Unloaded,
+        }
+    }
+
+    /// Load `blob` as the fixed-point controller does (header, CRC, capacities, the policy
+    /// and its consistency), then convert the policy to f32 into `self`
+    /// ([`Policy::to_f32_into`]). The blob's tables are not read (the CRC covers them; an
+    /// f32 decision does not use them). The fixed-point policy is decoded on the stack,
+    /// once. On `Err` the controller is left unloaded.
+    ///
+    /// ```
+    /// use bas_embedded::{AnyControllerF32, Error};
+    /// let mut c = AnyControllerF32::new();
+    /// assert_eq!(c.load(b"not a blob at all"), Err(Error::BadMagic));
+    /// assert!(c.decide(&[]).is_err());
+    /// ```
+    pub fn load(&mut self, blob: &'a [u8]) -> Result<(), Error> {
+        self.path = DecisionPath::Unloaded;
+        let mut fixed = Policy::<Fixed, S, D, F>::EMPTY;
+        fixed.load_blob(blob)?;
+        if !cfg!(feature = "general-search") {
+            return Err(Error::Invalid(
+                "blob: an f32 controller decides by the general search, which this build \
+                 leaves out (feature general-search)",
+            ));
+        }
+        fixed.to_f32_into(&mut self.policy);
+        self.path = DecisionPath::General;
+        Ok(())
+    }
+
+    /// The f32 controller loaded from `blob` (by value: on a host).
+    pub fn from_blob(blob: &'a [u8]) -> Result<Self, Error> {
+        let mut c = Self::new();
+        c.load(blob)?;
+        Ok(c)
+    }
+
+    /// The action for one set of readings, as the fixed-point controller's
+    /// [`decide`](Controller::decide) takes them (I16F16, converted to f32 as
+    /// [`reading_f32`](crate::num::reading_f32) says), decided in f32 through the general
+    /// search. Every call executes the same instructions whatever the readings (on a core
+    /// with an FPU: without one each f32 operation is a library call).
+    ///
+    /// `Err(StateLength)` when the count is wrong, `Err(Invalid)` when nothing is loaded.
+    #[inline(never)]
+    pub fn decide(&self, readings: &[I16F16]) -> Result<Action<D>, Error> {
+        match self.path {
+            #[cfg(feature = "general-search")]
+            DecisionPath::General => self.policy.decide_general(readings),
+            _ => Err(Error::Invalid("controller: no blob loaded")),
         }
     }
 }

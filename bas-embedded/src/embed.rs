@@ -34,6 +34,9 @@ pub struct Embedding {
     pub features: [&'static str; 2],
     /// The blob's length in bytes.
     pub len: usize,
+    /// Whether the controller decides in f32 (bas-embedded feature `f32`; see
+    /// [`in_f32`](Self::in_f32)).
+    pub f32: bool,
 }
 
 impl Embedding {
@@ -56,7 +59,20 @@ impl Embedding {
             path: controller.path(),
             features: [controller.path().cargo_feature(), kernel],
             len: blob.len(),
+            f32: false,
         })
+    }
+
+    /// The blob as an f32 controller (`F32Controller`, bas-embedded feature `f32`) decides
+    /// it: by the general search whatever tables it carries, so that path's feature, and the
+    /// generated controller type in f32.
+    pub fn in_f32(self) -> Embedding {
+        Embedding {
+            path: DecisionPath::General,
+            features: [DecisionPath::General.cargo_feature(), self.features[1]],
+            f32: true,
+            ..self
+        }
     }
 
     /// The first needed feature that `enabled` says the build lacks.
@@ -93,9 +109,10 @@ impl fmt::Display for Source<'_> {
         writeln!(f, "/// Weights of the embedded policy.")?;
         writeln!(f, "pub const WEIGHTS: usize = {};", e.weights)?;
         writeln!(f, "/// The controller type, sized exactly for the blob.")?;
+        let arith = if e.f32 { ", bas_embedded::F32" } else { "" };
         writeln!(
             f,
-            "pub type {} = bas_embedded::Controller<'static, STATE_LEN, DIMS, WEIGHTS>;",
+            "pub type {} = bas_embedded::Controller<'static, STATE_LEN, DIMS, WEIGHTS{arith}>;",
             self.controller
         )?;
         writeln!(f, "/// The blob, in flash, 4-byte aligned.")?;

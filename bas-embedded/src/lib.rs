@@ -88,6 +88,8 @@ pub use controller::{Controller, DecisionPath};
 pub use error::Error;
 pub use features::Features;
 pub use kernel::{kernel_available, Kernel};
+#[cfg(feature = "f32")]
+pub use num::F32;
 pub use num::{Arith, Fixed, F64};
 pub use policy::{Policy, PolicyParts, Search};
 
@@ -98,6 +100,17 @@ pub type BicycleController<'a> = Controller<'a, 4, 2, 128>;
 /// A controller of generous capacity for any built-in plant (host tools): 8 state
 /// variables, 4 action dimensions, 512 weights.
 pub type AnyController<'a> = Controller<'a, 8, 4, 512>;
+/// A controller deciding in f32 (cargo feature `f32`; for a core with an FPU): `S` state
+/// variables, `D` action dimensions, `F` weights.
+#[cfg(feature = "f32")]
+pub type F32Controller<'a, const S: usize, const D: usize, const F: usize> =
+    Controller<'a, S, D, F, F32>;
+/// [`PendulumController`] in f32.
+#[cfg(feature = "f32")]
+pub type PendulumControllerF32<'a> = F32Controller<'a, 2, 1, 64>;
+/// [`AnyController`] in f32.
+#[cfg(feature = "f32")]
+pub type AnyControllerF32<'a> = F32Controller<'a, 8, 4, 512>;
 /// Capacity for the pendulum: 2 state variables, 1 action dimension, 64 weights.
 pub type PendulumPolicy = Policy<Fixed, 2, 1, 64>;
 /// Capacity for the bicycle: 4 state variables, 2 action dimensions, 128 weights.

@@ -1,7 +1,9 @@
 //! Build script of the firmware: the board's memory layout and the embedded policy blob.
 //!
 //! - `memory.x`: from `BAS_MEMORY_X` (a path) if set, else the QEMU board of the target
-//!   (thumbv7m: lm3s6965evb, thumbv6m: microbit).
+//!   (thumbv7m: lm3s6965evb, thumbv6m: microbit, thumbv7em: mps2-an386).
+//! - The arithmetic: fixed point, or f32 with the feature `arith-f32` (the controller type
+//!   the embedding source names; an f32 controller decides every blob by the general search).
 //! - The policy: `BAS_POLICY` names a blob made by `bas-train export`. Its header (read by
 //!   bas-embedded's own `Header::read`) gives the capacities the firmware is built with
 //!   (state variables, action dimensions, weights), so the controller takes no more RAM than
@@ -35,6 +37,12 @@ fn main() {
             // QEMU microbit (nRF51822): 256 KiB flash; QEMU locks up with more than 16 KiB RAM.
             "MEMORY\n{\n  FLASH : ORIGIN = 0x00000000, LENGTH = 256K\n  RAM : ORIGIN = 0x20000000, LENGTH = 16K\n}\n".to_string()
         }
+        None if target.starts_with("thumbv7em") => {
+            // QEMU mps2-an386 (Cortex-M4F, hw/arm/mps2.c): ZBT SSRAM1, 4 MiB at 0x0, holds the
+            // code; ZBT SSRAM 2&3, 4 MiB at 0x20000000, the data. The firmware takes 64 KiB
+            // of the latter (the stack is painted and scanned at every run).
+            "MEMORY\n{\n  FLASH : ORIGIN = 0x00000000, LENGTH = 4M\n  RAM : ORIGIN = 0x20000000, LENGTH = 64K\n}\n".to_string()
+        }
         None => {
             // QEMU lm3s6965evb (LM3S6965): 256 KiB flash, 64 KiB RAM.
             "MEMORY\n{\n  FLASH : ORIGIN = 0x00000000, LENGTH = 256K\n  RAM : ORIGIN = 0x20000000, LENGTH = 64K\n}\n".to_string()
@@ -61,6 +69,12 @@ fn main() {
     // The blob's sizes, decision path and features, read by bas-embedded itself.
     let e = bas_embedded::embed::Embedding::of(&blob)
         .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
+    // In f32 (feature `arith-f32`) every blob decides by the general search.
+    let e = if env::var_os("CARGO_FEATURE_ARITH_F32").is_some() {
+        e.in_f32()
+    } else {
+        e
+    };
     let enabled = |f: &str| {
         let var = format!("CARGO_FEATURE_{}", f.to_uppercase().replace('-', "_"));
         env::var_os(var).is_some()

@@ -46,8 +46,8 @@ enum Command {
         /// The policy blob (from `bas-train export`).
         #[arg(long)]
         policy: PathBuf,
-        /// The target: thumbv7m-none-eabi (Cortex-M3, lm3s6965evb) or thumbv6m-none-eabi
-        /// (Cortex-M0, microbit).
+        /// The target: thumbv7m-none-eabi (Cortex-M3, lm3s6965evb), thumbv6m-none-eabi
+        /// (Cortex-M0, microbit) or thumbv7em-none-eabihf (Cortex-M4F, mps2-an386).
         #[arg(long, value_enum)]
         target: firmware_sim::qemu::Target,
         /// The plant of the golden trace (default: from the blob's shape).
@@ -71,6 +71,10 @@ enum Command {
         /// The search the firmware runs: the blob's, or exhaustive over every action.
         #[arg(long, value_enum, default_value = "blob")]
         search: firmware_sim::qemu::SearchArg,
+        /// The arithmetic the firmware decides in: fixed point (every core) or f32 (a core
+        /// with an FPU: thumbv7em-none-eabihf); the host's reference decides in the same.
+        #[arg(long, value_enum, default_value = "fixed")]
+        arith: firmware_sim::qemu::ArithArg,
         /// Print the report as one JSON object on the last line.
         #[arg(long)]
         json: bool,
@@ -117,6 +121,7 @@ fn run() -> Result<()> {
             states,
             seed,
             search,
+            arith,
             trace,
             codes_out,
             json,
@@ -126,16 +131,18 @@ fn run() -> Result<()> {
             opts.states = states;
             opts.seed = seed;
             opts.search = search;
+            opts.arith = arith;
             opts.trace = trace;
             opts.codes_out = codes_out.clone();
             let r = firmware_sim::qemu::run(&opts)?;
             println!(
-                "{} on {} ({}), {} kernel, {} search: {} decisions, {} differ from the host; \
+                "{} on {} ({}, {:?}), {} kernel, {} search: {} decisions, {} differ from the host; \
                  {}..{} instructions per decision (mean {:.1}; QEMU instructions, not cycles); \
                  flash {} B, static RAM {} B, stack {} B (decisions alone {} B); blob {} B",
                 r.trace_file.as_deref().unwrap_or(&r.domain),
                 r.target.triple(),
                 r.machine,
+                r.arith,
                 r.kernel,
                 r.search,
                 r.decisions,

@@ -26,9 +26,20 @@ use serde::{de::DeserializeOwned, Serialize};
 use crate::kernel::Kernel;
 
 pub(crate) mod branchless;
+#[cfg(feature = "f32")]
+mod f32;
 mod fixed_point;
 mod float;
 
+#[cfg(all(feature = "f32", feature = "kernel-gaussian"))]
+pub use self::f32::gaussian_f32;
+#[cfg(all(feature = "f32", feature = "kernel-thesis"))]
+pub use self::f32::thesis_f32;
+#[cfg(feature = "f32")]
+pub use self::f32::{
+    coef_f32, coord_f32, reading_f32, step_f32, F32, GAUSSIAN_KERNEL_ERROR_F32,
+    THESIS_KERNEL_ERROR_F32, T_MAX_F32,
+};
 pub(crate) use branchless::abs_masked;
 pub use fixed_point::{input_from_f32, input_from_f64, Fixed};
 pub use float::F64;
@@ -45,12 +56,14 @@ pub const MAX_WEIGHTS: usize = 512;
 /// Largest weight magnitude, raw, after the exporter's scaling (2^23).
 pub const WEIGHT_RAW_MAX: i32 = 1 << 23;
 
-/// The sealed supertrait of [`Arith`]: the crate's two instances are the only ones (the
+/// The sealed supertrait of [`Arith`]: the crate's instances are the only ones (the
 /// controller's error bounds are stated for them).
 mod sealed {
     pub trait Sealed {}
     impl Sealed for super::F64 {}
     impl Sealed for super::Fixed {}
+    #[cfg(feature = "f32")]
+    impl Sealed for super::F32 {}
 }
 
 /// The numbers a policy is computed in. See the module docs for the formats.

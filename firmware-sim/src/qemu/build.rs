@@ -50,9 +50,28 @@ impl Drop for DirLock {
     }
 }
 
-/// Cargo features of the firmware for a policy: only the kernel table (and the feature family)
-/// it uses is linked.
-pub(super) fn firmware_features(controller: &AnyController<'_>) -> &'static str {
+/// Cargo features of the firmware for a policy and an arithmetic: only the kernel table (and
+/// the feature family) it uses is linked; in f32 (`arith-f32`) every blob decides by the
+/// general search.
+pub(super) fn firmware_features(controller: &AnyController<'_>, arith: ArithArg) -> String {
+    match arith {
+        ArithArg::Fixed => fixed_features(controller).to_string(),
+        ArithArg::F32 => {
+            let kernel = match controller.policy().features() {
+                Features::Rbf {
+                    kernel: Kernel::Thesis,
+                    ..
+                } => "kernel-thesis",
+                Features::Rbf { .. } => "kernel-gaussian",
+                Features::Poly { .. } => "poly",
+            };
+            format!("arith-f32,{kernel},general-search")
+        }
+    }
+}
+
+/// [`firmware_features`] in fixed point.
+fn fixed_features(controller: &AnyController<'_>) -> &'static str {
     let general = match controller.path() {
         DecisionPath::NodeTables => return "kernel-gaussian",
         DecisionPath::Factored => return "kernel-gaussian,factor-tables",

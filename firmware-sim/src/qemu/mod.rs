@@ -6,13 +6,16 @@
 //!    states (zero, saturated readings) — or, with [`QemuOptions::trace`], reads the user's
 //!    states from a file in `bas-train act`'s line format and converts them as the firmware's
 //!    rule says (saturation, NaN reads as 0);
-//! 2. computes the host's fixed-point decision for every state of the trace
-//!    (`bas_embedded::Controller::decide`, the decision `act` makes; bas-embedded, the same code
-//!    the firmware runs);
+//! 2. computes the host's decision for every state of the trace in the arithmetic the
+//!    firmware runs ([`QemuOptions::arith`]): fixed point (`bas_embedded::Controller::decide`,
+//!    the decision `act` makes) or f32 (`bas_embedded::F32Controller::decide`, the same f32
+//!    code the firmware runs, on the host's SSE unit); bas-embedded, the same code the
+//!    firmware runs;
 //! 3. builds the firmware crate (`firmware-sim/firmware`, its own workspace) in release for
 //!    the target with the blob embedded (`BAS_POLICY`), in the shared target directory
 //!    `target/firmware`;
-//! 4. runs it on QEMU (`lm3s6965evb` for thumbv7m, `microbit` for thumbv6m) with
+//! 4. runs it on QEMU (`lm3s6965evb` for thumbv7m, `microbit` for thumbv6m, `mps2-an386`
+//!    for thumbv7em-none-eabihf, a Cortex-M4F) with
 //!    `-icount shift=10`, the trace fed through semihosting, and reads back every decision's
 //!    codes, PWM duty and SysTick ticks;
 //! 5. turns ticks into instructions (the firmware times two spin loops of known length), and
@@ -29,7 +32,7 @@ use std::time::{Duration, Instant};
 use anyhow::{anyhow, bail, Context, Result};
 use bas_embedded::num::input_from_f64;
 use bas_embedded::pwm::DutyScale;
-use bas_embedded::{AnyPolicy, Features, Search};
+use bas_embedded::{AnyControllerF32, AnyPolicy, Features, Search};
 use bas_train::act::{answer_line, read_states};
 use bas_train::eval::load_controller;
 use bas_train::plant::Domain;
@@ -51,7 +54,7 @@ use protocol::{parse_output, ticks_per_instruction};
 use trace::trace_bytes;
 pub use trace::{golden_trace, infer_domain};
 
-/// The two Cortex-M targets and their QEMU boards.
+/// The Cortex-M targets and their QEMU boards.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
 pub enum Target {
     /// Cortex-M3 on QEMU's lm3s6965evb.
@@ -62,6 +65,10 @@ pub enum Target {
     #[value(name = "thumbv6m-none-eabi")]
     #[serde(rename = "thumbv6m-none-eabi")]
     Thumbv6m,
+    /// Cortex-M4F (single-precision FPU) on QEMU's mps2-an386.
+    #[value(name = "thumbv7em-none-eabihf")]
+    #[serde(rename = "thumbv7em-none-eabihf")]
+    Thumbv7em,
 }
 
 impl Target {
@@ -70,6 +77,7 @@ impl Target {
         match self {
             Target::Thumbv7m => "thumbv7m-none-eabi",
             Target::Thumbv6m => "thumbv6m-none-eabi",
+            Target::Thumbv7em => "thumbv7em-none-eabihf",
         }
     }
     /// QEMU's `-machine` and `-cpu`.
@@ -77,8 +85,32 @@ impl Target {
         match self {
             Target::Thumbv7m => ("lm3s6965evb", "cortex-m3"),
             Target::Thumbv6m => ("microbit", "cortex-m0"),
+            Target::Thumbv7em => ("mps2-an386", "cortex-m4"),
         }
     }
+    /// The SysTick clock (the core's) of the QEMU board where its source says it: mps2-an386
+    /// runs at 25 MHz (`SYSCLK_FRQ` in QEMU's hw/arm/mps2.c). The calibration snaps to it.
+    pub fn core_clock_hz(self) -> Option<u64> {
+        match self {
+            Target::Thumbv7em => Some(25_000_000),
+            _ => None,
+        }
+    }
+    /// Whether the core has a floating-point unit (what `--arith f32` needs).
+    pub fn has_fpu(self) -> bool {
+        matches!(self, Target::Thumbv7em)
+    }
+}
+
+/// The arithmetic the firmware decides in.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ArithArg {
+    /// Fixed point (`bas_embedded::Controller`): every core.
+    #[default]
+    Fixed,
+    /// IEEE single precision (`bas_embedded::F32Controller`): a core with an FPU.
+    F32,
 }
 
 /// Which search the firmware runs.
@@ -106,6 +138,8 @@ pub struct QemuOptions {
     pub seed: u64,
     /// Search override.
     pub search: SearchArg,
+    /// The arithmetic of the firmware (and of the host's reference decisions).
+    pub arith: ArithArg,
     /// Give up on QEMU after this long.
     pub timeout: Duration,
     /// The user's states (one per line, as `bas-train act` reads them) instead of the golden
@@ -125,6 +159,7 @@ impl QemuOptions {
             states: 1200,
             seed: 7,
             search: SearchArg::Blob,
+            arith: ArithArg::Fixed,
             timeout: Duration::from_secs(300),
             trace: None,
             codes_out: None,
@@ -139,6 +174,8 @@ pub struct QemuReport {
     pub target: Target,
     /// QEMU machine.
     pub machine: &'static str,
+    /// The arithmetic the firmware decided in (`fixed` or `f32`).
+    pub arith: ArithArg,
     /// Plant of the golden trace (with a user's trace: the `--domain` the blob's shape was
     /// checked against, if one was given).
     pub domain: String,
@@ -148,11 +185,12 @@ pub struct QemuReport {
     pub kernel: String,
     /// Search the firmware ran.
     pub search: String,
-    /// The blob's decision path (`General`, `NodeTables`, `Factored`).
+    /// The path the firmware's decisions took (`General`, `NodeTables`, `Factored`; an f32
+    /// controller decides every blob by `General`).
     pub decision_path: String,
     /// Decisions made on the target (one per trace state).
     pub decisions: usize,
-    /// Decisions whose codes differ from the host's fixed-point decision.
+    /// Decisions whose codes differ from the host's decision in the same arithmetic.
     pub mismatches: usize,
     /// Decisions whose PWM duty differs from the host's scaling of the host's codes.
     pub pwm_mismatches: usize,
@@ -187,6 +225,13 @@ pub struct QemuReport {
 
 /// Build, run and compare; see the module docs.
 pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
+    if opts.arith == ArithArg::F32 && !opts.target.has_fpu() {
+        bail!(
+            "--arith f32 needs a core with an FPU (--target thumbv7em-none-eabihf): on {} every \
+             f32 operation would be a library call, neither fast nor constant-time",
+            opts.target.triple()
+        );
+    }
     check_prerequisites(opts.target)?;
     let bytes = std::fs::read(&opts.policy)
         .with_context(|| format!("cannot read policy blob {}", opts.policy.display()))?;
@@ -267,18 +312,32 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     if host.policy() != &by_value {
         bail!("the in-place and the by-value decoders load different policies from the blob");
     }
+    // In f32: the host's f32 controller, the same code as the firmware's.
+    let host_f32 = match opts.arith {
+        ArithArg::Fixed => None,
+        ArithArg::F32 => Some(AnyControllerF32::from_blob(&blob).map_err(|e| anyhow!("{e}"))?),
+    };
     let expected: Vec<Vec<u16>> = trace
         .iter()
         .map(|s| {
-            host.decide(s)
-                .map(|a| a.codes.to_vec())
-                .map_err(|e| anyhow!("the host refuses a trace state: {e}"))
+            match &host_f32 {
+                None => host.decide(s),
+                Some(c) => c.decide(s),
+            }
+            .map(|a| a.codes.to_vec())
+            .map_err(|e| anyhow!("the host refuses a trace state: {e}"))
         })
         .collect::<Result<_>>()?;
+    let decision_path = host_f32.as_ref().map_or(host.path(), |c| c.path());
 
     let elf = run_dir.join("bas-firmware.elf");
     let t0 = Instant::now();
-    build_firmware(&blob_path, firmware_features(&host), opts.target, &elf)?;
+    build_firmware(
+        &blob_path,
+        &firmware_features(&host, opts.arith),
+        opts.target,
+        &elf,
+    )?;
     let build_seconds = t0.elapsed().as_secs_f64();
     let (flash_bytes, static_ram_bytes) = elf_footprint(&std::fs::read(&elf)?)?;
 
@@ -303,7 +362,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
         }
         bas_train::write_atomic(path, text.as_bytes())?;
     }
-    let ratio = ticks_per_instruction(&out.cal)?;
+    let ratio = ticks_per_instruction(&out.cal, opts.target.core_clock_hz())?;
     let empty = out.cal[0] as f64;
     let instr = |ticks: u64| ((ticks as f64 - empty) / ratio).round().max(0.0) as u64;
     let counts: Vec<u64> = out.decisions.iter().map(|d| instr(d.2)).collect();
@@ -319,6 +378,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
     Ok(QemuReport {
         target: opts.target,
         machine: opts.target.machine().0,
+        arith: opts.arith,
         domain: domain
             .map_or("(none: the user's trace)", |d| d.plant().name())
             .to_string(),
@@ -328,7 +388,7 @@ pub fn run(opts: &QemuOptions) -> Result<QemuReport> {
             Features::Poly { .. } => "poly".into(),
         },
         search: format!("{:?}", host.policy().search()).to_lowercase(),
-        decision_path: format!("{:?}", host.path()),
+        decision_path: format!("{decision_path:?}"),
         decisions: out.decisions.len(),
         mismatches,
         pwm_mismatches,

@@ -54,7 +54,7 @@ pub fn check_prerequisites(target: Target) -> Result<()> {
     if !out.status.success() || !has_core {
         bail!(
             "the Rust target {t} is not installed: run firmware-sim/setup-embedded.sh \
-             (or `rustup target add thumbv7m-none-eabi thumbv6m-none-eabi`)",
+             (or `rustup target add thumbv7m-none-eabi thumbv6m-none-eabi thumbv7em-none-eabihf`)",
             t = target.triple()
         );
     }

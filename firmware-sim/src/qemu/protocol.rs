@@ -43,15 +43,23 @@ pub(super) fn parse_output(text: &str, dims: usize) -> Result<FirmwareOutput> {
     Ok(out)
 }
 
-/// Ticks per instruction: the calibration's ratio, snapped to a whole-kHz SysTick clock
-/// (each instruction is 1.024 µs of virtual time with `-icount shift=10`) when it is within
-/// 0.1 % of one, so that every count is exact.
-pub(super) fn ticks_per_instruction(cal: &[u64]) -> Result<f64> {
+/// Ticks per instruction: the calibration's ratio, snapped to the board's known SysTick clock
+/// `clock_hz` (each instruction is 1.024 µs of virtual time with `-icount shift=10`) when it
+/// is within 0.1 % of it, else to a whole-kHz clock when within 0.1 % of one, so that every
+/// count is exact. (The spin loops' ratio is a few instructions in 10^5 off under QEMU: on a
+/// 25 MHz core that is nearer 25,001 kHz than 25,000, hence the known clock.)
+pub(super) fn ticks_per_instruction(cal: &[u64], clock_hz: Option<u64>) -> Result<f64> {
     let (short, long, instr) = (cal[1] as f64, cal[2] as f64, cal[3] as f64);
     if long <= short || instr <= 0.0 {
         bail!("the firmware's calibration is inconsistent: {cal:?}");
     }
     let raw = (long - short) / instr;
+    if let Some(hz) = clock_hz {
+        let known = hz as f64 * 1.024e-6;
+        if (known - raw).abs() < raw * 1e-3 {
+            return Ok(known);
+        }
+    }
     let khz = (raw / 1.024e-3).round();
     let snapped = khz * 1.024e-3;
     Ok(if (snapped - raw).abs() < raw * 1e-3 {
