@@ -52,9 +52,9 @@ impl DecisionPath {
 ///
 /// The arithmetic `A` is [`Fixed`] unless said otherwise (`Controller<'a, S, D, F>`, every
 /// type alias of the crate but the `…F32` ones). With the cargo feature `f32`,
-/// `Controller<'a, S, D, F, F32>` ([`F32Controller`](crate::F32Controller)) decides in IEEE
+/// `Controller<'a, S, D, F, F32>` (`F32Controller`) decides in IEEE
 /// single precision, for a core with an FPU: it loads the same blob, checks it the same
-/// way, converts the policy to f32 once ([`Policy::to_f32_into`]) and decides through the
+/// way, converts the policy to f32 once (`Policy::to_f32_into`) and decides through the
 /// general search, whatever tables the blob carries (they are integer tables of the
 /// fixed-point arithmetic: a Gaussian blob with node tables decides in f32 by the general
 /// path, [`DecisionPath::General`]).

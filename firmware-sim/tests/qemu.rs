@@ -1,6 +1,8 @@
 //! The controller as Cortex-M firmware under QEMU: the same decisions as the host for every
 //! state of a golden trace, the same instruction count for every state, on Cortex-M3
-//! (thumbv7m-none-eabi, lm3s6965evb) and Cortex-M0 (thumbv6m-none-eabi, microbit); and, for
+//! (thumbv7m-none-eabi, lm3s6965evb) and Cortex-M0 (thumbv6m-none-eabi, microbit), and on the
+//! Cortex-M4F (thumbv7em-none-eabihf, mps2-an386) in both arithmetics, fixed point and f32
+//! (each against the host's controller of the same arithmetic); and, for
 //! every kind of blob the exporter writes (thesis-kernel, Gaussian-kernel and `--features
 //! full` pendulum, bicycle, double integrator), `bas-train act`'s answers equal the
 //! firmware's (`firmware-sim qemu --trace --codes-out`) bit for bit on a trace of closed-loop
@@ -22,7 +24,7 @@ use bas_train::eval::{blob_controller, episode, episode_rng, load_controller};
 use bas_train::export::export;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
-use firmware_sim::qemu::{self, QemuOptions, QemuReport, SearchArg, Target};
+use firmware_sim::qemu::{self, ArithArg, QemuOptions, QemuReport, SearchArg, Target};
 
 /// States per trace in these tests (the CLI's default is 1200).
 const STATES: usize = 300;
@@ -413,4 +415,125 @@ fn a_bad_trace_line_is_an_error_naming_file_line_and_field() {
     let at = format!("{}:2: expected 2 numbers, got 3", trace.display());
     assert!(!ok && err.contains(&at), "{err}");
     assert!(!codes_out.exists(), "a codes file was written");
+}
+
+/// The firmware on the Cortex-M4F (mps2-an386) in `arith`, over the golden trace.
+fn run_m4f(blob: &PathBuf, arith: ArithArg) -> QemuReport {
+    require_tools(Target::Thumbv7em);
+    let mut opts = QemuOptions::new(blob, Target::Thumbv7em);
+    opts.states = STATES;
+    opts.arith = arith;
+    qemu::run(&opts).unwrap_or_else(|e| panic!("firmware-sim qemu on the M4F ({arith:?}): {e:#}"))
+}
+
+/// What every M4F run must show: every decision and duty the host's (in the same
+/// arithmetic), one instruction count for every state, the board and arithmetic reported.
+fn check_m4f(r: &QemuReport, arith: ArithArg) {
+    println!(
+        "M4F {:?} {} ({}): {} decisions, {} mismatches, {}..{} instructions, flash {} B, \
+         static RAM {} B, stack {} B",
+        r.arith,
+        r.kernel,
+        r.decision_path,
+        r.decisions,
+        r.mismatches,
+        r.instructions_min,
+        r.instructions_max,
+        r.flash_bytes,
+        r.static_ram_bytes,
+        r.stack_bytes
+    );
+    assert_eq!(r.machine, "mps2-an386", "{r:?}");
+    assert_eq!(r.arith, arith, "{r:?}");
+    assert_eq!(r.decisions, STATES, "{r:?}");
+    assert_eq!(r.mismatches, 0, "decisions differ from the host: {r:?}");
+    assert_eq!(r.pwm_mismatches, 0, "PWM duty differs from the host: {r:?}");
+    assert_eq!(
+        r.instructions_min, r.instructions_max,
+        "instruction count depends on the state: {r:?}"
+    );
+    assert!(r.instructions_min > 100, "implausible count: {r:?}");
+    // The calibration snapped to the board's 25 MHz clock: exact counts.
+    assert_eq!(r.ticks_per_instruction, 25.6, "{r:?}");
+    if arith == ArithArg::F32 {
+        assert_eq!(
+            r.decision_path, "General",
+            "f32 decides by the general search: {r:?}"
+        );
+    }
+}
+
+/// Both arithmetics of the thesis pendulum on the Cortex-M4F, in one test (the README's
+/// comparison): bit for bit against the host, constant time.
+#[test]
+fn pendulum_on_cortex_m4f_fixed_and_f32() {
+    let fixed = run_m4f(pendulum(), ArithArg::Fixed);
+    check_m4f(&fixed, ArithArg::Fixed);
+    let single = run_m4f(pendulum(), ArithArg::F32);
+    check_m4f(&single, ArithArg::F32);
+}
+
+/// A Gaussian blob with node tables: fixed point takes them, f32 the general search.
+#[test]
+fn gaussian_pendulum_on_cortex_m4f_fixed_and_f32() {
+    let fixed = run_m4f(pendulum_gaussian(), ArithArg::Fixed);
+    check_m4f(&fixed, ArithArg::Fixed);
+    assert_eq!(fixed.decision_path, "NodeTables", "{fixed:?}");
+    check_m4f(&run_m4f(pendulum_gaussian(), ArithArg::F32), ArithArg::F32);
+}
+
+/// Two action dimensions and polynomial features in f32 on the Cortex-M4F.
+#[test]
+fn bicycle_and_double_integrator_on_cortex_m4f_in_f32() {
+    check_m4f(&run_m4f(bicycle(), ArithArg::F32), ArithArg::F32);
+    check_m4f(&run_m4f(double_integrator(), ArithArg::F32), ArithArg::F32);
+}
+
+/// The exhaustive search in f32 (256 leaves, the later of equal maxima wins by a mask).
+#[test]
+fn exhaustive_search_on_cortex_m4f_in_f32() {
+    require_tools(Target::Thumbv7em);
+    let mut opts = QemuOptions::new(pendulum(), Target::Thumbv7em);
+    opts.states = 20;
+    opts.search = SearchArg::Exhaustive;
+    opts.arith = ArithArg::F32;
+    let r = qemu::run(&opts).unwrap_or_else(|e| panic!("{e:#}"));
+    assert_eq!((r.decisions, r.mismatches), (20, 0), "{r:?}");
+    assert_eq!(r.instructions_min, r.instructions_max, "{r:?}");
+}
+
+/// `--arith f32` on a core without an FPU is refused, naming the target that has one.
+#[test]
+fn f32_on_a_core_without_fpu_is_refused() {
+    let mut opts = QemuOptions::new(pendulum(), Target::Thumbv7m);
+    opts.arith = ArithArg::F32;
+    let e = qemu::run(&opts).unwrap_err().to_string();
+    assert!(e.contains("thumbv7em-none-eabihf"), "{e}");
+}
+
+/// The acceptance check through the command line: `--target thumbv7em-none-eabihf --arith
+/// fixed|f32 --json`, the last line's fields.
+#[test]
+fn cortex_m4f_via_the_cli() {
+    require_tools(Target::Thumbv7em);
+    for arith in ["fixed", "f32"] {
+        let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
+            .args([
+                "qemu",
+                "--target",
+                "thumbv7em-none-eabihf",
+                "--arith",
+                arith,
+            ])
+            .args(["--states", "100", "--json", "--policy"])
+            .arg(pendulum())
+            .output()
+            .unwrap();
+        let (text, v) = json_last(out);
+        assert_eq!(v["machine"], "mps2-an386", "{text}");
+        assert_eq!(v["arith"], arith, "{text}");
+        assert_eq!(v["decisions"], 100, "{text}");
+        assert_eq!(v["mismatches"], 0, "{text}");
+        assert_eq!(v["instructions_min"], v["instructions_max"], "{text}");
+    }
 }

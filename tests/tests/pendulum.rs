@@ -124,3 +124,60 @@ fn same_seed_gives_the_same_model_and_blob() {
     );
     assert_eq!(&export(&again).unwrap().0, blob);
 }
+
+/// The f32 controller (what a Cortex-M4F runs with `--arith f32`) against f64 on the same
+/// blob's weights (dequantised) and the same readings, and against the fixed-point
+/// controller, on 10^4 closed-loop states: the rates are printed; the bound asserted is the
+/// fixed-point controller's own (≥ 99 % the same code as f64), and every f32 decision is
+/// within one code of f64's on at least 99.9 % of the states. The kernels' own bounds are
+/// tested in bas-embedded (`num::f32`).
+#[test]
+fn f32_controller_agrees_with_f64_and_fixed_point_on_closed_loop_states() {
+    use bas_embedded::num::input_from_f64;
+    use bas_embedded::AnyControllerF32;
+    let (_, blob) = trained();
+    let fixed = load_controller(blob).unwrap();
+    let single = AnyControllerF32::from_blob(blob).unwrap();
+    let float = fixed.policy().dequantise();
+    let plant = Domain::Pendulum.plant();
+    let ctl = blob_controller(&fixed);
+    let mut states = Vec::new();
+    for i in 0..4 {
+        let mut rng = eval::episode_rng(11, i);
+        eval::episode(plant.as_ref(), &ctl, &mut rng, 2500, |s| {
+            states.push(s.to_vec())
+        });
+    }
+    assert_eq!(states.len(), 10_000);
+    let (mut same_f64, mut near_f64, mut same_fixed, mut fixed_f64) = (0usize, 0usize, 0, 0);
+    for s in &states {
+        let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+        let a = single.decide(&input).unwrap().codes[0];
+        let b = float.decide(&eval::readings(s)).unwrap().codes[0];
+        let c = fixed.decide(&input).unwrap().codes[0];
+        same_f64 += usize::from(a == b);
+        near_f64 += usize::from(a.abs_diff(b) <= 1);
+        same_fixed += usize::from(a == c);
+        fixed_f64 += usize::from(c == b);
+    }
+    let pct = |n: usize| 100.0 * n as f64 / states.len() as f64;
+    println!(
+        "f32 against f64: the same code on {:.2} %, within one code on {:.2} %; f32 against \
+         fixed point: {:.2} %; fixed point against f64: {:.2} %",
+        pct(same_f64),
+        pct(near_f64),
+        pct(same_fixed),
+        pct(fixed_f64)
+    );
+    assert!(pct(same_f64) >= 99.0, "{:.2} %", pct(same_f64));
+    assert!(pct(near_f64) >= 99.9, "{:.2} %", pct(near_f64));
+    // The f32 controller balances the pendulum like the fixed-point one.
+    let f32_ctl = |s: &[f64]| {
+        let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
+        let code = single.decide(&input).unwrap().codes[0];
+        vec![single.policy().action_value(0, code)]
+    };
+    let report = evaluate(plant.as_ref(), &f32_ctl, 20, 7);
+    println!("f32 controller: mean return {:.1}", report.mean_return);
+    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
+}

@@ -27,7 +27,7 @@ use crate::kernel::Kernel;
 
 pub(crate) mod branchless;
 #[cfg(feature = "f32")]
-mod f32;
+pub mod f32;
 mod fixed_point;
 mod float;
 
