@@ -47,6 +47,15 @@
 //!
 //! (The trainer's `f64` twin, [`F64`], reads a NaN *coordinate* as 0; only the fixed-point
 //! path above runs on the microcontroller.)
+//!
+//! # On a core with an FPU
+//!
+//! With the cargo feature `f32` the crate has a third arithmetic, `F32` (IEEE single
+//! precision, module `num::f32`: its conversions from the blob, its kernels and their bounds),
+//! and `F32Controller` decides in it: the same blob, the same I16F16 readings and the same
+//! rule for them, bit for bit the same decisions on the host as on a Cortex-M4F, in the same
+//! instruction count for every state. Fixed point stays the default (`Controller<'a, S, D,
+//! F>`) and costs fewer instructions on the same core (README, "The FPU path").
 #![cfg_attr(not(test), no_std)]
 // Tests may panic: that is how they fail.
 #![cfg_attr(

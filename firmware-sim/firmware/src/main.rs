@@ -1,5 +1,9 @@
 //! Golden-trace harness: the bas-embedded controller on a Cortex-M under QEMU.
 //!
+//! The controller is fixed point, or with the feature `arith-f32` bas-embedded's f32
+//! controller (`thumbv7em-none-eabihf`, QEMU's mps2-an386: a Cortex-M4F, whose FPU
+//! cortex-m-rt enables before `main`); `build.rs` names the type (`FwController`).
+//!
 //! The policy blob is embedded at build time (`BAS_POLICY`, see `build.rs`). The states of
 //! the trace are read one at a time from the host file `trace.bin` through semihosting (so
 //! the trace takes no flash and the firmware is the same for any trace). For every state the
