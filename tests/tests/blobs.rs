@@ -182,6 +182,17 @@ fn a_firmware_build_reads_each_real_blob() {
             src.contains(&format!("Aligned<[u8; {}]>", b.len())),
             "{src}"
         );
+        assert!(!e.f32 && src.contains("WEIGHTS>;"), "{src}");
+        // In f32 (the firmware's `arith-f32`): the general search whatever the tables, and
+        // the controller type in f32.
+        let f = e.in_f32();
+        assert_eq!(
+            (f.path, f.features),
+            (DecisionPath::General, ["general-search", features[1]]),
+            "{domain:?}"
+        );
+        let src = f.source("Fw", "p.bas").to_string();
+        assert!(src.contains("WEIGHTS, bas_embedded::F32>;"), "{src}");
     }
     assert!(Embedding::of(b"not a blob").is_err());
 }
