@@ -12,7 +12,7 @@
 use fixed::types::{I12F20, I24F40, I8F24};
 use heapless::Vec;
 
-use crate::action::{ActionSpace, Dimension};
+use crate::action::Dimension;
 use crate::blob::{check_blob, HEADER_LEN};
 use crate::error::Error;
 use crate::features::Features;
@@ -91,22 +91,6 @@ fn push<T, const N: usize>(v: &mut Vec<T, N>, x: T) -> Option<()> {
 }
 
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
-    /// A policy with nothing in it, to be filled by [`load_blob`](Self::load_blob) (it does
-    /// not validate as it is).
-    pub const EMPTY: Self = Policy {
-        action: ActionSpace { dims: Vec::new() },
-        search: Search::BinaryV,
-        state_len: 0,
-        state_axes: Vec::new(),
-        action_axes: Vec::new(),
-        features: Features::Rbf {
-            kernel: Kernel::Thesis,
-            centres: Vec::new(),
-        },
-        weights: Vec::new(),
-        weight_exp: 0,
-    };
-
     /// [`from_blob`](Self::from_blob) into `self`, in place: the same checks, the same
     /// errors, the same policy, but no copy of the policy on the stack (for a `static` on a
     /// microcontroller). On `Err`, `self` is left empty.
@@ -257,7 +241,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::AnyPolicy;
+    use crate::{ActionSpace, AnyPolicy};
 
     /// A small valid policy of each feature family, through `to_blob`.
     fn blobs() -> std::vec::Vec<std::vec::Vec<u8>> {

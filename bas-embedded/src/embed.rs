@@ -6,8 +6,6 @@ use core::fmt;
 
 use crate::controller::DecisionPath;
 use crate::error::Error;
-use crate::features::Features;
-use crate::kernel::Kernel;
 
 /// A blob as a firmware build sees it.
 ///
@@ -44,14 +42,7 @@ impl Embedding {
     pub fn of(blob: &[u8]) -> Result<Embedding, Error> {
         let header = crate::blob::Header::read(blob)?;
         let controller = crate::AnyController::from_blob(blob)?;
-        let kernel = match controller.policy().features() {
-            Features::Rbf {
-                kernel: Kernel::Thesis,
-                ..
-            } => "kernel-thesis",
-            Features::Rbf { .. } => "kernel-gaussian",
-            Features::Poly { .. } => "poly",
-        };
+        let kernel = controller.policy().features().cargo_feature();
         Ok(Embedding {
             state_len: usize::from(header.state_len),
             dims: usize::from(header.action_dims),

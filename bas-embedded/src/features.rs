@@ -54,6 +54,18 @@ impl<A: Arith> Features<A> {
             Features::Poly { terms } => terms.len(),
         }
     }
+    /// The cargo feature of bas-embedded that links this map's kernel table (or the
+    /// polynomials): what a firmware for it must enable.
+    pub fn cargo_feature(&self) -> &'static str {
+        match self {
+            Features::Rbf {
+                kernel: Kernel::Thesis,
+                ..
+            } => "kernel-thesis",
+            Features::Rbf { .. } => "kernel-gaussian",
+            Features::Poly { .. } => "poly",
+        }
+    }
     /// Whether the map has no features (never true of a valid policy).
     pub fn is_empty(&self) -> bool {
         self.len() == 0

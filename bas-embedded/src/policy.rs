@@ -170,6 +170,22 @@ pub struct PolicyParts<A: Arith, const S: usize, const D: usize, const F: usize>
 }
 
 impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F> {
+    /// A policy with nothing in it, to be filled in place (by `load_blob` in fixed point,
+    /// `to_f32_into` in f32); it does not validate as it is.
+    pub const EMPTY: Self = Policy {
+        action: ActionSpace { dims: Vec::new() },
+        search: Search::BinaryV,
+        state_len: 0,
+        state_axes: Vec::new(),
+        action_axes: Vec::new(),
+        features: Features::Rbf {
+            kernel: crate::kernel::Kernel::Thesis,
+            centres: Vec::new(),
+        },
+        weights: Vec::new(),
+        weight_exp: 0,
+    };
+
     const CAPACITY_OK: () = assert!(F <= MAX_WEIGHTS && D >= 1 && S >= 1);
 
     /// A policy from its parts, if they agree ([`validate`](Self::validate)).

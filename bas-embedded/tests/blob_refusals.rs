@@ -3,44 +3,22 @@
 //! build's capacities. (Every bit flip and truncation of a real blob, and which check
 //! refuses it, is the workspace's end-to-end test `tests/tests/blobs.rs`.)
 // Tests may panic and index: that is how they fail.
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::panic,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
+#![allow(clippy::restriction)] // the library's restriction lints (no unwrap, no indexing...)
+
+mod common;
 use bas_embedded::blob::{Header, CRC_LEN, FORMAT_VERSION, HEADER_LEN};
-use bas_embedded::features::Features;
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::{
-    ActionSpace, AnyPolicy, BicyclePolicy, Dimension, Error, Fixed, Kernel, PendulumPolicy, Policy,
+    ActionSpace, AnyPolicy, BicyclePolicy, Dimension, Error, Fixed, PendulumPolicy, Policy,
     PolicyParts, Search, F64,
 };
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
-fn grid(n: usize) -> heapless::Vec<f64, 8> {
-    (0..n)
-        .map(|i| {
-            if n == 1 {
-                0.0
-            } else {
-                -1.0 + 2.0 * i as f64 / (n - 1) as f64
-            }
-        })
-        .collect()
-}
-
 /// An RBF policy with `s` state variables (one coordinate), `dims` 8-bit action dimensions,
 /// `centres` per axis, exported as a blob (built with capacities 8 × 4 × 512).
 fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
-    let centres: heapless::Vec<heapless::Vec<f64, 8>, 6> =
-        centres.iter().map(|&n| grid(n)).collect();
-    let features = Features::<F64>::Rbf {
-        kernel: Kernel::Thesis,
-        centres,
-    };
+    let features = common::thesis_rbf(centres);
     let n = features.len();
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {

@@ -1,44 +1,21 @@
 //! The A/B policy store on a simulated NOR flash: a power cut at every byte written and
 //! every byte erased during an update, flipped bits, sequence numbers, refusals.
 // Tests may panic and index: that is how they fail.
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::panic,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
-use bas_embedded::features::Features;
+#![allow(clippy::restriction)] // the library's restriction lints (no unwrap, no indexing...)
+
+mod common;
 use bas_embedded::num::input_from_f32;
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::store::sim::{SimError, SimFlash};
 use bas_embedded::store::{Layout, PolicyStore, Slot, SlotHeader, StoreError, SLOT_HEADER_LEN};
 use bas_embedded::{
-    ActionSpace, AnyController, AnyPolicy, Dimension, Error, Kernel, Policy, PolicyParts, Search,
-    F64,
+    ActionSpace, AnyController, AnyPolicy, Dimension, Error, Policy, PolicyParts, Search, F64,
 };
-
-fn grid(n: usize) -> heapless::Vec<f64, 8> {
-    (0..n)
-        .map(|i| {
-            if n == 1 {
-                0.0
-            } else {
-                -1.0 + 2.0 * i as f64 / (n - 1) as f64
-            }
-        })
-        .collect()
-}
 
 /// A thesis-kernel RBF policy with two state variables, one 8-bit action dimension and
 /// `centres` per axis, exported as a blob (as `blob_refusals.rs` makes them).
 fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
-    let centres: heapless::Vec<heapless::Vec<f64, 8>, 6> =
-        centres.iter().map(|&n| grid(n)).collect();
-    let features = Features::<F64>::Rbf {
-        kernel: Kernel::Thesis,
-        centres,
-    };
+    let features = common::thesis_rbf(centres);
     let n = features.len();
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {

@@ -1,13 +1,7 @@
 //! The device's side of the serial update protocol, byte by byte through a `Receiver`:
 //! replies to good, garbled, repeated, out-of-order and premature frames.
 // Tests may panic and index: that is how they fail.
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::panic,
-    clippy::indexing_slicing,
-    clippy::arithmetic_side_effects
-)]
+#![allow(clippy::restriction)] // the library's restriction lints (no unwrap, no indexing...)
 use bas_embedded::store::frame::MAX_FRAME;
 use bas_embedded::store::protocol::{
     self, NackReason, Receiver, Reply, Request, MAX_CHUNK, NO_TAG,

@@ -64,29 +64,24 @@ fn blob_with(domain: Domain, kernel: Kernel, features: FeatureSet, episodes: usi
     path
 }
 
-fn pendulum() -> &'static PathBuf {
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    B.get_or_init(|| blob(Domain::Pendulum, Kernel::Thesis, 300))
+/// The test blobs, each trained and exported once per test run: `name => expression`.
+macro_rules! blobs {
+    ($($name:ident => $make:expr;)*) => {
+        $(
+            fn $name() -> &'static PathBuf {
+                static B: OnceLock<PathBuf> = OnceLock::new();
+                B.get_or_init(|| $make)
+            }
+        )*
+    };
 }
 
-fn pendulum_gaussian() -> &'static PathBuf {
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    B.get_or_init(|| blob(Domain::Pendulum, Kernel::Gaussian, 300))
-}
-
-fn pendulum_full() -> &'static PathBuf {
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    B.get_or_init(|| blob_with(Domain::Pendulum, Kernel::Gaussian, FeatureSet::Full, 300))
-}
-
-fn double_integrator() -> &'static PathBuf {
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    B.get_or_init(|| blob(Domain::DoubleIntegrator, Kernel::Thesis, 300))
-}
-
-fn bicycle() -> &'static PathBuf {
-    static B: OnceLock<PathBuf> = OnceLock::new();
-    B.get_or_init(|| blob(Domain::Bicycle, Kernel::Thesis, 50))
+blobs! {
+    pendulum => blob(Domain::Pendulum, Kernel::Thesis, 300);
+    pendulum_gaussian => blob(Domain::Pendulum, Kernel::Gaussian, 300);
+    pendulum_full => blob_with(Domain::Pendulum, Kernel::Gaussian, FeatureSet::Full, 300);
+    double_integrator => blob(Domain::DoubleIntegrator, Kernel::Thesis, 300);
+    bicycle => blob(Domain::Bicycle, Kernel::Thesis, 50);
 }
 
 fn run(blob: &PathBuf, target: Target) -> QemuReport {

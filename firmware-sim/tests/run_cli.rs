@@ -10,19 +10,8 @@ fn run_prints_the_summary_as_json_last() {
     std::fs::create_dir_all(&dir).unwrap();
     let blob = dir.join("p.bas");
     // Trained through the library: the same code the bas-train CLI runs.
-    let domain = bas_train::plant::Domain::Pendulum;
-    let cfg = bas_train::train::TrainConfig::thesis(domain, bas_train::train::Method::BasLspi);
-    let m = bas_train::train::train_domain(
-        domain,
-        domain.plant().as_ref(),
-        300,
-        2,
-        &cfg,
-        vec![],
-        |_| {},
-    )
-    .unwrap();
-    std::fs::write(&blob, bas_train::export::export(&m).unwrap().0).unwrap();
+    let b = common::pendulum_blob(bas_embedded::Kernel::Thesis, 300, 2);
+    std::fs::write(&blob, b).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_firmware-sim"))
         .args(["run", "--policy"])
         .arg(&blob)

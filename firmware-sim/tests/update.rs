@@ -1,6 +1,8 @@
 //! A real policy sent over the serial update protocol into a device's A/B store on a
 //! simulated flash: through clean, garbled and lossy lines, over a byte stream, and with
 //! the power cut at every byte the update writes and erases.
+mod common;
+
 use std::collections::VecDeque;
 use std::io::{self, Read, Write};
 use std::sync::OnceLock;
@@ -10,8 +12,6 @@ use bas_embedded::num::input_from_f32;
 use bas_embedded::store::sim::SimFlash;
 use bas_embedded::store::{Layout, PolicyStore, Slot};
 use bas_embedded::{AnyController, Kernel};
-use bas_train::plant::Domain;
-use bas_train::train::{train_domain, Method, TrainConfig};
 use firmware_sim::update::{send_policy, Link, SendOptions, SimDevice, StreamLink};
 
 /// 32 KiB of flash, 4-byte writes, 1 KiB sectors; two 8 KiB slots at 8 KiB.
@@ -19,20 +19,7 @@ type Flash = SimFlash<32768, 1, 4, 1024>;
 const LAYOUT: Layout = Layout::new(8192, 8192);
 
 fn train(kernel: Kernel) -> Vec<u8> {
-    let domain = Domain::Pendulum;
-    let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
-    cfg.kernel = kernel;
-    let m = train_domain(
-        domain,
-        domain.plant().as_ref(),
-        300,
-        1,
-        &cfg,
-        vec![],
-        |_| {},
-    )
-    .unwrap();
-    bas_train::export::export(&m).unwrap().0
+    common::pendulum_blob(kernel, 300, 1)
 }
 
 /// The running policy (thesis kernel, about 220 bytes) and the update (Gaussian, with node

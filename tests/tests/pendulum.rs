@@ -9,6 +9,19 @@ use bas_train::model::Model;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, Method, TrainConfig};
 
+/// 10^4 states from closed-loop trajectories of `ctl` (4 episodes of 2500 steps, seed 11).
+fn closed_loop(
+    plant: &dyn bas_train::plant::Plant,
+    ctl: &(dyn Fn(&[f64]) -> Vec<f64> + Sync),
+) -> Vec<Vec<f64>> {
+    let mut states = Vec::new();
+    for i in 0..4 {
+        let mut rng = eval::episode_rng(11, i);
+        eval::episode(plant, ctl, &mut rng, 2500, |s| states.push(s.to_vec()));
+    }
+    states
+}
+
 /// The model of the README's commands: the pendulum, 1000 episodes, seed 1.
 fn train_readme_model() -> Model {
     let plant = Domain::Pendulum.plant();
@@ -59,13 +72,7 @@ fn fixed_point_and_f64_pick_the_same_code_on_closed_loop_states() {
     let plant = Domain::Pendulum.plant();
     let ctl = blob_controller(&fixed);
     // 10^4 states from closed-loop trajectories (4 episodes of 2500 steps).
-    let mut states = Vec::new();
-    for i in 0..4 {
-        let mut rng = eval::episode_rng(11, i);
-        eval::episode(plant.as_ref(), &ctl, &mut rng, 2500, |s| {
-            states.push(s.to_vec())
-        });
-    }
+    let states = closed_loop(plant.as_ref(), &ctl);
     assert_eq!(
         states.len(),
         10_000,
@@ -141,13 +148,7 @@ fn f32_controller_agrees_with_f64_and_fixed_point_on_closed_loop_states() {
     let float = fixed.policy().dequantise();
     let plant = Domain::Pendulum.plant();
     let ctl = blob_controller(&fixed);
-    let mut states = Vec::new();
-    for i in 0..4 {
-        let mut rng = eval::episode_rng(11, i);
-        eval::episode(plant.as_ref(), &ctl, &mut rng, 2500, |s| {
-            states.push(s.to_vec())
-        });
-    }
+    let states = closed_loop(plant.as_ref(), &ctl);
     assert_eq!(states.len(), 10_000);
     let (mut same_f64, mut near_f64, mut same_fixed, mut fixed_f64) = (0usize, 0usize, 0, 0);
     for s in &states {

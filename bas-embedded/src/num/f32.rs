@@ -85,12 +85,11 @@ use fixed::types::{I12F20, I16F16, I24F40, I8F24};
 use micromath::F32Ext;
 
 use super::{Arith, Fixed};
-use crate::action::ActionSpace;
 use crate::features::Features;
 #[cfg(any(feature = "kernel-thesis", feature = "kernel-gaussian"))]
 use crate::kernel::generated as tables;
 use crate::kernel::Kernel;
-use crate::policy::{ActionAxis, Policy, Search, StateAxis};
+use crate::policy::{ActionAxis, Policy, StateAxis};
 use heapless::Vec;
 
 /// IEEE single precision, for a core with an FPU (cargo feature `f32`). See the module docs
@@ -414,24 +413,6 @@ impl Arith for F32 {
         }
         acc
     }
-}
-
-impl<const S: usize, const D: usize, const F: usize> Policy<F32, S, D, F> {
-    /// A policy with nothing in it, to be filled by [`Policy::to_f32_into`] (it does not
-    /// validate as it is).
-    pub const EMPTY: Self = Policy {
-        action: ActionSpace { dims: Vec::new() },
-        search: Search::BinaryV,
-        state_len: 0,
-        state_axes: Vec::new(),
-        action_axes: Vec::new(),
-        features: Features::Rbf {
-            kernel: Kernel::Thesis,
-            centres: Vec::new(),
-        },
-        weights: Vec::new(),
-        weight_exp: 0,
-    };
 }
 
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {

@@ -57,14 +57,7 @@ pub(super) fn firmware_features(controller: &AnyController<'_>, arith: ArithArg)
     match arith {
         ArithArg::Fixed => fixed_features(controller).to_string(),
         ArithArg::F32 => {
-            let kernel = match controller.policy().features() {
-                Features::Rbf {
-                    kernel: Kernel::Thesis,
-                    ..
-                } => "kernel-thesis",
-                Features::Rbf { .. } => "kernel-gaussian",
-                Features::Poly { .. } => "poly",
-            };
+            let kernel = controller.policy().features().cargo_feature();
             format!("arith-f32,{kernel},general-search")
         }
     }
