@@ -1,5 +1,6 @@
 //! The rig around the controller, the same on every board (one file, `boards/rig.rs`, that
-//! every board crate includes as its module `rig`): the sensors' calibration, the pendulum's episodes
+//! every board crate includes as its module `rig`): the embedded blob and the controller in
+//! a `static`, the anti-phase PWM pair, the sensors' calibration, the pendulum's episodes
 //! and reward, and one log line per control step in the CSV columns `bas-train train --data`
 //! reads.
 //!
@@ -15,7 +16,64 @@
 #![cfg_attr(not(feature = "defmt"), allow(dead_code))]
 
 use bas_embedded::{num::input_from_f32, Dimension};
+use embedded_hal::pwm::{ErrorType, SetDutyCycle};
 use fixed::types::I16F16;
+
+/// Bytes with 4-byte alignment (the blob in flash).
+#[repr(C, align(4))]
+pub struct Aligned<T: ?Sized>(pub T);
+
+/// The embedded blob and the controller type sized for it (written by `boards/build.rs`).
+mod policy {
+    include!(concat!(env!("OUT_DIR"), "/policy.rs"));
+}
+pub use policy::PERIOD_MS;
+use policy::{BoardController, BLOB, DIMS, STATE_LEN};
+
+const _: () = assert!(
+    STATE_LEN == READINGS && DIMS == 1,
+    "this board reads two sensors and drives one PWM output: a blob of 2 state variables and \
+     1 action dimension (the pendulum's); adapt boards/rig.rs and src/main.rs for another plant"
+);
+
+/// The controller, in static RAM; its tables stay in the blob, in flash.
+static mut CONTROLLER: BoardController = BoardController::new();
+
+/// Load the embedded blob into [`CONTROLLER`] (once, at start-up).
+pub fn load() -> Result<&'static BoardController, bas_embedded::Error> {
+    // SAFETY: called once, before any other reference to CONTROLLER exists.
+    let controller = unsafe { &mut *core::ptr::addr_of_mut!(CONTROLLER) };
+    controller.load(&BLOB.0[..])?;
+    Ok(controller)
+}
+
+/// Two PWM outputs driven as one, the second inverted in hardware (the blue pill's CH2
+/// polarity, the Pico's channel B), so that writing the same compare value to both gives
+/// IN1 and its complement (locked anti-phase).
+pub struct AntiPhase<A, B> {
+    /// The first output (IN1 of the H-bridge).
+    pub in1: A,
+    /// The inverted one (IN2).
+    pub in2: B,
+}
+
+impl<A: ErrorType, B> ErrorType for AntiPhase<A, B> {
+    type Error = A::Error;
+}
+
+impl<A, B> SetDutyCycle for AntiPhase<A, B>
+where
+    A: SetDutyCycle,
+    B: SetDutyCycle<Error = A::Error>,
+{
+    fn max_duty_cycle(&self) -> u16 {
+        self.in1.max_duty_cycle()
+    }
+    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Self::Error> {
+        self.in1.set_duty_cycle(duty)?;
+        self.in2.set_duty_cycle(duty)
+    }
+}
 
 /// Readings per control step: θ \[rad\], θ̇ \[rad/s\].
 pub const READINGS: usize = 2;

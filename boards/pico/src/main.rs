@@ -19,7 +19,6 @@
 
 use bas_embedded::pwm::PwmChannel;
 use embedded_hal::digital::OutputPin;
-use embedded_hal::pwm::{ErrorType, SetDutyCycle};
 use rp2040_hal as hal;
 
 use hal::fugit::{ExtU32, MicrosDurationU32};
@@ -47,56 +46,7 @@ const XTAL_FREQ_HZ: u32 = 12_000_000;
 /// PWM frequency at the motor driver.
 const PWM_HZ: u32 = 20_000;
 
-/// Bytes with 4-byte alignment (the blob in flash).
-#[repr(C, align(4))]
-pub struct Aligned<T: ?Sized>(pub T);
-
-mod policy {
-    include!(concat!(env!("OUT_DIR"), "/policy.rs"));
-}
-use policy::{BoardController, BLOB, DIMS, PERIOD_MS, STATE_LEN};
-
-const _: () = assert!(
-    STATE_LEN == rig::READINGS && DIMS == 1,
-    "this board reads two sensors and drives one PWM output: a blob of 2 state variables and \
-     1 action dimension (the pendulum's); adapt boards/rig.rs and src/main.rs for another plant"
-);
-
-/// The controller, in static RAM; its tables stay in the blob, in flash.
-static mut CONTROLLER: BoardController = BoardController::new();
-
-/// Load the embedded blob into [`CONTROLLER`] (once, at start-up).
-fn load() -> Result<&'static BoardController, bas_embedded::Error> {
-    // SAFETY: called once, before any other reference to CONTROLLER exists.
-    let controller = unsafe { &mut *core::ptr::addr_of_mut!(CONTROLLER) };
-    controller.load(&BLOB.0[..])?;
-    Ok(controller)
-}
-
-/// Two PWM channels of one slice driven as one: B is inverted in hardware, so writing the
-/// same compare value to both gives IN1 and its complement (locked anti-phase).
-struct AntiPhase<'a, A, B> {
-    in1: &'a mut A,
-    in2: &'a mut B,
-}
-
-impl<A: ErrorType, B> ErrorType for AntiPhase<'_, A, B> {
-    type Error = A::Error;
-}
-
-impl<A, B> SetDutyCycle for AntiPhase<'_, A, B>
-where
-    A: SetDutyCycle,
-    B: SetDutyCycle<Error = A::Error>,
-{
-    fn max_duty_cycle(&self) -> u16 {
-        self.in1.max_duty_cycle()
-    }
-    fn set_duty_cycle(&mut self, duty: u16) -> Result<(), Self::Error> {
-        self.in1.set_duty_cycle(duty)?;
-        self.in2.set_duty_cycle(duty)
-    }
-}
+use rig::{load, Aligned, AntiPhase, PERIOD_MS};
 
 /// Stop here for good (set-up failed): the driver stays disabled (GP18 low after reset).
 fn halt() -> ! {
