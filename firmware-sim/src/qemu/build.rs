@@ -5,7 +5,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context, Result};
-use bas_embedded::{AnyController, DecisionPath, Features, Kernel};
+use bas_embedded::AnyController;
 
 use super::*;
 
@@ -50,43 +50,18 @@ impl Drop for DirLock {
     }
 }
 
-/// Cargo features of the firmware for a policy and an arithmetic: only the kernel table (and
-/// the feature family) it uses is linked; in f32 (`arith-f32`) every blob decides by the
-/// general search.
+/// Cargo features of the firmware for a policy and an arithmetic: its kernel table's (or the
+/// polynomials') and its decision path's, so only what it uses is linked; in f32
+/// (`arith-f32`) every blob decides by the general search.
 pub(super) fn firmware_features(controller: &AnyController<'_>, arith: ArithArg) -> String {
+    let kernel = controller.policy().features().cargo_feature();
     match arith {
-        ArithArg::Fixed => fixed_features(controller).to_string(),
-        ArithArg::F32 => {
-            let kernel = controller.policy().features().cargo_feature();
-            format!("arith-f32,{kernel},general-search")
-        }
-    }
-}
-
-/// [`firmware_features`] in fixed point.
-fn fixed_features(controller: &AnyController<'_>) -> &'static str {
-    let general = match controller.path() {
-        DecisionPath::NodeTables => return "kernel-gaussian",
-        DecisionPath::Factored => return "kernel-gaussian,factor-tables",
-        _ => true,
-    };
-    match (&controller.policy().features(), general) {
-        (
-            Features::Rbf {
-                kernel: Kernel::Thesis,
-                ..
-            },
-            _,
-        ) => "kernel-thesis,general-search",
-        (
-            Features::Rbf {
-                kernel: Kernel::Gaussian,
-                ..
-            },
-            _,
-        ) => "kernel-gaussian,general-search",
-        // Polynomial features read no kernel table: none is linked.
-        _ => "poly,general-search",
+        ArithArg::Fixed => match controller.path().cargo_feature() {
+            // Node tables: the Gaussian's own feature is the path's.
+            path if path == kernel => kernel.to_string(),
+            path => format!("{kernel},{path}"),
+        },
+        ArithArg::F32 => format!("arith-f32,{kernel},general-search"),
     }
 }
 
