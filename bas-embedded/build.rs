@@ -28,6 +28,9 @@ const T_FRAC: u32 = 24;
 const SEG_BITS: u32 = 5;
 /// Entries: 32 octaves of 32 from t = 2^32 down, then t = 0 (entries 1025..1056).
 const LEN: usize = 32 * 32 + 32 + 1;
+/// Nodes of the f64 twin's thesis table: raw t = 0 … 63, then 32 per octave from 2^6 to
+/// 2^32 (26 octaves), and 2^32 itself.
+const F64_NODES: usize = 64 + 26 * 32 + 1;
 
 /// The raw t (LSB, may be fractional below 2^6) of entry `idx`.
 fn node(idx: usize) -> f64 {
@@ -78,6 +81,26 @@ fn main() {
     write!(out, "pub static CLZ8: [u8; 256] = [").unwrap();
     for b in 0u32..256 {
         write!(out, "{},", (b as u8).leading_zeros().min(7)).unwrap();
+    }
+    writeln!(out, "];").unwrap();
+    // The f64 twin's thesis kernel at the same nodes, ascending (raw t = 0..64, then 32 per
+    // octave up to 2^32): computed with libm, as the firmware's crate computes every other
+    // f64 value, and printed in the shortest form that reads back to the same bits.
+    writeln!(
+        out,
+        "/// exp(-√t / 2) at the f64 twin's {F64_NODES} nodes, ascending (see kernel.rs)."
+    )
+    .unwrap();
+    write!(out, "pub static THESIS_F64: [f64; {F64_NODES}] = [").unwrap();
+    for i in 0..F64_NODES {
+        let raw = if i < 64 {
+            i as f64
+        } else {
+            let (octave, j) = ((i - 64) / 32, (i - 64) % 32);
+            ((32 + j) as f64) * 2f64.powi(octave as i32 + 1)
+        };
+        let v = libm::exp(-libm::sqrt(raw / f64::from(1u32 << T_FRAC)) / 2.0);
+        write!(out, "{v:?},").unwrap();
     }
     writeln!(out, "];").unwrap();
     let dest = Path::new(&env::var("OUT_DIR").unwrap()).join("kernel_tables.rs");

@@ -126,10 +126,40 @@ const RAW_PER_UNIT: f64 = (1u64 << 24) as f64;
 /// table is within [`THESIS_KERNEL_ERROR`] of it, and it is within 2.5e-5 of
 /// `exp(-√t / 2)` (both tested).
 pub(crate) fn thesis_f64(t: f64) -> f64 {
-    // t < 256 kernel units (two squared distances below 128): raw t < 2^32.
+    // t < 256 kernel units (two squared distances below 128): raw t < 2^32, so every
+    // conversion below is exact through i64 (one instruction each way on the host).
+    let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
+    let xi = x as i64 as u64;
+    // Segment width 2^shift: 1 below 2^6 LSB, 2^(e - 5) in the octave [2^e, 2^(e+1)).
+    let shift = 63u32
+        .wrapping_sub((xi | 1).leading_zeros())
+        .saturating_sub(5);
+    let a = ((xi >> shift) << shift) as i64 as f64;
+    // 2^-shift from its exponent bits (shift ≤ 26): the division by the width, exactly.
+    let inv_width = f64::from_bits(u64::from(1023u32.wrapping_sub(shift)) << 52);
+    // The segment's first node in `THESIS_F64`: raw t itself below 2^6; in octave e ≥ 6,
+    // 64 + 32 (e − 6) + the segment within it (xi >> shift is 32 … 63 there), which with
+    // s = e − 5 is 32 s + (xi >> shift).
+    let i = match shift {
+        0 => xi as usize,
+        // s ≤ 26 and xi >> shift ≥ 32: no term wraps.
+        s => (s as usize)
+            .wrapping_mul(32)
+            .wrapping_add((xi >> shift) as usize),
+    };
+    let (ka, kb) = match tables::THESIS_F64.get(i..i.wrapping_add(2)) {
+        Some(&[ka, kb]) => (ka, kb),
+        _ => (0.0, 0.0),
+    };
+    ka + (kb - ka) * ((x - a) * inv_width)
+}
+
+/// [`thesis_f64`] with its nodes computed on the spot: what the table must reproduce bit
+/// for bit (tested).
+#[cfg(test)]
+fn thesis_f64_formula(t: f64) -> f64 {
     let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
     let xi = x as u64;
-    // Segment width 2^shift: 1 below 2^6 LSB, 2^(e - 5) in the octave [2^e, 2^(e+1)).
     let shift = 63u32
         .wrapping_sub((xi | 1).leading_zeros())
         .saturating_sub(5);
@@ -257,6 +287,21 @@ mod tests {
             assert!((half - k).abs() < 2e-4, "jumps at raw t {raw}");
         });
         println!("thesis kernel: {worst:e} from exp(-sqrt(t)/2)");
+        // The node table is the formula's nodes, bit for bit, at every segment of every
+        // octave (and beyond the last, where t saturates).
+        for raw in (0u64..64)
+            .chain(
+                (6..32).flat_map(|e| (0..64).map(move |j| (1u64 << e) + j * (1u64 << (e - 6)) + 1)),
+            )
+            .chain([u64::from(u32::MAX), 1u64 << 33])
+        {
+            let t = raw as f64 / f64::from(1u32 << 24);
+            assert_eq!(
+                thesis_f64(t).to_bits(),
+                thesis_f64_formula(t).to_bits(),
+                "raw t {raw}"
+            );
+        }
         assert!(worst <= 2.5e-5, "{worst:e}");
         assert_eq!(thesis_f64(0.0), 1.0);
         // At a node it is the printed form itself.

@@ -129,8 +129,9 @@ impl<A: Arith, const F: usize> StateTerms<A, F> {
     pub(crate) fn coords(&self) -> &[A::Coord] {
         self.coords.get(..self.n_coords).unwrap_or(&[])
     }
-    /// The state cells' sums in use.
-    #[inline(always)]
+
+    /// The state cells' squared-distance sums.
+    #[cfg(test)]
     pub(crate) fn sums(&self) -> &[A::Sq] {
         self.sums.get(..self.n_sums).unwrap_or(&[])
     }
@@ -557,7 +558,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     fn node_features(
         &self,
         features: &Features<A>,
-        terms: &StateTerms<A, F>,
+        terms: &mut StateTerms<A, F>,
         ys: &[A::Coord],
         w: &[A::Weight],
         mut out: Option<&mut [A::Feat]>,
@@ -580,10 +581,10 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             Features::Rbf { kernel, centres } => {
                 emit(A::one(), &mut acc);
                 let action_centres = centres.get(terms.n_coords..).unwrap_or(&[]);
-                let mut sums = [A::sq_zero(); F];
-                let na = grid_sums::<A>(ys, action_centres, &mut sums);
-                for s in terms.sums() {
-                    for a in sums.get(..na).unwrap_or(&[]) {
+                let na = grid_sums::<A>(ys, action_centres, &mut terms.scratch);
+                let action = terms.scratch.get(..na).unwrap_or(&[]);
+                for s in terms.sums.get(..terms.n_sums).unwrap_or(&[]) {
+                    for a in action {
                         emit(A::kernel_sum(*kernel, *s, *a), &mut acc);
                     }
                 }

@@ -227,23 +227,30 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         Ok(Action { codes })
     }
 
-    /// The feature vector φ(s, p) at search point `h` (half-codes), for the trainer.
+    /// The feature vectors φ(s, p) of one state at one or more search points, for the trainer.
     ///
-    /// `out` must have room for [`feature_len`](Self::feature_len) values.
+    /// `points` holds the search points one after another (half-codes, one per action
+    /// dimension each); `out` receives one [`feature_len`](Self::feature_len) row per point,
+    /// in order. The state's own terms are computed once for all of them.
     pub fn features_at(
         &self,
         state: &[A::Input],
-        h: &[u32],
+        points: &[u32],
         out: &mut [A::Feat],
     ) -> Result<(), Error> {
         self.check_state_len(state.len())?;
-        if out.len() < self.feature_len() || h.len() != self.action.dims.len() {
+        let dims = self.action.dims.len();
+        let n = self.feature_len();
+        let count = points.len().checked_div(dims).unwrap_or(0);
+        if count == 0 || !points.len().is_multiple_of(dims) || out.len() < count.saturating_mul(n) {
             return Err(Error::Invalid(
-                "features_at: buffer or search point of the wrong size",
+                "features_at: buffer or search points of the wrong size",
             ));
         }
         let mut terms = self.state_terms(state);
-        let _ = self.node_value(&mut terms, h, 0, Some(out));
+        for (h, row) in points.chunks_exact(dims).zip(out.chunks_exact_mut(n)) {
+            let _ = self.node_value(&mut terms, h, 0, Some(row));
+        }
         Ok(())
     }
 

@@ -50,14 +50,12 @@ pub fn fit_exhaustive(
             let all = if t.terminal {
                 DMatrix::zeros(0, f)
             } else {
-                let mut m = DMatrix::zeros(actions, f);
-                for a in 0..actions {
-                    let phi = features(&policy, &t.next, &[2 * a as u32]);
-                    for (j, v) in phi.iter().enumerate() {
-                        m[(a, j)] = *v as f32;
-                    }
-                }
-                m
+                // φ(s', a) of every action in one call (the state's terms computed once),
+                // one row per action.
+                let points: Vec<u32> = (0..actions as u32).map(|a| 2 * a).collect();
+                let mut rows = vec![0.0; actions * f];
+                policy.features_at(&t.next, &points, &mut rows).ok();
+                DMatrix::from_row_iterator(actions, f, rows.iter().map(|&v| v as f32))
             };
             (x, all)
         })

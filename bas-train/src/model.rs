@@ -494,6 +494,20 @@ mod tests {
             for (i, (g, w)) in got.iter().zip(&want).enumerate() {
                 assert!((g - w).abs() < tol, "{kernel:?} feature {i}: {g} vs {w}");
             }
+            // Several points of one state in one call: each row as that point alone.
+            let n = p.feature_len();
+            let mut batch = vec![f64::NAN; 3 * n];
+            p.features_at(&s, &[2 * 3, h, 2 * 250], &mut batch).unwrap();
+            for (j, hj) in [2 * 3, h, 2 * 250].into_iter().enumerate() {
+                let mut one = vec![0.0; n];
+                p.features_at(&s, &[hj], &mut one).unwrap();
+                assert_eq!(&batch[j * n..(j + 1) * n], &one[..], "{kernel:?} point {j}");
+            }
+            assert!(
+                p.features_at(&s, &[h, h], &mut got).is_err(),
+                "two points need two rows of room"
+            );
+            assert!(p.features_at(&s, &[], &mut got).is_err(), "no point");
         }
     }
 }

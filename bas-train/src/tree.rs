@@ -138,27 +138,37 @@ pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
         .par_iter()
         .flat_map_iter(|t| {
             let p = path(policy, &t.codes);
-            let root_next = root(policy);
+            // In the state: φ at the path's first node (row 0), then both children of every
+            // node on the path (rows 2k + 1, 2k + 2), in one call; a node after the first is
+            // one of its parent's children, so its row is already there. In the next state:
+            // the root's children.
+            let mut points = p[0].0.clone();
+            for k in 0..l - 1 {
+                let (lc, rc) = children(&p[k].0, sched[k + 1]);
+                points.extend(lc);
+                points.extend(rc);
+            }
+            let mut here = vec![0.0; f * (2 * l - 1)];
+            phi(policy, &t.state, &points, &mut here).ok();
+            let mut next = vec![0.0; 2 * f];
+            if !t.terminal {
+                let (lc, rc) = children(&root(policy), sched[0]);
+                phi(policy, &t.next, &[lc, rc].concat(), &mut next).ok();
+            }
+            let row = |m: &[f64], j: usize| m[j * f..(j + 1) * f].to_vec();
             (0..l)
                 .map(|k| {
-                    let mut x = vec![0.0; f];
-                    let mut lf = vec![0.0; f];
-                    let mut rf = vec![0.0; f];
-                    phi(policy, &t.state, &p[k].0, &mut x).ok();
-                    let (r, d) = if k + 1 < l {
-                        let (lc, rc) = children(&p[k].0, sched[k + 1]);
-                        phi(policy, &t.state, &lc, &mut lf).ok();
-                        phi(policy, &t.state, &rc, &mut rf).ok();
-                        (0.0, 1.0)
-                    } else if t.terminal {
-                        (t.reward, 0.0)
-                    } else {
-                        let (lc, rc) = children(&root_next, sched[0]);
-                        phi(policy, &t.next, &lc, &mut lf).ok();
-                        phi(policy, &t.next, &rc, &mut rf).ok();
-                        (t.reward, gamma)
+                    let x = match k {
+                        0 => row(&here, 0),
+                        _ => row(&here, if p[k].1 { 2 * k } else { 2 * k - 1 }),
                     };
-                    (x, lf, rf, r, d)
+                    if k + 1 < l {
+                        (x, row(&here, 2 * k + 1), row(&here, 2 * k + 2), 0.0, 1.0)
+                    } else if t.terminal {
+                        (x, vec![0.0; f], vec![0.0; f], t.reward, 0.0)
+                    } else {
+                        (x, row(&next, 0), row(&next, 1), t.reward, gamma)
+                    }
                 })
                 .collect::<Vec<_>>()
         })

@@ -11,9 +11,11 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::tree::{QSamples, VSamples};
 
+mod fqi;
 mod ridge;
+pub use fqi::{fqi_q, fqi_v};
+use ridge::LstdRidge;
 pub use ridge::{gcv, gcv_choice, lstd, lstd_cv, ridge_grid, LSTD_CHOOSE_AT, LSTD_FOLDS};
-use ridge::{LstdRidge, Regressor};
 
 /// How a learner regularises its least-squares problems.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,12 +60,21 @@ impl LearnOptions {
             ..LearnOptions::lspi()
         }
     }
-    /// FQI's defaults: ε = 1e-4, 400 iterations (γ = 0.98 needs a long horizon), ridge
-    /// chosen from the data.
+    /// FQI's defaults: ε = 1e-4, 150 iterations, ridge chosen from the data.
+    ///
+    /// The limit is what stops it: on the tree every iteration carries value one level back,
+    /// and FQI is nowhere near its fixed point by then (‖Δw‖ still ~0.3 at 400 iterations
+    /// on the pendulum). Stopping early regularises, as the ridge does. Measured (fixed
+    /// point, seeds 1–6, 10 test episodes): the pendulum earned more at 150 iterations than
+    /// at 400 at every sample size tried (50 episodes: mean 2,537 against 2,237; 200:
+    /// 2,739 against 2,652; 1,000: 2,798 against 2,765), 100 iterations failed seeds at 100
+    /// episodes, and the converged fixed point (1,500) fell in two of six; the double
+    /// integrator (1,000 episodes) and the bicycle (20 episodes) earned the same at 150 as
+    /// at 400.
     pub fn fqi() -> Self {
         LearnOptions {
             epsilon: 1e-4,
-            max_iterations: 400,
+            max_iterations: 150,
             ridge: Ridge::Chosen,
         }
     }
@@ -178,20 +189,6 @@ fn iterate(
     done(&w, opts.max_iterations, false, ridge_used)
 }
 
-/// Fitted V iteration: regress V on r + d · max(V(left), V(right)), repeat.
-pub fn fqi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let reg = Regressor::new(&s.phi, opts.ridge);
-    iterate(opts, s.phi.ncols(), progress, |w| {
-        let vl = &s.left * w;
-        let vr = &s.right * w;
-        let y = DVector::from_iterator(
-            s.phi.nrows(),
-            (0..s.phi.nrows()).map(|i| s.reward[i] + s.discount[i] * vl[i].max(vr[i])),
-        );
-        reg.fit(&y)
-    })
-}
-
 /// Features of (x, c) in the block layout: φ in block c, zeros in the others.
 fn blocked(phi: &DMatrix<f64>, blocks: usize, choice: impl Fn(usize) -> usize) -> DMatrix<f64> {
     let (n, f) = phi.shape();
@@ -245,41 +242,6 @@ pub fn lspi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> 
             next.row_mut(i).scale_mut(s.discount[i]);
         }
         rs.solve(&phi_sa, &phi_t, &next, &s.reward)
-    })
-}
-
-/// Fitted Q iteration in the Q form: one least-squares regressor per choice (block).
-pub fn fqi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let f = s.phi.ncols();
-    let k = s.blocks;
-    let idx: Vec<Vec<usize>> = (0..k)
-        .map(|c| {
-            (0..s.choice.len())
-                .filter(|&i| usize::from(s.choice[i]) == c)
-                .collect()
-        })
-        .collect();
-    let regs: Vec<Regressor> = idx
-        .iter()
-        .map(|r| Regressor::new(&s.phi.select_rows(r.iter()), opts.ridge))
-        .collect();
-    iterate(opts, k * f, progress, |w| {
-        let q = q_values(&s.next, w, k);
-        let best: Vec<f64> = (0..q.nrows()).map(|i| q.row(i).max()).collect();
-        let mut w_new = DVector::zeros(k * f);
-        let mut lambda: f64 = 0.0;
-        for c in 0..k {
-            let y = DVector::from_iterator(
-                idx[c].len(),
-                idx[c]
-                    .iter()
-                    .map(|&i| s.reward[i] + s.discount[i] * best[i]),
-            );
-            let (wc, l) = regs[c].fit(&y);
-            w_new.rows_mut(c * f, f).copy_from(&wc);
-            lambda = lambda.max(l);
-        }
-        (w_new, lambda)
     })
 }
 

@@ -88,6 +88,20 @@ impl LstdRidge {
     }
 }
 
+/// `(A + λI)⁻¹ b`; where that fails or is unbounded, the fixed rule's fallback.
+fn ridge_solve(a: &DMatrix<f64>, b: &DVector<f64>, lambda: f64) -> (DVector<f64>, f64) {
+    let mut r = a.clone();
+    for i in 0..r.nrows() {
+        r[(i, i)] += lambda;
+    }
+    if let Some(w) = r.lu().solve(b) {
+        if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
+            return (w, lambda);
+        }
+    }
+    solve(a, b, FALLBACK_RIDGE)
+}
+
 /// Ridge LSTD, `w = (A + λI)⁻¹ b`, with λ chosen by [`LSTD_FOLDS`]-fold cross-validation
 /// of the LSTD equation itself.
 ///
@@ -172,14 +186,10 @@ pub fn lstd_cv(
             best = (m, Some(l));
         }
     }
-    if let Some(lambda) = best.1 {
-        if let Some(w) = with_ridge(&a, lambda).lu().solve(&b) {
-            if bounded(&w) {
-                return (w, lambda);
-            }
-        }
+    match best.1 {
+        Some(lambda) => ridge_solve(&a, &b, lambda),
+        None => solve(&a, &b, FALLBACK_RIDGE),
     }
-    solve(&a, &b, FALLBACK_RIDGE)
 }
 
 /// Generalised cross-validation (Golub, Heath & Wahba 1979) of ridge regression, given the
@@ -227,9 +237,8 @@ pub fn gcv_choice(s: &DVector<f64>, c: &DVector<f64>, yy: f64, n: usize, grid: &
 }
 
 /// Ridge regression `(ΦᵀΦ + λI)⁻¹ Φᵀ y` through the eigendecomposition of ΦᵀΦ, computed once,
-/// so that every fit can choose its λ by GCV at the cost of one Φᵀ y.
+/// so that every fit can choose its λ by GCV given only Φᵀy and ‖y‖².
 pub(super) struct Regressor {
-    phi_t: DMatrix<f64>,
     n: usize,
     /// Eigenvectors of ΦᵀΦ (columns) and eigenvalues (clamped at 0).
     v: DMatrix<f64>,
@@ -240,8 +249,7 @@ pub(super) struct Regressor {
 
 impl Regressor {
     pub(super) fn new(phi: &DMatrix<f64>, ridge: Ridge) -> Regressor {
-        let phi_t = phi.transpose();
-        let g = &phi_t * phi;
+        let g = phi.tr_mul(phi);
         let n = phi.nrows();
         let grid = match ridge {
             Ridge::Fixed(r) => vec![r * (n as f64).max(1.0)],
@@ -252,7 +260,6 @@ impl Regressor {
         };
         let eig = g.symmetric_eigen();
         Regressor {
-            phi_t,
             n,
             v: eig.eigenvectors,
             s: eig.eigenvalues.map(|x| x.max(0.0)),
@@ -260,13 +267,13 @@ impl Regressor {
         }
     }
 
-    /// The fit of `y` and its λ.
-    pub(super) fn fit(&self, y: &DVector<f64>) -> (DVector<f64>, f64) {
-        let c = self.v.tr_mul(&(&self.phi_t * y));
+    /// The fit of the targets y given only what it needs of them, Φᵀy and ‖y‖², and its λ.
+    pub(super) fn fit_moments(&self, phi_y: &DVector<f64>, yy: f64) -> (DVector<f64>, f64) {
+        let c = self.v.tr_mul(phi_y);
         let lambda = if self.grid.len() == 1 {
             self.grid[0]
         } else {
-            gcv_choice(&self.s, &c, y.norm_squared(), self.n, &self.grid)
+            gcv_choice(&self.s, &c, yy, self.n, &self.grid)
         };
         let scaled = DVector::from_iterator(
             c.len(),
@@ -310,7 +317,7 @@ mod tests {
     pub(super) fn gcv_picks_a_ridge_near_the_oracle_on_collinear_features() {
         let (phi, w_true, y) = collinear(400, 0.5);
         let reg = Regressor::new(&phi, Ridge::Chosen);
-        let (w, lambda) = reg.fit(&y);
+        let (w, lambda) = reg.fit_moments(&phi.tr_mul(&y), y.norm_squared());
         // The oracle: the λ of a fine grid with the smallest true prediction error.
         let truth = &phi * &w_true;
         let pred_err = |l: f64| {
@@ -359,8 +366,9 @@ mod tests {
     #[test]
     pub(super) fn chosen_ridges_are_deterministic() {
         let (phi, _, y) = collinear(300, 0.3);
-        let a = Regressor::new(&phi, Ridge::Chosen).fit(&y);
-        let b = Regressor::new(&phi, Ridge::Chosen).fit(&y);
+        let fit =
+            || Regressor::new(&phi, Ridge::Chosen).fit_moments(&phi.tr_mul(&y), y.norm_squared());
+        let (a, b) = (fit(), fit());
         let bits = |w: &DVector<f64>| w.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&a.0), bits(&b.0));
         assert_eq!(a.1.to_bits(), b.1.to_bits());
