@@ -125,6 +125,7 @@ const RAW_PER_UNIT: f64 = (1u64 << 24) as f64;
 /// between them. What the trainer optimises and the f64 twin computes; the fixed-point
 /// table is within [`THESIS_KERNEL_ERROR`] of it, and it is within 2.5e-5 of
 /// `exp(-√t / 2)` (both tested).
+#[inline(always)]
 pub(crate) fn thesis_f64(t: f64) -> f64 {
     // t < 256 kernel units (two squared distances below 128): raw t < 2^32, so every
     // conversion below is exact through i64 (one instruction each way on the host).

@@ -17,6 +17,7 @@ pub mod export;
 pub mod import;
 pub mod learn;
 pub mod model;
+pub mod online;
 pub mod plant;
 pub mod study;
 pub mod train;

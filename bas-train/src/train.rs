@@ -21,6 +21,9 @@ pub enum Method {
     ExhaustiveLspi,
     /// Baseline: a 3-action LSPI controller (−50, 0, +50 N on the pendulum).
     CoarseLspi,
+    /// Online LSPI in the tree: drives the plant itself for `--steps` steps, exploring at
+    /// each level, improving the policy every few transitions.
+    OnlineLspi,
 }
 
 impl Method {
@@ -30,7 +33,7 @@ impl Method {
         match self {
             Method::BasFqi => LearnOptions::fqi(),
             Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
-            Method::BasLspi => LearnOptions::lspi(),
+            Method::BasLspi | Method::OnlineLspi => LearnOptions::lspi(),
         }
     }
 
@@ -41,6 +44,7 @@ impl Method {
             Method::BasFqi => "bas-fqi",
             Method::ExhaustiveLspi => "exhaustive-lspi",
             Method::CoarseLspi => "coarse-lspi",
+            Method::OnlineLspi => "online-lspi",
         }
     }
 }
@@ -207,9 +211,10 @@ pub fn fit(
             let s = tree::v_samples(&policy, data, skeleton.gamma)?;
             let n = s.phi.nrows();
             let l = match cfg.method {
-                Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
-                    learn::lspi_v(&s, cfg.learn_options(), progress)
-                }
+                Method::BasLspi
+                | Method::ExhaustiveLspi
+                | Method::CoarseLspi
+                | Method::OnlineLspi => learn::lspi_v(&s, cfg.learn_options(), progress),
                 Method::BasFqi => learn::fqi_v(&s, cfg.learn_options(), progress),
             };
             (l, n)
@@ -218,9 +223,10 @@ pub fn fit(
             let s = tree::q_samples(&policy, data, skeleton.gamma)?;
             let n = s.phi.nrows();
             let l = match cfg.method {
-                Method::BasLspi | Method::ExhaustiveLspi | Method::CoarseLspi => {
-                    learn::lspi_q(&s, cfg.learn_options(), progress)
-                }
+                Method::BasLspi
+                | Method::ExhaustiveLspi
+                | Method::CoarseLspi
+                | Method::OnlineLspi => learn::lspi_q(&s, cfg.learn_options(), progress),
                 Method::BasFqi => learn::fqi_q(&s, cfg.learn_options(), progress),
             };
             (l, n)
@@ -270,6 +276,9 @@ pub fn train_domain(
 ) -> Result<Model> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
+    }
+    if cfg.method == Method::OnlineLspi {
+        bail!("online-lspi collects its own samples: it takes an interaction budget (train --steps), not random episodes");
     }
     let coarse = if cfg.method == Method::CoarseLspi {
         Some(crate::baseline::coarse_actions(domain)?)

@@ -210,3 +210,51 @@ fn demo_runs_on_defaults() {
     let svg = std::fs::read_to_string(dir.join("pendulum-episode.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("force [N]"));
 }
+
+/// `--steps` is the online learner's budget, and only its: each without the other is a clear
+/// error that writes nothing; together they train and say so.
+#[test]
+fn online_lspi_takes_an_interaction_budget() {
+    let d = tmp("online");
+    let out = d.join("m.json");
+    let fails = |args: &[&str], want: &str| {
+        let o = common::bin().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?} wrote the model");
+    };
+    let o = out.to_str().unwrap();
+    fails(
+        &[
+            "train",
+            "--domain",
+            "pendulum",
+            "--method",
+            "online-lspi",
+            "--out",
+            o,
+        ],
+        "needs its interaction budget, --steps N",
+    );
+    fails(
+        &[
+            "train", "--domain", "pendulum", "--steps", "500", "--out", o,
+        ],
+        "--steps is the interaction budget of --method online-lspi",
+    );
+    let s = common::ok(common::bin().args([
+        "train",
+        "--domain",
+        "pendulum",
+        "--method",
+        "online-lspi",
+        "--steps",
+        "600",
+        "--out",
+        o,
+    ]));
+    assert!(
+        s.contains("trained online-lspi on pendulum") && s.contains("600 transitions"),
+        "{s}"
+    );
+}

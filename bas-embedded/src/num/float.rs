@@ -42,6 +42,7 @@ impl Arith for F64 {
     fn add_sq(a: f64, b: f64) -> f64 {
         (a + b).min(T_MAX)
     }
+    #[inline(always)]
     fn kernel_sum(kernel: Kernel, s: f64, a: f64) -> f64 {
         let t = s + a;
         match kernel {

@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Result};
 use bas_train::model::Model;
+use bas_train::online::OnlineOptions;
 use bas_train::plant::options::PlantOptions;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
@@ -27,6 +28,10 @@ pub struct TrainArgs {
     learner: Learner,
     #[command(flatten)]
     collection: Collection,
+    /// The interaction budget of `--method online-lspi`: plant steps over every episode
+    /// (an episode ends at a fall or at the test horizon; `--episodes` caps their number).
+    #[arg(long, conflicts_with = "data")]
+    steps: Option<usize>,
     /// Where to write the model file (JSON).
     #[arg(long)]
     out: PathBuf,
@@ -74,11 +79,24 @@ pub fn run(args: TrainArgs) -> Result<()> {
             domain: Some(domain),
             learner,
             collection,
+            steps,
             out,
             plant,
             ..
         } => {
-            let model = train_model(domain, &learner, &collection, &plant)?;
+            let model = match (learner.method, steps) {
+                (Method::OnlineLspi, Some(steps)) => {
+                    train_online(domain, &learner, &collection, &plant, steps)?
+                }
+                (Method::OnlineLspi, None) => {
+                    bail!("--method online-lspi needs its interaction budget, --steps N")
+                }
+                (m, Some(_)) => bail!(
+                    "--steps is the interaction budget of --method online-lspi; {} learns from --episodes random episodes",
+                    m.name()
+                ),
+                (_, None) => train_model(domain, &learner, &collection, &plant)?,
+            };
             model.save(&out)?;
             print_train(&model, &out);
             Ok(())
@@ -106,16 +124,7 @@ pub(super) fn train_model(
     plant_options: &PlantOptions,
 ) -> Result<Model> {
     let plant = plant_options.build(domain);
-    let mut cfg = TrainConfig::thesis(domain, learner.method);
-    if let Some(f) = learner.formulation {
-        cfg.formulation = f;
-    }
-    cfg.kernel = match (learner.kernel, learner.features) {
-        (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => bas_embedded::Kernel::Thesis,
-        (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => bas_embedded::Kernel::Gaussian,
-    };
-    cfg.zscore = !learner.raw_pca;
-    cfg.features = learner.features;
+    let cfg = config(domain, learner);
     let limit = cfg.learn_options().max_iterations;
     let pb = bar(limit as u64, learner.method.name());
     let mut options = plant_options.describe(domain);
@@ -133,8 +142,64 @@ pub(super) fn train_model(
     Ok(model)
 }
 
+/// The configuration `--domain` and the learner's options ask for.
+fn config(domain: Domain, learner: &Learner) -> TrainConfig {
+    let mut cfg = TrainConfig::thesis(domain, learner.method);
+    if let Some(f) = learner.formulation {
+        cfg.formulation = f;
+    }
+    cfg.kernel = match (learner.kernel, learner.features) {
+        (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => bas_embedded::Kernel::Thesis,
+        (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => bas_embedded::Kernel::Gaussian,
+    };
+    cfg.zscore = !learner.raw_pca;
+    cfg.features = learner.features;
+    cfg
+}
+
+/// Learn online for `steps` plant steps, with a progress bar.
+fn train_online(
+    domain: Domain,
+    learner: &Learner,
+    collection: &Collection,
+    plant_options: &PlantOptions,
+    steps: usize,
+) -> Result<Model> {
+    let plant = plant_options.build(domain);
+    let cfg = config(domain, learner);
+    let mut opts = OnlineOptions::for_steps(steps);
+    opts.episodes = Some(collection.episodes);
+    let pb = bar(steps as u64, learner.method.name());
+    let (mut model, _) = bas_train::online::train_online(
+        domain,
+        plant.as_ref(),
+        collection.seed,
+        &cfg,
+        opts,
+        |i| pb.set_position(i as u64),
+    )?;
+    pb.finish_and_clear();
+    model
+        .provenance
+        .options
+        .extend(plant_options.describe(domain));
+    model.provenance.options.extend([
+        format!("formulation={:?}", cfg.formulation),
+        format!("kernel={:?}", cfg.kernel),
+        format!("features={:?}", cfg.features),
+    ]);
+    Ok(model)
+}
+
 pub(super) fn print_train(model: &Model, out: &Path) {
     let p = &model.provenance;
+    if p.method == Method::OnlineLspi.name() {
+        println!(
+            "trained {} on {}: {} episodes, {} transitions (interaction steps), {} tree samples, {} policy improvements, {} weights -> {}",
+            p.method, p.source, p.episodes, p.transitions, p.samples, p.iterations, model.weights.len(), out.display()
+        );
+        return;
+    }
     println!(
         "trained {} on {}: {} episodes, {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
         p.method,

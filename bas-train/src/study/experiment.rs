@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::eval::{blob_controller, evaluate, f64_controller, load_controller, mean_ci95};
-use crate::plant::Domain;
+use crate::plant::{Domain, Plant};
 use crate::study::plot::{learning_curves, Curve};
 use crate::study::reference::{evaluate_reference, reference};
 use crate::train::{train_domain, Method, TrainConfig};
@@ -146,6 +146,51 @@ fn seed_of(points_index: usize, rep: usize) -> u64 {
     1 + (points_index as u64) * 100_003 + rep as u64
 }
 
+/// Train method `m` on sample set `rep` of point `p` and test the controller in fixed point
+/// (the exported blob, read back: exactly what the microcontroller runs) and in f64.
+fn run_one(
+    cfg: &ExperimentConfig,
+    plant: &dyn Plant,
+    m: usize,
+    p: usize,
+    rep: usize,
+) -> Result<Run> {
+    let tc = &cfg.methods[m];
+    let episodes = cfg.points[p];
+    let seed = seed_of(p, rep);
+    let t = Instant::now();
+    let model = train_domain(cfg.domain, plant, episodes, seed, tc, vec![], |_| {})
+        .with_context(|| format!("{} at {episodes} episodes, seed {seed}", tc.method.name()))?;
+    let train_seconds = t.elapsed().as_secs_f64();
+    let float = model.compile()?;
+    // Exactly what the microcontroller runs: the exported blob, read back.
+    let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
+    let mut buf = vec![0u8; 64 * 1024];
+    let n = fixed
+        .to_blob_with_tables(&mut buf)
+        .map_err(|e| anyhow!("blob: {e}"))?;
+    let controller = load_controller(&buf[..n])?;
+    let test_seed = 7_000_000 + rep as u64;
+    let rf = evaluate(
+        plant,
+        &blob_controller(&controller),
+        cfg.eval_episodes,
+        test_seed,
+    );
+    let rd = evaluate(plant, &f64_controller(&float), cfg.eval_episodes, test_seed);
+    Ok(Run {
+        method: tc.method.name().to_string(),
+        episodes,
+        rep,
+        seed,
+        return_fixed: rf.mean_return,
+        return_f64: rd.mean_return,
+        balanced_fixed: rf.balanced_fraction,
+        train_seconds,
+        failed: None,
+    })
+}
+
 /// Run the experiment (in parallel over all controllers; deterministic in its seeds).
 pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
     let t0 = Instant::now();
@@ -165,61 +210,24 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
     );
     pb.set_message(format!("experiment {}", plant.name()));
     let done = AtomicUsize::new(0);
-    let runs: Vec<Result<Run>> = jobs
+    // Largest sample sets first, each controller its own task, so that the cores finish
+    // together (the results go back in the jobs' order below).
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by_key(|&j| std::cmp::Reverse(cfg.points[jobs[j].1]));
+    let mut runs: Vec<(usize, Result<Run>)> = order
         .par_iter()
-        .map(|&(m, p, rep)| {
-            let tc = &cfg.methods[m];
-            let episodes = cfg.points[p];
-            let seed = seed_of(p, rep);
-            let t = Instant::now();
-            let model = train_domain(
-                cfg.domain,
-                plant.as_ref(),
-                episodes,
-                seed,
-                tc,
-                vec![],
-                |_| {},
-            )
-            .with_context(|| format!("{} at {episodes} episodes, seed {seed}", tc.method.name()))?;
-            let train_seconds = t.elapsed().as_secs_f64();
-            let float = model.compile()?;
-            // Exactly what the microcontroller runs: the exported blob, read back.
-            let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
-            let mut buf = vec![0u8; 64 * 1024];
-            let n = fixed
-                .to_blob_with_tables(&mut buf)
-                .map_err(|e| anyhow!("blob: {e}"))?;
-            let controller = load_controller(&buf[..n])?;
-            let test_seed = 7_000_000 + rep as u64;
-            let rf = evaluate(
-                plant.as_ref(),
-                &blob_controller(&controller),
-                cfg.eval_episodes,
-                test_seed,
-            );
-            let rd = evaluate(
-                plant.as_ref(),
-                &f64_controller(&float),
-                cfg.eval_episodes,
-                test_seed,
-            );
+        .with_max_len(1)
+        .map(|&j| (j, jobs[j]))
+        .map(|(j, (m, p, rep))| {
+            let run = run_one(cfg, plant.as_ref(), m, p, rep);
             done.fetch_add(1, Ordering::Relaxed);
             pb.inc(1);
-            Ok(Run {
-                method: tc.method.name().to_string(),
-                episodes,
-                rep,
-                seed,
-                return_fixed: rf.mean_return,
-                return_f64: rd.mean_return,
-                balanced_fixed: rf.balanced_fraction,
-                train_seconds,
-                failed: None,
-            })
+            (j, run)
         })
         .collect();
     pb.finish_and_clear();
+    runs.sort_by_key(|(j, _)| *j);
+    let runs: Vec<Result<Run>> = runs.into_iter().map(|(_, r)| r).collect();
     // A run that produced no controller is recorded, not fatal: it is counted per point.
     let runs: Vec<Run> = runs
         .into_iter()
@@ -336,6 +344,7 @@ fn write(
             Method::BasFqi => "action search + FQI",
             Method::ExhaustiveLspi => "combined approximator, all actions (LSPI)",
             Method::CoarseLspi => "3-action LSPI",
+            Method::OnlineLspi => "action search + online LSPI",
         };
         curves.push(Curve {
             label: label.to_string(),

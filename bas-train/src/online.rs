@@ -1,0 +1,405 @@
+//! Online LSPI in the tree (thesis 5.6: "the learner can interact directly with the tree in
+//! an online fashion, making binary decisions at each level"; Buşoniu et al. 2010).
+//!
+//! The learner drives the plant itself. Every transition becomes its tree samples at once,
+//! added to the LSTD statistics; every K transitions the policy is improved: each sample's
+//! greedy next is re-evaluated under the current weights (a rank-one correction of the
+//! statistics where it changed) and w = (A + λI)⁻¹ b, one policy-iteration step on every
+//! sample so far. (Buşoniu et al. keep each sample's next as it was when the sample came;
+//! measured here, that left every pendulum controller of seeds 1–3 falling within 11 steps:
+//! the random stretch's samples stayed evaluated under the first policy.) Exploration is
+//! per level of the tree: at each binary decision, with probability ε a random child,
+//! otherwise the better one, ε decaying from fully random. The feature map (its principal
+//! component and grid) is fitted to the states of the first, purely random stretch, whose
+//! episodes are the plant's random-collection ones; later episodes end at a fall or at the
+//! test horizon.
+use anyhow::{bail, Result};
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::data::{code_value, Transition};
+use crate::learn::{self, Learned};
+use crate::model::{Model, Provenance};
+use crate::plant::{Domain, Plant};
+use crate::train::{
+    calibration_sample, full_features, skeleton, thesis_features, FeatureSet, Formulation,
+    TrainConfig,
+};
+use crate::tree;
+use bas_embedded::{AnyPolicyF64, Search};
+
+/// How the online learner interacts with the plant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OnlineOptions {
+    /// The interaction budget: plant steps in all, over every episode.
+    pub steps: usize,
+    /// At most this many episodes (each ends at a fall or at the plant's test horizon).
+    pub episodes: Option<usize>,
+    /// Steps of purely random interaction before learning starts (their states fit the
+    /// feature map; their transitions are the first samples).
+    pub warmup: usize,
+    /// Transitions between two policy improvements (K).
+    pub improve_every: usize,
+    /// Steps after the warm-up in which the exploration probability halves.
+    pub explore_half_life: usize,
+    /// The exploration probability it decays to.
+    pub explore_min: f64,
+    /// The ridge of the LSTD solves, relative to the mean eigenvalue of ΦᵀΦ.
+    pub delta: f64,
+}
+
+impl OnlineOptions {
+    /// The defaults for a budget of `steps`: the first 30 % purely random, then ε halving
+    /// every 30 % of the budget (from 1 to 0.2 at the end of it, never below 1 %), an
+    /// improvement every 20 transitions, a ridge of 10⁻⁷ of ΦᵀΦ's mean eigenvalue.
+    ///
+    /// Measured while choosing them (pendulum thesis features, 10,000 steps, seeds 1–5,
+    /// fixed point, 20 test episodes): a random stretch of 10 % gave 2,428–2,666, of 30 %
+    /// 2,821–2,856 (50 %: 2,791–2,853); ε halving every 10 % instead of 30 % lost 50 on
+    /// average; a ridge of 10⁻⁴ (the batch learner's order at 1,000 transitions) let two
+    /// seeds in three fall at once, 10⁻⁶ to 10⁻⁹ all balanced; an improvement every 100
+    /// transitions instead of 20 gave 2,405–2,645.
+    pub fn for_steps(steps: usize) -> OnlineOptions {
+        let part = (steps * 3 / 10).max(1);
+        OnlineOptions {
+            steps,
+            episodes: None,
+            warmup: part,
+            improve_every: 20,
+            explore_half_life: part,
+            explore_min: 0.01,
+            delta: 1e-7,
+        }
+    }
+
+    /// The exploration probability at step `t` (counted from the first step).
+    pub fn epsilon(&self, t: usize) -> f64 {
+        if t < self.warmup {
+            return 1.0;
+        }
+        let k = (t - self.warmup) as f64 / self.explore_half_life.max(1) as f64;
+        0.5f64.powf(k).max(self.explore_min)
+    }
+}
+
+/// One tree sample: its features (placed in weight block `block`), the two candidates for
+/// its next (each a feature row and the block it multiplies), reward and discount.
+struct Sample {
+    phi: DVector<f64>,
+    block: usize,
+    cand: [(DVector<f64>, usize); 2],
+    reward: f64,
+    discount: f64,
+    /// The candidate the current policy picks.
+    pick: usize,
+}
+
+/// The LSTD statistics of every sample so far, `A = P − G`, `b`: P = Σ φφᵀ and b = Σ r φ grow
+/// with the samples; G = Σ d φ xᵀ follows each sample's greedy next x, re-evaluated for every
+/// sample at every improvement (a rank-one correction where the pick changed).
+struct Lstd {
+    samples: Vec<Sample>,
+    f: usize,
+    p: DMatrix<f64>,
+    g: DMatrix<f64>,
+    b: DVector<f64>,
+    formulation: Formulation,
+}
+
+impl Lstd {
+    fn new(f: usize, formulation: Formulation) -> Lstd {
+        let n = f * if formulation == Formulation::Q { 2 } else { 1 };
+        Lstd {
+            samples: Vec::new(),
+            f,
+            p: DMatrix::zeros(n, n),
+            g: DMatrix::zeros(n, n),
+            b: DVector::zeros(n),
+            formulation,
+        }
+    }
+
+    /// The value of sample `s`'s candidate `c` under w.
+    fn value(f: usize, s: &Sample, c: usize, w: &DVector<f64>) -> f64 {
+        let (row, block) = &s.cand[c];
+        row.dot(&w.rows(block * f, f))
+    }
+
+    /// The first candidate only where strictly better: ties go right, or to "increase".
+    fn greedy(f: usize, s: &Sample, w: &DVector<f64>) -> usize {
+        usize::from(Self::value(f, s, 0, w) <= Self::value(f, s, 1, w))
+    }
+
+    /// Add (sign 1) or remove (−1) sample `s`'s pick from G.
+    fn g_update(g: &mut DMatrix<f64>, f: usize, s: &Sample, sign: f64) {
+        let (row, block) = &s.cand[s.pick];
+        g.view_mut((s.block * f, block * f), (f, f))
+            .ger(sign * s.discount, &s.phi, row, 1.0);
+    }
+
+    /// Add a transition's tree samples, each picking its greedy next under `w`.
+    fn add(
+        &mut self,
+        policy: &AnyPolicyF64,
+        t: &Transition,
+        gamma: f64,
+        w: &DVector<f64>,
+    ) -> Result<()> {
+        let one = std::slice::from_ref(t);
+        let mut fresh = Vec::new();
+        match self.formulation {
+            Formulation::V => {
+                let s = tree::v_samples(policy, one, gamma)?;
+                for i in 0..s.phi.nrows() {
+                    fresh.push(Sample {
+                        phi: s.phi.row(i).transpose(),
+                        block: 0,
+                        cand: [
+                            (s.left.row(i).transpose(), 0),
+                            (s.right.row(i).transpose(), 0),
+                        ],
+                        reward: s.reward[i],
+                        discount: s.discount[i],
+                        pick: 1,
+                    });
+                }
+            }
+            Formulation::Q => {
+                let s = tree::q_samples(policy, one, gamma)?;
+                for i in 0..s.phi.nrows() {
+                    let next = s.next.row(i).transpose();
+                    fresh.push(Sample {
+                        phi: s.phi.row(i).transpose(),
+                        block: usize::from(s.choice[i]),
+                        cand: [(next.clone(), 0), (next, 1)],
+                        reward: s.reward[i],
+                        discount: s.discount[i],
+                        pick: 1,
+                    });
+                }
+            }
+        }
+        let f = self.f;
+        for mut s in fresh {
+            s.pick = Self::greedy(f, &s, w);
+            let o = s.block * f;
+            self.p
+                .view_mut((o, o), (f, f))
+                .ger(1.0, &s.phi, &s.phi, 1.0);
+            self.b.rows_mut(o, f).axpy(s.reward, &s.phi, 1.0);
+            Self::g_update(&mut self.g, f, &s, 1.0);
+            self.samples.push(s);
+        }
+        Ok(())
+    }
+
+    /// Re-evaluate every sample's pick under w.
+    fn repick(&mut self, w: &DVector<f64>) {
+        let f = self.f;
+        for s in &mut self.samples {
+            let pick = Self::greedy(f, s, w);
+            if pick != s.pick {
+                Self::g_update(&mut self.g, f, s, -1.0);
+                s.pick = pick;
+                Self::g_update(&mut self.g, f, s, 1.0);
+            }
+        }
+    }
+
+    /// `(P − G + λI)⁻¹ b` with λ = `delta` times P's mean eigenvalue.
+    fn solve(&self, delta: f64) -> DVector<f64> {
+        let n = self.p.nrows();
+        let scale = (self.p.trace() / n.max(1) as f64).max(1e-12);
+        let mut a = &self.p - &self.g;
+        for i in 0..n {
+            a[(i, i)] += delta * scale;
+        }
+        learn::solve(&a, &self.b, 1e-6).0
+    }
+}
+
+/// One exploring search: at each level, with probability ε a random child, otherwise the
+/// search's own choice (ties go right, as on the microcontroller). Returns the codes.
+fn explore(
+    policy: &AnyPolicyF64,
+    state: &[f64],
+    eps: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<u16>> {
+    let q = policy.search() == Search::BinaryQ;
+    let mut h = tree::root(policy);
+    let mut codes = Vec::with_capacity(h.len());
+    for (j, dim) in policy.action().dims.iter().enumerate() {
+        for level in 1..=u32::from(dim.bits) {
+            let step = 1u32 << (u32::from(dim.bits) - level);
+            let go_left = if rng.gen::<f64>() < eps {
+                rng.gen::<bool>()
+            } else {
+                let value = |h: &[u32], block| policy.value_at(state, h, block);
+                let (l, r) = if q {
+                    (value(&h, 0), value(&h, 1))
+                } else {
+                    let mut lh = h.clone();
+                    let mut rh = h.clone();
+                    lh[j] -= step;
+                    rh[j] += step;
+                    (value(&lh, 0), value(&rh, 0))
+                };
+                let (l, r) = (
+                    l.map_err(|e| anyhow::anyhow!("{e}"))?,
+                    r.map_err(|e| anyhow::anyhow!("{e}"))?,
+                );
+                l > r
+            };
+            if go_left {
+                h[j] -= step;
+            } else {
+                h[j] += step;
+            }
+        }
+        codes.push((h[j] >> 1) as u16);
+    }
+    Ok(codes)
+}
+
+/// Learn a controller for a built-in plant by interacting with it (`train --method
+/// online-lspi --steps N`).
+pub fn train_online(
+    domain: Domain,
+    plant: &dyn Plant,
+    seed: u64,
+    cfg: &TrainConfig,
+    opts: OnlineOptions,
+    mut progress: impl FnMut(usize),
+) -> Result<(Model, Learned)> {
+    if opts.steps == 0 {
+        bail!("--steps must be at least 1");
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let vars = plant.action_variables();
+    let gamma = plant.gamma();
+    let mut data: Vec<Transition> = Vec::with_capacity(opts.steps);
+    let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
+    let mut episodes = 0usize;
+    let mut improvements = 0usize;
+    let mut state = plant.training_start(&mut rng);
+    let mut in_episode = 0usize;
+    episodes += 1;
+    for t in 0..opts.steps {
+        let codes = match &learner {
+            Some((_, policy, _, _)) => explore(policy, &state, opts.epsilon(t), &mut rng)?,
+            None => vars
+                .iter()
+                .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
+                .collect(),
+        };
+        let action: Vec<f64> = vars
+            .iter()
+            .zip(&codes)
+            .map(|(v, &c)| code_value(v, c))
+            .collect();
+        let step = plant.step(&state, &action, &mut rng);
+        in_episode += 1;
+        let tr = Transition {
+            state: state.clone(),
+            codes,
+            reward: step.reward,
+            next: step.next.clone(),
+            terminal: step.terminal,
+        };
+        if let Some((_, policy, lstd, w)) = &mut learner {
+            lstd.add(policy, &tr, gamma, w)?;
+        }
+        data.push(tr);
+        if learner.is_none() && data.len() >= opts.warmup {
+            // The feature map from the random stretch's states, then its samples.
+            let features = match cfg.features {
+                FeatureSet::Full => full_features(domain, &data, cfg)?,
+                FeatureSet::Thesis => thesis_features(domain, &data, cfg)?,
+            };
+            let mut sk = skeleton(
+                plant.state_names(),
+                vars.clone(),
+                gamma,
+                features,
+                Provenance::default(),
+            );
+            sk.search = match cfg.formulation {
+                Formulation::V => Search::BinaryV,
+                Formulation::Q => Search::BinaryQ,
+            };
+            let policy = sk.compile()?;
+            let f = policy.feature_len();
+            let blocks = if cfg.formulation == Formulation::Q {
+                2
+            } else {
+                1
+            };
+            let mut lstd = Lstd::new(f, cfg.formulation);
+            let w0 = DVector::zeros(blocks * f);
+            for tr in &data {
+                lstd.add(&policy, tr, gamma, &w0)?;
+            }
+            learner = Some((sk, policy, lstd, w0));
+        }
+        if let Some((sk, policy, lstd, w)) = &mut learner {
+            if (t + 1 - opts.warmup.min(t + 1)).is_multiple_of(opts.improve_every.max(1)) {
+                // One policy-iteration step on every sample so far.
+                lstd.repick(w);
+                *w = lstd.solve(opts.delta);
+                sk.weights = w.iter().copied().collect();
+                *policy = sk.compile()?;
+                improvements += 1;
+                progress(t + 1);
+            }
+        }
+        // The random stretch keeps the plant's random-collection episodes; learning runs to
+        // the test horizon.
+        let horizon = if learner.is_some() {
+            plant.test_horizon()
+        } else {
+            plant.training_horizon()
+        };
+        if step.terminal || in_episode >= horizon {
+            if opts.episodes.is_some_and(|m| episodes >= m) {
+                break;
+            }
+            state = plant.training_start(&mut rng);
+            in_episode = 0;
+            episodes += 1;
+        } else {
+            state = step.next;
+        }
+    }
+    let Some((mut model, _, mut lstd, w)) = learner else {
+        bail!(
+            "the interaction ended in the warm-up ({} steps): no learning happened",
+            data.len()
+        );
+    };
+    lstd.repick(&w);
+    let w = lstd.solve(opts.delta);
+    model.weights = w.iter().copied().collect();
+    model.compile()?;
+    model.provenance = Provenance {
+        method: "online-lspi".to_string(),
+        source: plant.name().to_string(),
+        episodes,
+        seed,
+        transitions: data.len(),
+        samples: lstd.samples.len(),
+        iterations: improvements,
+        converged: false,
+        options: vec![format!("steps={}", opts.steps)],
+        tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
+    };
+    model.calibration_states = calibration_sample(&data);
+    let learned = Learned {
+        weights: model.weights.clone(),
+        iterations: improvements,
+        converged: false,
+        ridge_used: opts.delta,
+    };
+    Ok((model, learned))
+}

@@ -1,0 +1,67 @@
+//! Online LSPI in the tree: a controller learned by driving the plant itself balances, in
+//! fixed point, and the same seed gives the same bits.
+use bas_train::eval::{blob_controller, evaluate, load_controller};
+use bas_train::export::export;
+use bas_train::online::{train_online, OnlineOptions};
+use bas_train::plant::Domain;
+use bas_train::train::{Method, TrainConfig};
+
+fn learn(domain: Domain, steps: usize, seed: u64) -> bas_train::model::Model {
+    let plant = domain.plant();
+    let cfg = TrainConfig::thesis(domain, Method::OnlineLspi);
+    let (model, _) = train_online(
+        domain,
+        plant.as_ref(),
+        seed,
+        &cfg,
+        OnlineOptions::for_steps(steps),
+        |_| {},
+    )
+    .unwrap();
+    model
+}
+
+/// The pendulum within 6,000 interaction steps (the README's figure is for 10,000: 2,821–2,856
+/// over seeds 1–5): every test episode balanced, and at least the batch learner's bar from
+/// 1,000 random episodes (2,600).
+#[test]
+fn online_lspi_balances_the_pendulum() {
+    let model = learn(Domain::Pendulum, 6000, 1);
+    assert_eq!(model.provenance.method, "online-lspi");
+    assert_eq!(model.provenance.transitions, 6000);
+    let (blob, _) = export(&model).unwrap();
+    let controller = load_controller(&blob).unwrap();
+    let plant = Domain::Pendulum.plant();
+    let report = evaluate(plant.as_ref(), &blob_controller(&controller), 10, 7);
+    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
+    assert!(report.mean_return >= 2600.0, "{report:?}");
+}
+
+/// The bicycle within 10,000 steps: both action variables searched online, every test
+/// episode of 30,000 steps balanced (seeds 1–10 all do; one here).
+#[test]
+fn online_lspi_balances_the_bicycle() {
+    let model = learn(Domain::Bicycle, 10_000, 3);
+    let (blob, _) = export(&model).unwrap();
+    let controller = load_controller(&blob).unwrap();
+    let plant = Domain::Bicycle.plant();
+    let report = evaluate(plant.as_ref(), &blob_controller(&controller), 2, 7);
+    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
+}
+
+/// Exploration and the plant's noise come from one seeded stream: the same seed gives the
+/// same weights bit for bit, another seed others; the Q form (the double integrator's) too.
+#[test]
+fn online_lspi_is_deterministic_in_its_seed() {
+    for domain in [Domain::Pendulum, Domain::DoubleIntegrator] {
+        let a = learn(domain, 1500, 4);
+        let b = learn(domain, 1500, 4);
+        let c = learn(domain, 1500, 5);
+        let bits = |m: &bas_train::model::Model| -> Vec<u64> {
+            m.weights.iter().map(|w| w.to_bits()).collect()
+        };
+        assert_eq!(bits(&a), bits(&b), "{domain:?}");
+        assert_ne!(bits(&a), bits(&c), "{domain:?}");
+        assert!(a.weights.iter().all(|w| w.is_finite()), "{domain:?}");
+    }
+}
