@@ -47,6 +47,29 @@ pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Tran
     })
 }
 
+/// [`collect_random`] by interaction budget: random episodes until `steps` transitions, the
+/// last one cut at the budget (the same seed gives the same episodes as [`collect_random`]).
+pub fn collect_random_steps(
+    plant: &dyn Plant,
+    steps: usize,
+    seed: u64,
+) -> (Vec<Transition>, usize) {
+    let mut episodes = steps.div_ceil(plant.training_horizon().max(1)).max(1);
+    loop {
+        let mut data = collect_random(plant, episodes, seed);
+        if data.len() >= steps {
+            data.truncate(steps);
+            // Episodes begun within the budget: count the starts up to it.
+            let begun = 1 + data
+                .windows(2)
+                .filter(|w| w[0].terminal || w[0].next != w[1].state)
+                .count();
+            return (data, begun);
+        }
+        episodes = episodes.saturating_mul(2);
+    }
+}
+
 /// Like [`collect_random`], but the random policy picks uniformly among a few joint
 /// `actions` (the coarse baseline's); a transition's code is the action's index.
 pub fn collect_random_discrete(

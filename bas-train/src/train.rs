@@ -289,6 +289,34 @@ pub fn train_domain(
         Some(actions) => collect_random_discrete(plant, actions, episodes, seed),
         None => collect_random(plant, episodes, seed),
     };
+    train_on(
+        domain,
+        plant,
+        data,
+        (episodes, seed),
+        cfg,
+        options,
+        progress,
+    )
+}
+
+/// Train on random transitions `data` of a built-in plant: `source` is how many episodes
+/// they are and the seed they came from (the coarse baseline's must come from
+/// [`collect_random_discrete`]).
+pub fn train_on(
+    domain: Domain,
+    plant: &dyn Plant,
+    data: Vec<Transition>,
+    (episodes, seed): (usize, u64),
+    cfg: &TrainConfig,
+    options: Vec<String>,
+    progress: impl FnMut(usize),
+) -> Result<Model> {
+    let coarse = if cfg.method == Method::CoarseLspi {
+        Some(crate::baseline::coarse_actions(domain)?)
+    } else {
+        None
+    };
     let features = match cfg.method {
         Method::CoarseLspi => crate::baseline::coarse_features(domain)?,
         _ if cfg.features == FeatureSet::Full => full_features(domain, &data, cfg)?,

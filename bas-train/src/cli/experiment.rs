@@ -27,6 +27,10 @@ pub struct ExperimentArgs {
     /// Test episodes per learned controller.
     #[arg(long, default_value_t = 1)]
     eval_episodes: usize,
+    /// Online LSPI beside batch LSPI from random episodes, against interaction steps (the
+    /// x-axis, `--points`, counts steps; writes `online-<domain>.*`).
+    #[arg(long)]
+    online: bool,
 }
 
 pub fn run(args: ExperimentArgs) -> Result<()> {
@@ -37,14 +41,19 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         points,
         methods,
         eval_episodes,
+        online,
     } = args;
     if reps == 0 || eval_episodes == 0 {
         bail!("--reps and --eval-episodes must be at least 1");
     }
-    let mut cfg = ExperimentConfig::thesis(domain, reps, out);
+    let mut cfg = if online {
+        ExperimentConfig::online(domain, reps, out)
+    } else {
+        ExperimentConfig::thesis(domain, reps, out)
+    };
     if let Some(p) = points {
         if p.is_empty() || p.contains(&0) {
-            bail!("--points: training-episode counts must be at least 1");
+            bail!("--points: training-episode or step counts must be at least 1");
         }
         cfg.points = p;
     }

@@ -13,11 +13,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::data::collect_random_steps;
 use crate::eval::{blob_controller, evaluate, f64_controller, load_controller, mean_ci95};
+use crate::online::{train_online, OnlineOptions};
 use crate::plant::{Domain, Plant};
 use crate::study::plot::{learning_curves, Curve};
 use crate::study::reference::{evaluate_reference, reference};
-use crate::train::{train_domain, Method, TrainConfig};
+use crate::train::{train_domain, train_on, Method, TrainConfig};
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -26,8 +28,10 @@ pub struct ExperimentConfig {
     pub domain: Domain,
     /// Independent sample sets per point.
     pub reps: usize,
-    /// Training-episode counts on the x-axis.
+    /// The x-axis: training-episode counts, or interaction steps (see [`Axis`]).
     pub points: Vec<usize>,
+    /// What the x-axis counts.
+    pub axis: Axis,
     /// The methods (each with its training configuration).
     pub methods: Vec<TrainConfig>,
     /// Test episodes per learned controller.
@@ -36,7 +40,43 @@ pub struct ExperimentConfig {
     pub out: PathBuf,
 }
 
+/// What an experiment's x-axis counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Axis {
+    /// Random training episodes (the thesis's figures).
+    Episodes,
+    /// Interaction steps with the plant: online LSPI's budget, and for a batch learner the
+    /// random episodes that make up that many transitions.
+    Steps,
+}
+
+impl Axis {
+    /// The column name and the plot's x label.
+    fn names(self) -> (&'static str, &'static str) {
+        match self {
+            Axis::Episodes => ("episodes", "training episodes"),
+            Axis::Steps => ("steps", "interaction steps"),
+        }
+    }
+}
+
 impl ExperimentConfig {
+    /// Online LSPI beside batch LSPI from random episodes, against interaction steps.
+    pub fn online(domain: Domain, reps: usize, out: PathBuf) -> ExperimentConfig {
+        ExperimentConfig {
+            domain,
+            reps,
+            points: vec![1000, 2000, 4000, 6000, 10_000],
+            axis: Axis::Steps,
+            methods: [Method::OnlineLspi, Method::BasLspi]
+                .into_iter()
+                .map(|m| TrainConfig::thesis(domain, m))
+                .collect(),
+            eval_episodes: 1,
+            out,
+        }
+    }
+
     /// The thesis's figure for a domain: its methods, and training-episode counts.
     pub fn thesis(domain: Domain, reps: usize, out: PathBuf) -> ExperimentConfig {
         let (methods, points): (Vec<Method>, Vec<usize>) = match domain {
@@ -68,6 +108,7 @@ impl ExperimentConfig {
             domain,
             reps,
             points,
+            axis: Axis::Episodes,
             methods: methods
                 .into_iter()
                 .map(|m| TrainConfig::thesis(domain, m))
@@ -83,7 +124,7 @@ impl ExperimentConfig {
 pub struct Run {
     /// Method name.
     pub method: String,
-    /// Training episodes.
+    /// Training episodes (interaction steps on [`Axis::Steps`]).
     pub episodes: usize,
     /// Repetition index (its seed is derived from it).
     pub rep: usize,
@@ -106,7 +147,7 @@ pub struct Run {
 pub struct Point {
     /// Method name.
     pub method: String,
-    /// Training episodes.
+    /// Training episodes (interaction steps on [`Axis::Steps`]).
     pub episodes: usize,
     /// Repetitions.
     pub reps: usize,
@@ -159,8 +200,27 @@ fn run_one(
     let episodes = cfg.points[p];
     let seed = seed_of(p, rep);
     let t = Instant::now();
-    let model = train_domain(cfg.domain, plant, episodes, seed, tc, vec![], |_| {})
-        .with_context(|| format!("{} at {episodes} episodes, seed {seed}", tc.method.name()))?;
+    let model = match (cfg.axis, tc.method) {
+        (Axis::Steps, Method::OnlineLspi) => {
+            let opts = OnlineOptions::for_steps(episodes);
+            train_online(cfg.domain, plant, seed, tc, opts, |_| {}).map(|(m, _)| m)
+        }
+        (Axis::Steps, Method::CoarseLspi) => Err(anyhow!(
+            "the steps axis is for online-lspi and the continuous batch learners"
+        )),
+        (Axis::Steps, _) => {
+            let (data, n) = collect_random_steps(plant, episodes, seed);
+            train_on(cfg.domain, plant, data, (n, seed), tc, vec![], |_| {})
+        }
+        (Axis::Episodes, _) => train_domain(cfg.domain, plant, episodes, seed, tc, vec![], |_| {}),
+    }
+    .with_context(|| {
+        format!(
+            "{} at {episodes} {}, seed {seed}",
+            tc.method.name(),
+            cfg.axis.names().0
+        )
+    })?;
     let train_seconds = t.elapsed().as_secs_f64();
     let float = model.compile()?;
     // Exactly what the microcontroller runs: the exported blob, read back.
@@ -293,11 +353,15 @@ fn write(
     points: &[Point],
     reference: &(String, f64),
 ) -> Result<Vec<PathBuf>> {
-    let name = cfg.domain.plant().name().to_string();
+    let name = match cfg.axis {
+        Axis::Episodes => cfg.domain.plant().name().to_string(),
+        Axis::Steps => format!("online-{}", cfg.domain.plant().name()),
+    };
     let dir = &cfg.out;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut runs_csv = String::from(
-        "method,episodes,rep,seed,return_fixed,return_f64,balanced_fixed,train_seconds,failed\n",
+    let (x_name, x_label) = cfg.axis.names();
+    let mut runs_csv = format!(
+        "method,{x_name},rep,seed,return_fixed,return_f64,balanced_fixed,train_seconds,failed\n",
     );
     for r in runs {
         writeln!(
@@ -315,7 +379,7 @@ fn write(
         )?;
     }
     let mut sum_csv =
-        String::from("method,episodes,reps,mean_fixed,ci95_fixed,mean_f64,ci95_f64,balanced_fixed,train_seconds,failed\n");
+        format!("method,{x_name},reps,mean_fixed,ci95_fixed,mean_f64,ci95_f64,balanced_fixed,train_seconds,failed\n");
     for p in points {
         writeln!(
             sum_csv,
@@ -363,6 +427,7 @@ fn write(
     learning_curves(
         &plot_path,
         &title,
+        x_label,
         "total reward per test episode",
         &curves,
         Some((&reference.0, reference.1)),

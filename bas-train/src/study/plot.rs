@@ -133,6 +133,7 @@ const COLOURS: [RGBColor; 6] = [
 pub fn learning_curves(
     path: &Path,
     title: &str,
+    x_label: &str,
     y_label: &str,
     curves: &[Curve],
     reference: Option<(&str, f64)>,
@@ -155,6 +156,7 @@ pub fn learning_curves(
     let pad = ((y_hi - y_lo) * 0.05).max(1e-6);
     let frame = Frame {
         title,
+        x_label,
         y_label,
         x: (x_lo, x_hi * 1.02),
         y: (y_lo - pad, y_hi + pad),
@@ -176,6 +178,7 @@ pub fn learning_curves(
 
 struct Frame<'a> {
     title: &'a str,
+    x_label: &'a str,
     y_label: &'a str,
     x: (f64, f64),
     y: (f64, f64),
@@ -206,7 +209,7 @@ where
     if text {
         chart
             .configure_mesh()
-            .x_desc("training episodes")
+            .x_desc(frame.x_label)
             .y_desc(frame.y_label)
             .draw()
             .map_err(e)?;
