@@ -65,3 +65,31 @@ fn online_lspi_is_deterministic_in_its_seed() {
         assert!(a.weights.iter().all(|w| w.is_finite()), "{domain:?}");
     }
 }
+
+/// `experiment --online`'s run: online LSPI and batch LSPI at the same interaction budgets,
+/// the batch learner's random transitions cut at exactly the budget, the summary's x column
+/// in steps.
+#[test]
+fn the_online_experiment_compares_at_equal_interaction_steps() {
+    use bas_train::study::experiment::{run, ExperimentConfig};
+    let out = std::env::temp_dir().join(format!("bas-online-exp-{}", std::process::id()));
+    let mut cfg = ExperimentConfig::online(Domain::Pendulum, 2, out.clone());
+    cfg.points = vec![1500, 3000];
+    let o = run(&cfg).unwrap();
+    assert_eq!(o.runs.len(), 2 * 2 * 2);
+    assert!(o.runs.iter().all(|r| r.failed.is_none()), "{:?}", o.runs);
+    let (data, episodes) =
+        bas_train::data::collect_random_steps(Domain::Pendulum.plant().as_ref(), 1500, 1);
+    assert_eq!(data.len(), 1500);
+    assert!(
+        episodes > 100,
+        "random pendulum episodes are short: {episodes}"
+    );
+    let summary = std::fs::read_to_string(out.join("online-pendulum-summary.csv")).unwrap();
+    assert!(summary.starts_with("method,steps,reps"), "{summary}");
+    assert!(
+        summary.contains("online-lspi,3000,2") && summary.contains("bas-lspi,1500,2"),
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

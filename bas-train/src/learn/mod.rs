@@ -103,30 +103,31 @@ fn diverged(w: &DVector<f64>) -> bool {
     w.iter().any(|x| !x.is_finite() || x.abs() > 1e9)
 }
 
+/// `(A + λI)⁻¹ b`, where it exists and is bounded.
+pub(crate) fn try_ridge(a: &DMatrix<f64>, b: &DVector<f64>, lambda: f64) -> Option<DVector<f64>> {
+    let mut r = a.clone();
+    for i in 0..r.nrows() {
+        r[(i, i)] += lambda;
+    }
+    r.lu()
+        .solve(b)
+        .filter(|w| w.iter().all(|x| x.is_finite()) && w.amax() < 1e12)
+}
+
 /// Solve A w = b; where A is singular or the solution is not finite, add a growing ridge.
 pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f64) {
-    if let Some(w) = a.clone().lu().solve(b) {
-        if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
-            return (w, 0.0);
-        }
+    if let Some(w) = try_ridge(a, b, 0.0) {
+        return (w, 0.0);
     }
     let scale = a.diagonal().amax().max(1e-12);
     let mut lambda = ridge * scale;
-    loop {
-        let mut r = a.clone();
-        for i in 0..r.nrows() {
-            r[(i, i)] += lambda;
-        }
-        if let Some(w) = r.lu().solve(b) {
-            if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
-                return (w, lambda);
-            }
+    while lambda <= scale * 1e6 {
+        if let Some(w) = try_ridge(a, b, lambda) {
+            return (w, lambda);
         }
         lambda *= 10.0;
-        if lambda > scale * 1e6 {
-            return (DVector::zeros(b.len()), lambda);
-        }
     }
+    (DVector::zeros(b.len()), lambda)
 }
 
 /// Rows of `left` where `left·w > right·w` strictly, otherwise of `right` (ties go right),

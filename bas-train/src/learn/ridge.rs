@@ -3,7 +3,7 @@
 //! LSTD.
 use nalgebra::{DMatrix, DVector};
 
-use super::{solve, Ridge, FALLBACK_RIDGE};
+use super::{solve, try_ridge, Ridge, FALLBACK_RIDGE};
 
 /// The candidate ridges, relative to the mean eigenvalue of ΦᵀΦ: 10^-10 … 10^0 in half
 /// decades (21 values, ascending). The bottom is below any λ that changes a fit of these
@@ -90,16 +90,10 @@ impl LstdRidge {
 
 /// `(A + λI)⁻¹ b`; where that fails or is unbounded, the fixed rule's fallback.
 fn ridge_solve(a: &DMatrix<f64>, b: &DVector<f64>, lambda: f64) -> (DVector<f64>, f64) {
-    let mut r = a.clone();
-    for i in 0..r.nrows() {
-        r[(i, i)] += lambda;
+    match try_ridge(a, b, lambda) {
+        Some(w) => (w, lambda),
+        None => solve(a, b, FALLBACK_RIDGE),
     }
-    if let Some(w) = r.lu().solve(b) {
-        if w.iter().all(|x| x.is_finite()) && w.amax() < 1e12 {
-            return (w, lambda);
-        }
-    }
-    solve(a, b, FALLBACK_RIDGE)
 }
 
 /// Ridge LSTD, `w = (A + λI)⁻¹ b`, with λ chosen by [`LSTD_FOLDS`]-fold cross-validation
