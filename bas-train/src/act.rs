@@ -15,16 +15,24 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use bas_embedded::AnyController;
 
+use rand_chacha::ChaCha8Rng;
+
 use crate::eval::{codes_to_values, decide_codes};
+use crate::explore::explore_codes;
 
 /// What `bas-train act` does: for every line of `input`, the answer of the blob's policy
 /// (decided as the firmware decides, by [`AnyController::decide`]), or
 /// `error line N: ...` for a line that is not `state_len` numbers. Flushes after every line
 /// (an external simulator waits for each answer). `Ok(false)` if any line was bad.
+///
+/// With `explore`, every answer is an exploring one ([`crate::explore`]): with probability ε
+/// a random child at each level of the search, and a line whose action is not the
+/// firmware's ends with the word `explored`, so that a log of the answers records it.
 pub fn act(
     controller: &AnyController<'_>,
     input: impl BufRead,
     mut out: impl Write,
+    mut explore: Option<Explore>,
 ) -> Result<bool> {
     let n = controller.state_len();
     let mut all_good = true;
@@ -32,8 +40,18 @@ pub fn act(
         let line = line.context("cannot read the input")?;
         let reply = parse_state(&line, n)
             .map_err(anyhow::Error::msg)
-            .and_then(|s| decide_codes(controller, &s))
-            .map(|codes| answer_line(controller, &codes));
+            .and_then(|s| match explore.as_mut() {
+                None => Ok((decide_codes(controller, &s)?, false)),
+                Some(e) => explore_codes(controller, &s, e.epsilon, &mut e.rng),
+            })
+            .map(|(codes, explored)| {
+                let a = answer_line(controller, &codes);
+                if explored {
+                    a + " explored"
+                } else {
+                    a
+                }
+            });
         match reply {
             Ok(answer) => writeln!(out, "{answer}")?,
             Err(e) => {
@@ -44,6 +62,15 @@ pub fn act(
         out.flush()?;
     }
     Ok(all_good)
+}
+
+/// `act`'s exploration: the probability of a random child at each level, and the seeded
+/// stream it draws from.
+pub struct Explore {
+    /// ε, 0 to 1.
+    pub epsilon: f64,
+    /// The random stream (the same seed gives the same answers).
+    pub rng: ChaCha8Rng,
 }
 
 /// Parse one state line: `expected` numbers separated by spaces and/or commas. The error

@@ -4,6 +4,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use anyhow::{bail, Result};
+use bas_embedded::AnyController;
+
+use crate::explore::explore_codes;
 use crate::plant::{ActionVariable, Plant};
 
 /// One logged interaction (s, a, r, s', terminal), with the action on the code grid.
@@ -33,7 +37,7 @@ pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
 /// The same seed gives the same transitions, bit for bit.
 pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Transition> {
     let vars = plant.action_variables();
-    collect(plant, episodes, seed, |rng| {
+    collect(plant, episodes, seed, |_, rng| {
         let codes: Vec<u16> = vars
             .iter()
             .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
@@ -78,26 +82,68 @@ pub fn collect_random_discrete(
     episodes: usize,
     seed: u64,
 ) -> Vec<Transition> {
-    collect(plant, episodes, seed, |rng| {
+    collect(plant, episodes, seed, |_, rng| {
         let k = rng.gen_range(0..actions.len());
         (vec![k as u16], actions[k].clone())
     })
 }
 
-/// The episode loop both collectors share: `pick` draws a transition's codes and the
-/// physical action from the same random stream as the plant's noise.
+/// Episodes of a blob's controller exploring ([`crate::explore`]: at each level of the
+/// search a random child with probability `epsilon`), from the plant's training start
+/// distribution, each until termination or the training horizon: the built-in plant standing
+/// in for a user's, driven as `act --explore` drives theirs.
+pub fn collect_exploring(
+    plant: &dyn Plant,
+    controller: &AnyController<'_>,
+    epsilon: f64,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<Transition>> {
+    let vars = plant.action_variables();
+    let dims = &controller.policy().action().dims;
+    if dims.len() != vars.len() || dims.iter().zip(&vars).any(|(d, v)| d.bits != v.bits) {
+        bail!(
+            "the blob's action space ({} dimensions) is not the {} plant's",
+            dims.len(),
+            plant.name()
+        );
+    }
+    let mut failed = None;
+    let data = collect(plant, episodes, seed, |s, rng| {
+        let codes = match explore_codes(controller, s, epsilon, rng) {
+            Ok((codes, _)) => codes,
+            Err(e) => {
+                failed.get_or_insert(e);
+                vec![0; vars.len()]
+            }
+        };
+        let action = vars
+            .iter()
+            .zip(&codes)
+            .map(|(v, &c)| code_value(v, c))
+            .collect();
+        (codes, action)
+    });
+    match failed {
+        Some(e) => Err(e.context("the blob cannot decide the plant's states")),
+        None => Ok(data),
+    }
+}
+
+/// The episode loop every collector shares: `pick` draws a transition's codes and the
+/// physical action at a state, from the same random stream as the plant's noise.
 fn collect(
     plant: &dyn Plant,
     episodes: usize,
     seed: u64,
-    mut pick: impl FnMut(&mut ChaCha8Rng) -> (Vec<u16>, Vec<f64>),
+    mut pick: impl FnMut(&[f64], &mut ChaCha8Rng) -> (Vec<u16>, Vec<f64>),
 ) -> Vec<Transition> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
     for _ in 0..episodes {
         let mut s = plant.training_start(&mut rng);
         for _ in 0..plant.training_horizon() {
-            let (codes, action) = pick(&mut rng);
+            let (codes, action) = pick(&s, &mut rng);
             let step = plant.step(&s, &action, &mut rng);
             let terminal = step.terminal;
             out.push(Transition {

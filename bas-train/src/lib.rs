@@ -13,6 +13,7 @@ pub mod act;
 pub mod baseline;
 pub mod data;
 pub mod eval;
+pub mod explore;
 pub mod export;
 pub mod import;
 pub mod learn;

@@ -19,6 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::data::{code_value, Transition};
+use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
 use crate::model::{Model, Provenance};
 use crate::plant::{Domain, Plant};
@@ -219,50 +220,6 @@ impl Lstd {
     }
 }
 
-/// One exploring search: at each level, with probability ε a random child, otherwise the
-/// search's own choice (ties go right, as on the microcontroller). Returns the codes.
-fn explore(
-    policy: &AnyPolicyF64,
-    state: &[f64],
-    eps: f64,
-    rng: &mut ChaCha8Rng,
-) -> Result<Vec<u16>> {
-    let q = policy.search() == Search::BinaryQ;
-    let mut h = tree::root(policy);
-    let mut codes = Vec::with_capacity(h.len());
-    for (j, dim) in policy.action().dims.iter().enumerate() {
-        for level in 1..=u32::from(dim.bits) {
-            let step = 1u32 << (u32::from(dim.bits) - level);
-            let go_left = if rng.gen::<f64>() < eps {
-                rng.gen::<bool>()
-            } else {
-                let value = |h: &[u32], block| policy.value_at(state, h, block);
-                let (l, r) = if q {
-                    (value(&h, 0), value(&h, 1))
-                } else {
-                    let mut lh = h.clone();
-                    let mut rh = h.clone();
-                    lh[j] -= step;
-                    rh[j] += step;
-                    (value(&lh, 0), value(&rh, 0))
-                };
-                let (l, r) = (
-                    l.map_err(|e| anyhow::anyhow!("{e}"))?,
-                    r.map_err(|e| anyhow::anyhow!("{e}"))?,
-                );
-                l > r
-            };
-            if go_left {
-                h[j] -= step;
-            } else {
-                h[j] += step;
-            }
-        }
-        codes.push((h[j] >> 1) as u16);
-    }
-    Ok(codes)
-}
-
 /// Learn a controller for a built-in plant by interacting with it (`train --method
 /// online-lspi --steps N`).
 pub fn train_online(
@@ -288,7 +245,13 @@ pub fn train_online(
     episodes += 1;
     for t in 0..opts.steps {
         let codes = match &learner {
-            Some((_, policy, _, _)) => explore(policy, &state, opts.epsilon(t), &mut rng)?,
+            Some((_, policy, _, _)) => {
+                let dims = &policy.action().dims;
+                explore_search(dims, None, opts.epsilon(t), &mut rng, |h, j, step| {
+                    left_better(policy, &state, h, j, step)
+                })?
+                .0
+            }
             None => vars
                 .iter()
                 .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)

@@ -126,9 +126,14 @@ fn train_export_inspect_act() {
 
 /// `bas-train act --policy BLOB` on `input`: whether it succeeded, and its answer lines.
 fn act(blob: &Path, input: &str) -> (bool, Vec<String>) {
+    act_with(blob, &[], input)
+}
+
+fn act_with(blob: &Path, extra: &[&str], input: &str) -> (bool, Vec<String>) {
     let mut child = bin()
         .args(["act", "--policy"])
         .arg(blob)
+        .args(extra)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
@@ -257,4 +262,115 @@ fn online_lspi_takes_an_interaction_budget() {
         s.contains("trained online-lspi on pendulum") && s.contains("600 transitions"),
         "{s}"
     );
+}
+
+/// The loop of improving a controller on a plant: random log, train, export; the blob's
+/// exploring answers (`act --explore`), the built-in plant driven by them (`sample --policy
+/// --explore`); train on both logs together.
+#[test]
+fn exploring_answers_and_several_logs() {
+    let d = tmp("explore");
+    let r1 = d.join("r1.csv");
+    let spec = d.join("r1.toml");
+    ok(bin()
+        .args([
+            "sample",
+            "--domain",
+            "pendulum",
+            "--episodes",
+            "100",
+            "--out",
+        ])
+        .arg(&r1));
+    let m1 = d.join("m1.json");
+    let b1 = d.join("b1.bas");
+    ok(bin()
+        .args(["train", "--data"])
+        .arg(&r1)
+        .arg("--spec")
+        .arg(&spec)
+        .arg("--out")
+        .arg(&m1));
+    ok(bin().arg("export").arg(&m1).arg("--out").arg(&b1));
+    // ε = 0 answers as the firmware does; ε = 1 explores, marks what it changed, and the
+    // same seed gives the same answers.
+    let states: String = (0..40)
+        .map(|i| format!("{} {}\n", 0.01 * i as f64 - 0.2, 0.3 - 0.015 * i as f64))
+        .collect();
+    let (_, plain) = act(&b1, &states);
+    let (_, zero) = act_with(&b1, &["--explore", "0"], &states);
+    assert_eq!(plain, zero);
+    let (good, wild) = act_with(&b1, &["--explore", "1", "--seed", "5"], &states);
+    let (_, again) = act_with(&b1, &["--explore", "1", "--seed", "5"], &states);
+    assert!(good && wild == again);
+    let marked = wild.iter().filter(|l| l.ends_with(" explored")).count();
+    assert!(marked >= 30, "{wild:?}");
+    for (w, p) in wild.iter().zip(&plain) {
+        let code: u32 = w.split(' ').next().unwrap().parse().unwrap();
+        assert!(code < 256);
+        assert_eq!(
+            w.ends_with(" explored"),
+            w.split(' ').next() != p.split(' ').next(),
+            "{w} / {p}"
+        );
+    }
+    let o = bin()
+        .args(["act", "--explore", "2", "--policy"])
+        .arg(&b1)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a probability from 0 to 1"));
+    // The plant driven by the exploring blob, then both logs together.
+    let r2 = d.join("r2.csv");
+    let s = ok(bin()
+        .args([
+            "sample",
+            "--domain",
+            "pendulum",
+            "--episodes",
+            "2",
+            "--seed",
+            "2",
+            "--explore",
+            "0.05",
+            "--policy",
+        ])
+        .arg(&b1)
+        .arg("--out")
+        .arg(&r2)
+        .arg("--spec-out")
+        .arg(d.join("r2.toml")));
+    assert!(s.contains("exploring with ε = 0.05"), "{s}");
+    let m2 = d.join("m2.json");
+    let s = ok(bin()
+        .args(["train", "--data"])
+        .arg(&r1)
+        .arg(&r2)
+        .arg("--spec")
+        .arg(&spec)
+        .arg("--out")
+        .arg(&m2));
+    for r in [&r1, &r2] {
+        assert!(s.contains(&format!("{}: read ", r.display())), "{s}");
+    }
+    let n = |m: &Path| -> u64 {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(m).unwrap()).unwrap();
+        v["provenance"]["transitions"].as_u64().unwrap()
+    };
+    assert!(n(&m2) > n(&m1), "both logs learn together");
+    // A missing log is named, and nothing is written.
+    let m3 = d.join("m3.json");
+    let o = bin()
+        .args(["train", "--data"])
+        .arg(&r1)
+        .arg(d.join("nope.csv"))
+        .arg("--spec")
+        .arg(&spec)
+        .arg("--out")
+        .arg(&m3)
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("nope.csv"));
+    assert!(!m3.exists());
 }

@@ -277,7 +277,7 @@ fn act_output(blob: &Path, trace: &Path) -> String {
     let controller = load_controller(&bytes).unwrap();
     let input = std::io::BufReader::new(std::fs::File::open(trace).unwrap());
     let mut out = Vec::new();
-    let ok = bas_train::act::act(&controller, input, &mut out).unwrap();
+    let ok = bas_train::act::act(&controller, input, &mut out, None).unwrap();
     assert!(ok, "act refused a line of {}", trace.display());
     String::from_utf8(out).unwrap()
 }

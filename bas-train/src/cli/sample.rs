@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
+use bas_train::eval::load_controller;
+use bas_train::export::load_blob;
 use bas_train::plant::Domain;
 
 use super::Collection;
@@ -23,15 +25,39 @@ pub struct SampleArgs {
     /// Where to write the plant spec (default: --out with the extension .toml).
     #[arg(long)]
     spec_out: Option<PathBuf>,
+    /// Drive the plant with this blob's controller instead of random actions (the built-in
+    /// plant standing in for yours, driven as `act --policy BLOB --explore EPS` drives it).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// With --policy: at each level of the search a random child with this probability.
+    #[arg(long, requires = "policy", value_parser = super::act::probability, default_value_t = 0.0)]
+    explore: f64,
 }
 
 pub fn run(args: &SampleArgs) -> Result<()> {
     let (domain, out) = (args.domain, &args.out);
     let Collection { episodes, seed } = args.collection;
-    let r =
-        bas_train::import::sample_to_csv(domain, episodes, seed, out, args.spec_out.as_deref())?;
+    let blob = args.policy.as_deref().map(load_blob).transpose()?;
+    let controller = blob.as_ref().map(|(_, b)| load_controller(b)).transpose()?;
+    let explorer = controller.as_ref().map(|c| (c, args.explore));
+    let r = bas_train::import::sample_to_csv(
+        domain,
+        episodes,
+        seed,
+        out,
+        args.spec_out.as_deref(),
+        explorer,
+    )?;
+    let how = match &args.policy {
+        None => "random episodes".to_string(),
+        Some(p) => format!(
+            "episodes of {} exploring with ε = {}",
+            p.display(),
+            args.explore
+        ),
+    };
     println!(
-        "wrote {} ({episodes} random episodes of the {} plant, seed {seed}, {} transitions) and its plant spec {}",
+        "wrote {} ({episodes} {how} of the {} plant, seed {seed}, {} transitions) and its plant spec {}",
         out.display(),
         domain.plant().name(),
         r.transitions,

@@ -19,8 +19,10 @@ pub struct TrainArgs {
     #[arg(long, value_enum, required_unless_present = "data")]
     domain: Option<Domain>,
     /// Logged transitions (CSV) to learn from instead of a built-in plant; needs --spec.
-    #[arg(long, requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed"])]
-    data: Option<PathBuf>,
+    /// Several logs of the plant (random and exploring ones) learn together: `--data a.csv
+    /// b.csv` or `--data a.csv --data b.csv`.
+    #[arg(long, num_args = 1.., requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed"])]
+    data: Vec<PathBuf>,
     /// The plant spec (TOML): the columns of --data, the action grid, γ, features, learner.
     #[arg(long, requires = "data")]
     spec: Option<PathBuf>,
@@ -70,11 +72,11 @@ pub(super) enum KernelArg {
 pub fn run(args: TrainArgs) -> Result<()> {
     match args {
         TrainArgs {
-            data: Some(data),
+            data,
             spec: Some(spec),
             out,
             ..
-        } => train_logged(&data, &spec, &out),
+        } if !data.is_empty() => train_logged(&data, &spec, &out),
         TrainArgs {
             domain: Some(domain),
             learner,
@@ -214,10 +216,12 @@ pub(super) fn print_train(model: &Model, out: &Path) {
     );
 }
 
-fn train_logged(data: &Path, spec: &Path, out: &Path) -> Result<()> {
-    let (model, report) = bas_train::import::train_from_files(data, spec, |_| {})?;
+fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
+    let (model, reports) = bas_train::import::train_from_files(data, spec, |_| {})?;
     model.save(out)?;
-    println!("{}: {report}", data.display());
+    for (path, report) in data.iter().zip(&reports) {
+        println!("{}: {report}", path.display());
+    }
     let p = &model.provenance;
     println!(
         "trained {} on {}: {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",

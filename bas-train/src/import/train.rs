@@ -1,5 +1,5 @@
 //! Training from a spec and its transitions.
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
@@ -11,32 +11,46 @@ use crate::data::Transition;
 use crate::model::{Model, Provenance};
 use crate::train;
 
-/// Read `spec` and the transitions in `data`, and learn a model with [`train::fit`].
+/// Read `spec` and the transitions in every file of `data` (logs of one plant: random ones,
+/// exploring ones, in any number; each file's episodes stay its own), and learn a model with
+/// [`train::fit`]. Returns each file's report.
 ///
 /// Nothing is written: the caller saves the model (atomically) if it wants it.
 pub fn train_from_files(
-    data: &Path,
+    data: &[PathBuf],
     spec: &Path,
     progress: impl FnMut(usize),
-) -> Result<(Model, Report)> {
+) -> Result<(Model, Vec<Report>)> {
     let plant = PlantSpec::load(spec)?;
-    let text = std::fs::read(data)
-        .with_context(|| format!("cannot read transitions {}", data.display()))?;
-    let text = String::from_utf8(text).map_err(|e| {
-        let good = e.utf8_error().valid_up_to();
-        let s = String::from_utf8_lossy(&e.as_bytes()[..good]).into_owned();
-        located(data, &s, good, "expected UTF-8 text, found an invalid byte")
-    })?;
-    let (transitions, report) = read_transitions(&text, data, &plant)?;
+    let mut transitions = Vec::new();
+    let mut reports = Vec::with_capacity(data.len());
+    for path in data {
+        let text = std::fs::read(path)
+            .with_context(|| format!("cannot read transitions {}", path.display()))?;
+        let text = String::from_utf8(text).map_err(|e| {
+            let good = e.utf8_error().valid_up_to();
+            let s = String::from_utf8_lossy(&e.as_bytes()[..good]).into_owned();
+            located(path, &s, good, "expected UTF-8 text, found an invalid byte")
+        })?;
+        let (t, report) = read_transitions(&text, path, &plant)?;
+        transitions.extend(t);
+        reports.push(report);
+    }
     let model = train_spec(&plant, &transitions, data, spec, progress)?;
-    Ok((model, report))
+    Ok((model, reports))
+}
+
+/// The files' names, comma-separated.
+fn names(paths: &[PathBuf]) -> String {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    names.join(",")
 }
 
 /// Learn a model for `spec` from `transitions` (the files are named in the provenance).
 pub fn train_spec(
     spec: &PlantSpec,
     transitions: &[Transition],
-    data_path: &Path,
+    data_paths: &[PathBuf],
     spec_path: &Path,
     progress: impl FnMut(usize),
 ) -> Result<Model> {
@@ -50,7 +64,7 @@ pub fn train_spec(
         source: spec
             .name
             .clone()
-            .unwrap_or_else(|| format!("logged data {}", data_path.display())),
+            .unwrap_or_else(|| format!("logged data {}", names(data_paths))),
         episodes: 0,
         seed: 0,
         transitions: transitions.len(),
@@ -58,7 +72,7 @@ pub fn train_spec(
         iterations: 0,
         converged: false,
         options: vec![
-            format!("data={}", data_path.display()),
+            format!("data={}", names(data_paths)),
             format!("spec={}", spec_path.display()),
             format!("formulation={:?}", cfg.formulation),
         ],

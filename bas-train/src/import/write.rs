@@ -2,10 +2,10 @@
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use bas_embedded::Kernel;
+use bas_embedded::{AnyController, Kernel};
 
 use super::config::spread;
-use crate::data::{code_value, collect_random, Transition};
+use crate::data::{code_value, collect_exploring, collect_random, Transition};
 use crate::model::{grid, FeatureSpec, Projection};
 use crate::plant::Domain;
 use crate::train::{self, Formulation, Method, TrainConfig};
@@ -256,13 +256,15 @@ pub fn default_spec_path(csv: &Path) -> std::path::PathBuf {
 /// Log `episodes` random-policy episodes of a built-in plant (as `bas-train train --domain`
 /// collects them, same seed, same transitions) to a CSV at `out`, and write the matching
 /// spec to `spec_out` (default: `out` with the extension `.toml`). Both files are written
-/// whole or not at all; an existing file is replaced.
+/// whole or not at all; an existing file is replaced. With `explorer`, the episodes are a
+/// blob's controller exploring instead ([`collect_exploring`]).
 pub fn sample_to_csv(
     domain: Domain,
     episodes: usize,
     seed: u64,
     out: &Path,
     spec_out: Option<&Path>,
+    explorer: Option<(&AnyController<'_>, f64)>,
 ) -> Result<SampleReport> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -277,7 +279,12 @@ pub fn sample_to_csv(
         );
     }
     let plant = domain.plant();
-    let data = collect_random(plant.as_ref(), episodes, seed);
+    let data = match explorer {
+        None => collect_random(plant.as_ref(), episodes, seed),
+        Some((controller, eps)) => {
+            collect_exploring(plant.as_ref(), controller, eps, episodes, seed)?
+        }
+    };
     let spec = spec_for_domain(domain, &data)?;
     let csv = transitions_csv(domain, &data);
     let spec_existed = spec_path.exists();
