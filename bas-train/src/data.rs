@@ -31,6 +31,14 @@ pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
     bas_embedded::action::point_value(var.min, var.max, max_code, 2 * u32::from(code))
 }
 
+/// The physical values of one code per action variable.
+pub fn code_values(vars: &[ActionVariable], codes: &[u16]) -> Vec<f64> {
+    vars.iter()
+        .zip(codes)
+        .map(|(v, &c)| code_value(v, c))
+        .collect()
+}
+
 /// Collect `episodes` random-policy episodes (uniform over every dimension's codes) from the
 /// plant's training start distribution, each until termination or the training horizon.
 ///
@@ -42,11 +50,7 @@ pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Tran
             .iter()
             .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
             .collect();
-        let action = vars
-            .iter()
-            .zip(&codes)
-            .map(|(v, &c)| code_value(v, c))
-            .collect();
+        let action = code_values(&vars, &codes);
         (codes, action)
     })
 }
@@ -117,11 +121,7 @@ pub fn collect_exploring(
                 vec![0; vars.len()]
             }
         };
-        let action = vars
-            .iter()
-            .zip(&codes)
-            .map(|(v, &c)| code_value(v, c))
-            .collect();
+        let action = code_values(&vars, &codes);
         (codes, action)
     });
     match failed {

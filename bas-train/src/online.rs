@@ -18,7 +18,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::{code_value, Transition};
+use crate::data::{code_values, Transition};
 use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
 use crate::model::{Model, Provenance};
@@ -257,11 +257,7 @@ pub fn train_online(
                 .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
                 .collect(),
         };
-        let action: Vec<f64> = vars
-            .iter()
-            .zip(&codes)
-            .map(|(v, &c)| code_value(v, c))
-            .collect();
+        let action = code_values(&vars, &codes);
         let step = plant.step(&state, &action, &mut rng);
         in_episode += 1;
         let tr = Transition {
