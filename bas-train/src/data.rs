@@ -31,6 +31,13 @@ pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
     bas_embedded::action::point_value(var.min, var.max, max_code, 2 * u32::from(code))
 }
 
+/// One uniformly random code per action variable (the random policy's action).
+pub fn random_codes(vars: &[ActionVariable], rng: &mut ChaCha8Rng) -> Vec<u16> {
+    vars.iter()
+        .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
+        .collect()
+}
+
 /// The physical values of one code per action variable.
 pub fn code_values(vars: &[ActionVariable], codes: &[u16]) -> Vec<f64> {
     vars.iter()
@@ -46,10 +53,7 @@ pub fn code_values(vars: &[ActionVariable], codes: &[u16]) -> Vec<f64> {
 pub fn collect_random(plant: &dyn Plant, episodes: usize, seed: u64) -> Vec<Transition> {
     let vars = plant.action_variables();
     collect(plant, episodes, seed, |_, rng| {
-        let codes: Vec<u16> = vars
-            .iter()
-            .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
-            .collect();
+        let codes = random_codes(&vars, rng);
         let action = code_values(&vars, &codes);
         (codes, action)
     })

@@ -15,10 +15,10 @@
 //! test horizon.
 use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::{code_values, Transition};
+use crate::data::{code_values, random_codes, Transition};
 use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
 use crate::model::{Model, Provenance};
@@ -28,7 +28,7 @@ use crate::train::{
     TrainConfig,
 };
 use crate::tree;
-use bas_embedded::{AnyPolicyF64, Search};
+use bas_embedded::AnyPolicyF64;
 
 /// How the online learner interacts with the plant.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -252,10 +252,7 @@ pub fn train_online(
                 })?
                 .0
             }
-            None => vars
-                .iter()
-                .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
-                .collect(),
+            None => random_codes(&vars, &mut rng),
         };
         let action = code_values(&vars, &codes);
         let step = plant.step(&state, &action, &mut rng);
@@ -284,10 +281,7 @@ pub fn train_online(
                 features,
                 Provenance::default(),
             );
-            sk.search = match cfg.formulation {
-                Formulation::V => Search::BinaryV,
-                Formulation::Q => Search::BinaryQ,
-            };
+            sk.search = cfg.formulation.search();
             let policy = sk.compile()?;
             let f = policy.feature_len();
             let blocks = if cfg.formulation == Formulation::Q {

@@ -58,6 +58,16 @@ pub enum Formulation {
     Q,
 }
 
+impl Formulation {
+    /// The search a policy of this formulation decides by.
+    pub fn search(self) -> Search {
+        match self {
+            Formulation::V => Search::BinaryV,
+            Formulation::Q => Search::BinaryQ,
+        }
+    }
+}
+
 /// Everything a training run needs besides the data.
 #[derive(Clone, Debug)]
 pub struct TrainConfig {
@@ -200,10 +210,7 @@ pub fn fit(
     if data.is_empty() {
         bail!("no transitions to learn from");
     }
-    skeleton.search = match cfg.formulation {
-        Formulation::V => Search::BinaryV,
-        Formulation::Q => Search::BinaryQ,
-    };
+    skeleton.search = cfg.formulation.search();
     skeleton.weights.clear();
     let policy = skeleton.compile()?;
     let (learned, samples) = match cfg.formulation {
