@@ -22,8 +22,13 @@ use crate::policy::Policy;
 
 /// The first four bytes of every blob.
 pub const MAGIC: [u8; 4] = *b"BASC";
-/// The format version this build writes and reads.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this build writes (and the newest it reads). Version 2 gave each
+/// action dimension a number of levels (2 to 65,536) instead of resolution bits, and the
+/// action space a schedule.
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this build reads: blobs of version 1 (resolution bits, the
+/// dimensions searched one after the other) load and decide exactly as they did.
+pub const OLDEST_FORMAT_VERSION: u16 = 1;
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 16;
 /// Checksum size in bytes.
@@ -93,6 +98,18 @@ fn le32(b: &[u8], at: usize) -> u32 {
     u32::from_le_bytes(x)
 }
 
+/// `Err(UnsupportedVersion)` unless this build reads format `version`.
+pub(crate) fn check_version(version: u16) -> Result<(), Error> {
+    if (OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&version) {
+        Ok(())
+    } else {
+        Err(Error::UnsupportedVersion {
+            found: version,
+            supported: FORMAT_VERSION,
+        })
+    }
+}
+
 /// The header of a blob, readable without decoding the policy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Header {
@@ -128,12 +145,7 @@ impl Header {
             return Err(Error::BadMagic);
         }
         let version = le16(blob, 4).unwrap_or(0);
-        if version != FORMAT_VERSION {
-            return Err(Error::UnsupportedVersion {
-                found: version,
-                supported: FORMAT_VERSION,
-            });
-        }
+        check_version(version)?;
         let payload_len = le32(blob, 12);
         let trailer_len = le16(blob, 10).unwrap_or(0);
         let body = HEADER_LEN
@@ -208,21 +220,28 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// Load a policy from a blob made by `bas-train export`.
     ///
     /// Checks, in order: length, magic, version, CRC, the capacities S, D and F, the
-    /// payload, and the consistency of the decoded policy. Allocates nothing.
+    /// payload, and the consistency of the decoded policy. Allocates nothing. Reads every
+    /// format version from [`OLDEST_FORMAT_VERSION`] to [`FORMAT_VERSION`].
     ///
     /// ```
     /// use bas_embedded::{blob::FORMAT_VERSION, Error, PendulumPolicy};
-    /// let mut blob = *b"BASC\x02\x00\x02\x01\x1f\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00";
+    /// let mut blob = *b"BASC\x07\x00\x02\x01\x1f\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00";
     /// assert_eq!(PendulumPolicy::from_blob(&blob[..3]), Err(Error::Truncated { needed: 16, got: 3 }));
     /// assert_eq!(
     ///     PendulumPolicy::from_blob(&blob),
-    ///     Err(Error::UnsupportedVersion { found: 2, supported: FORMAT_VERSION })
+    ///     Err(Error::UnsupportedVersion { found: 7, supported: FORMAT_VERSION })
     /// );
     /// blob[0] = b'X';
     /// assert_eq!(PendulumPolicy::from_blob(&blob), Err(Error::BadMagic));
     /// ```
     pub fn from_blob(blob: &[u8]) -> Result<Self, Error> {
         let header = check_blob::<S, D, F>(blob)?;
+        if header.version != FORMAT_VERSION {
+            // An older layout: the in-place reader knows every version.
+            let mut policy = Self::EMPTY;
+            policy.load_blob(blob)?;
+            return Ok(policy);
+        }
         let end = HEADER_LEN.saturating_add(header.payload_len as usize);
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
         let (policy, rest): (Self, &[u8]) =

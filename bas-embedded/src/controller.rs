@@ -242,8 +242,8 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         }
     }
 
-    /// The largest error of one comparison of the search at tree level `level` (1-based,
-    /// dimensions in search order) against f64 arithmetic on the same weights (the blob's,
+    /// The largest error of one comparison of the search, dimension `dim` at its level
+    /// `level` (1-based), against f64 arithmetic on the same weights (the blob's,
     /// dequantised) and the same readings, in value units: a comparison whose f64 margin
     /// `|V(left) - V(right)|` exceeds it is decided as in f64. What the export report
     /// classifies disagreements by.
@@ -253,7 +253,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     /// error of one feature: the kernel table's (tested in `num`), the coordinates'
     /// rounding times the kernel's steepest slope, and the squared distances' truncation.
     #[cfg(feature = "host")]
-    pub fn comparison_bound(&self, level: u32) -> f64 {
+    pub fn comparison_bound(&self, dim: usize, level: u32) -> f64 {
         use crate::features::Features;
         use crate::kernel::{GAUSSIAN_KERNEL_ERROR, THESIS_KERNEL_ERROR};
         use crate::Kernel;
@@ -279,7 +279,9 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             // the coordinates' rounding times the steepest slope, 4 · 1.25³.
             Features::Poly { .. } => 4.0 * libm::exp2(-30.0) + 4.0 * 1.953_125 * dx,
         };
-        if self.path == DecisionPath::NodeTables || self.path == DecisionPath::Factored {
+        if dim == 0
+            && (self.path == DecisionPath::NodeTables || self.path == DecisionPath::Factored)
+        {
             let factor_error = GAUSSIAN_KERNEL_ERROR
                 + gaussian_slope * p.state_axes.len() as f64 * state_dx
                 + 0.5 * dt;

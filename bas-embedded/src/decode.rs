@@ -12,7 +12,7 @@
 use fixed::types::{I12F20, I24F40, I8F24};
 use heapless::Vec;
 
-use crate::action::Dimension;
+use crate::action::{Dimension, Schedule};
 use crate::blob::{check_blob, HEADER_LEN};
 use crate::error::Error;
 use crate::features::Features;
@@ -106,6 +106,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     #[inline(never)]
     pub(crate) fn clear(&mut self) {
         self.action.dims.clear();
+        self.action.schedule = Schedule::Sequential;
         self.search = Search::BinaryV;
         self.state_len = 0;
         self.state_axes.clear();
@@ -134,7 +135,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let mut r = Reader { bytes: payload };
         // Every failure to decode is the one error `Decode`: the reader's steps return `None`
         // (a `?` on a whole error, at every step, was a fifth of the loader's code).
-        self.read_payload(&mut r).ok_or(Error::Decode)?;
+        self.read_payload(&mut r, header.version)
+            .ok_or(Error::Decode)?;
         if !r.bytes.is_empty() {
             return Err(Error::Invalid("payload: bytes after the policy"));
         }
@@ -150,15 +152,33 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
 
     /// The payload's fields into `self` (cleared), in postcard's order; `None` where the
     /// bytes do not decode.
-    fn read_payload(&mut self, r: &mut Reader<'_>) -> Option<()> {
+    fn read_payload(&mut self, r: &mut Reader<'_>, version: u16) -> Option<()> {
         for _ in 0..r.len()? {
-            let d = Dimension {
-                min: r.f32()?,
-                max: r.f32()?,
-                bits: r.byte()?,
+            let (min, max) = (r.f32()?, r.f32()?);
+            let levels = if version == 1 {
+                // Format 1: resolution bits, 2^bits levels (1 to 16 bits; anything else
+                // reads as no levels, which validation refuses).
+                let bits = r.byte()?;
+                if (1..=16).contains(&bits) {
+                    1u32 << bits
+                } else {
+                    0
+                }
+            } else {
+                r.u32()?
             };
-            push(&mut self.action.dims, d)?;
+            push(&mut self.action.dims, Dimension { min, max, levels })?;
         }
+        // Format 1 searched the dimensions one after the other.
+        self.action.schedule = if version == 1 {
+            Schedule::Sequential
+        } else {
+            match r.u32()? {
+                0 => Schedule::Sequential,
+                1 => Schedule::Interleaved,
+                _ => return None,
+            }
+        };
         self.search = match r.u32()? {
             0 => Search::BinaryV,
             1 => Search::BinaryQ,
@@ -252,16 +272,17 @@ mod tests {
                     Dimension {
                         min: -50.0,
                         max: 50.0,
-                        bits: 8,
+                        levels: 256,
                     },
                     Dimension {
                         min: -0.02,
                         max: 0.02,
-                        bits: 3,
+                        levels: 8,
                     },
                 ]
                 .into_iter()
                 .collect(),
+                schedule: crate::action::Schedule::Sequential,
             },
             search: Search::BinaryV,
             state_len: 3,

@@ -29,7 +29,8 @@ pub enum Error {
     UnsupportedVersion {
         /// Version in the blob.
         found: u16,
-        /// Version this build reads.
+        /// Newest version this build reads (it reads every one from
+        /// [`OLDEST_FORMAT_VERSION`](crate::blob::OLDEST_FORMAT_VERSION) on).
         supported: u16,
     },
     /// The CRC-32 does not match: the blob is corrupted.
@@ -77,7 +78,11 @@ impl fmt::Display for Error {
             }
             Error::BadMagic => write!(f, "not a policy blob (magic is not BASC)"),
             Error::UnsupportedVersion { found, supported } => {
-                write!(f, "blob format version {found} is not supported (this build reads version {supported})")
+                write!(
+                    f,
+                    "blob format version {found} is not supported (this build reads versions {} to {supported})",
+                    crate::blob::OLDEST_FORMAT_VERSION
+                )
             }
             Error::BadChecksum { stored, computed } => {
                 write!(

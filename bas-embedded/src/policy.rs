@@ -9,8 +9,8 @@ use crate::features::{cells, grid_sums, Features, MAX_AXES, MAX_CELLS, MAX_CENTR
 use crate::kernel::Kernel;
 use crate::num::{Arith, MAX_WEIGHTS};
 
-/// Most resolution bits, summed over the dimensions, an exhaustive search may enumerate.
-pub const EXHAUSTIVE_MAX_BITS: u32 = 16;
+/// Most joint actions an exhaustive search may enumerate.
+pub const EXHAUSTIVE_MAX_ACTIONS: u32 = 1 << 16;
 
 /// How values steer the search (thesis chapter 5, appendix A, and the baselines).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -174,7 +174,10 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     /// A policy with nothing in it, to be filled in place (by `load_blob` in fixed point,
     /// `to_f32_into` in f32); it does not validate as it is.
     pub const EMPTY: Self = Policy {
-        action: ActionSpace { dims: Vec::new() },
+        action: ActionSpace {
+            dims: Vec::new(),
+            schedule: crate::action::Schedule::Sequential,
+        },
         search: Search::BinaryV,
         state_len: 0,
         state_axes: Vec::new(),
@@ -294,9 +297,9 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
             .action
             .dims
             .iter()
-            .any(|d| d.bits == 0 || d.bits > crate::action::MAX_BITS)
+            .any(|d| d.levels < crate::action::MIN_LEVELS || d.levels > crate::action::MAX_LEVELS)
         {
-            return Err(Error::Invalid("action.dims.bits: not in 1..=16"));
+            return Err(Error::Invalid("action.dims.levels: not in 2..=65536"));
         }
         if self
             .action
@@ -398,12 +401,16 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         }
         // The exhaustive search enumerates every joint action: bound it (2^16 evaluations), so
         // no blob can make a decision that never returns.
-        let joint_bits: u32 = self.action.dims.iter().map(|d| u32::from(d.bits)).sum();
-        if self.search == Search::Exhaustive && joint_bits > EXHAUSTIVE_MAX_BITS {
+        let joint = self
+            .action
+            .dims
+            .iter()
+            .fold(1u64, |n, d| n.saturating_mul(u64::from(d.levels)));
+        if self.search == Search::Exhaustive && joint > u64::from(EXHAUSTIVE_MAX_ACTIONS) {
             return Err(Error::Capacity {
-                what: "bits of an exhaustively searched action space",
-                needed: joint_bits as usize,
-                capacity: EXHAUSTIVE_MAX_BITS as usize,
+                what: "joint actions of an exhaustively searched action space",
+                needed: joint as usize,
+                capacity: EXHAUSTIVE_MAX_ACTIONS as usize,
             });
         }
         let want = self.feature_len().saturating_mul(self.search.blocks());

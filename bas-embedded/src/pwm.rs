@@ -1,26 +1,30 @@
 //! Codes to PWM duty cycles through embedded-hal 1.0's [`SetDutyCycle`].
 //!
-//! A code k of an N-bit dimension becomes the duty `⌊k · max / (2^N - 1)⌋` of a timer whose
-//! full scale is `max = max_duty_cycle()`: code 0 is 0 % and the largest code is exactly
-//! 100 %. The ratio is turned into one 48-bit multiplier when the channel is set up, so the
+//! A code k of a dimension with n levels becomes the duty `⌊k · max / (n - 1)⌋` of a timer
+//! whose full scale is `max = max_duty_cycle()`: code 0 is 0 % and the largest code is
+//! exactly 100 %. A dimension with `max + 1` levels (a 20 kHz PWM at 72 MHz: ARR = 3,599,
+//! 3,600 levels) maps every code to itself, the compare value, with no rounding. The ratio is turned into one 48-bit multiplier when the channel is set up, so the
 //! hot path is a multiply and a shift, no division (`SetDutyCycle::set_duty_cycle_fraction`
 //! divides, and a division by a runtime value is a panic path).
 //!
 //! ```
 //! use bas_embedded::{action::Dimension, pwm::DutyScale};
-//! let force = Dimension { min: -50.0, max: 50.0, bits: 8 };
+//! let force = Dimension { min: -50.0, max: 50.0, levels: 256 };
 //! let scale = DutyScale::new(1000, &force);
 //! assert_eq!((scale.duty(0), scale.duty(128), scale.duty(255)), (0, 501, 1000));
+//! let timer = Dimension { min: -50.0, max: 50.0, levels: 3600 };
+//! let scale = DutyScale::new(3599, &timer);
+//! assert_eq!((scale.duty(0), scale.duty(1234), scale.duty(3599)), (0, 1234, 3599));
 //! ```
 use embedded_hal::pwm::SetDutyCycle;
 
 use crate::action::Dimension;
 
-/// `code ↦ ⌊code · max / (2^N - 1)⌋` as `(code · m) >> 32` with `m = ⌈max · 2^32 / (2^N - 1)⌉`.
+/// `code ↦ ⌊code · max / (n - 1)⌋` as `(code · m) >> 32` with `m = ⌈max · 2^32 / (n - 1)⌉`.
 ///
 /// Exact for every code: the multiplier's excess over the true ratio adds less than
-/// `code / 2^32 < 1 / (2^N - 1)` to the quotient, and the quotient's fractional part is a
-/// multiple of `1 / (2^N - 1)`, so the floor never moves.
+/// `code / 2^32 < 1 / (n - 1)` to the quotient, and the quotient's fractional part is a
+/// multiple of `1 / (n - 1)`, so the floor never moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct DutyScale {
     m: u64,
@@ -135,10 +139,32 @@ mod tests {
     }
 
     fn dim(bits: u8) -> Dimension {
+        levels(1 << bits)
+    }
+
+    fn levels(levels: u32) -> Dimension {
         Dimension {
             min: -50.0,
             max: 50.0,
-            bits,
+            levels,
+        }
+    }
+
+    /// Levels that are not powers of two; with `max + 1` levels the duty is the code.
+    #[test]
+    fn any_levels_floor_exactly_and_arr_plus_one_is_the_identity() {
+        for n in [3u32, 5, 37, 1000, 3600, 8001, 53_334, 65_536] {
+            let d = levels(n);
+            for max in [1u16, 999, 3599, 8000, 53_333, 65_535] {
+                let s = DutyScale::new(max, &d);
+                for k in (0..=d.max_code()).step_by(7).chain([d.max_code()]) {
+                    let want = (u64::from(k) * u64::from(max) / u64::from(d.max_code())) as u16;
+                    assert_eq!(s.duty(k), want, "{n} levels, max {max}, code {k}");
+                    if u32::from(max) + 1 == n {
+                        assert_eq!(s.duty(k), k);
+                    }
+                }
+            }
         }
     }
 

@@ -7,7 +7,7 @@
 //! so a decision costs the same for every state.
 use heapless::Vec;
 
-use crate::action::Action;
+use crate::action::{Action, Node};
 use crate::error::Error;
 use crate::num::{Arith, F64};
 use crate::policy::{Policy, Search, StateTerms};
@@ -22,6 +22,9 @@ pub struct Probe<V> {
     pub dim: usize,
     /// Level within the dimension, 1-based.
     pub level: u32,
+    /// The node compared (before the choice); a leaf when the comparison is below one of
+    /// the dimension's shallow leaves, and changes nothing.
+    pub node: Node,
     /// Value of the left child (or of "decrease").
     pub left: V,
     /// Value of the right child (or of "increase").
@@ -92,55 +95,47 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         let mut terms = StateTerms::<A, F>::new();
         self.fill_state_terms(&mut terms, state);
         let nd = self.action.dims.len().min(D);
-        // Search points in half-codes; every dimension starts at its middle.
+        // The current node of each dimension and its search point (half-codes); every
+        // dimension starts at its root, the middle.
+        let mut node = [Node::default(); D];
         let mut h = [0u32; D];
-        for (x, dim) in h.iter_mut().zip(&self.action.dims) {
-            *x = dim.middle();
+        for ((n, x), dim) in node.iter_mut().zip(h.iter_mut()).zip(&self.action.dims) {
+            *n = Node::root(dim);
+            *x = n.point();
         }
         match self.search {
             Search::BinaryV | Search::BinaryQ => {
-                // V: compare V(p - Δ) with V(p + Δ); Q: Q(p, decrease) with Q(p, increase).
+                // V: compare V(left child) with V(right child); Q: Q(p, decrease) with
+                // Q(p, increase) at the node's own point.
                 let q = self.search == Search::BinaryQ;
-                let (block_r, probe_sign) = if q { (1usize, 0u32) } else { (0, 1) };
-                for j in 0..nd {
-                    let n = self.action.dims.get(j).map_or(0, |d| u32::from(d.bits));
-                    for level in 1..=n {
-                        let step = 1u32 << (n.wrapping_sub(level) & 31);
-                        let here = h.get(j).copied().unwrap_or(0);
-                        let off = step.wrapping_mul(probe_sign);
-                        if let (false, None) = (q, probe.as_ref()) {
-                            // V, no probe: one pass for both children.
-                            let mut left = h;
-                            let mut right = h;
-                            if let (Some(l), Some(r)) = (left.get_mut(j), right.get_mut(j)) {
-                                *l = here.wrapping_sub(step);
-                                *r = here.wrapping_add(step);
-                            }
-                            let d = self.children_diff(
-                                &mut terms,
-                                left.get(..nd).unwrap_or(&[]),
-                                right.get(..nd).unwrap_or(&[]),
-                            );
-                            let mask = A::left_mask(d, A::zero());
-                            let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
-                            if let Some(x) = h.get_mut(j) {
-                                *x = next;
-                            }
-                            continue;
+                for (j, level) in self.action.steps() {
+                    let here = node.get(j).copied().unwrap_or_default();
+                    let (l, r) = here.children();
+                    let mask = if let (false, None) = (q, probe.as_ref()) {
+                        // V, no probe: one pass for both children.
+                        let mut left = h;
+                        let mut right = h;
+                        if let (Some(a), Some(b)) = (left.get_mut(j), right.get_mut(j)) {
+                            *a = l.point();
+                            *b = r.point();
                         }
+                        let d = self.children_diff(
+                            &mut terms,
+                            left.get(..nd).unwrap_or(&[]),
+                            right.get(..nd).unwrap_or(&[]),
+                        );
+                        A::left_mask(d, A::zero())
+                    } else {
                         let mut v = [A::zero(); 2];
                         for (side, slot) in v.iter_mut().enumerate() {
-                            if let Some(x) = h.get_mut(j) {
-                                *x = if side == 0 {
-                                    here.wrapping_sub(off)
-                                } else {
-                                    here.wrapping_add(off)
-                                };
+                            let mut pts = h;
+                            if let (Some(x), false) = (pts.get_mut(j), q) {
+                                *x = if side == 0 { l.point() } else { r.point() };
                             }
-                            let block = if side == 0 { 0 } else { block_r };
+                            let block = if q { side } else { 0 };
                             *slot = self.node_value(
                                 &mut terms,
-                                h.get(..nd).unwrap_or(&[]),
+                                pts.get(..nd).unwrap_or(&[]),
                                 block,
                                 None,
                             );
@@ -150,16 +145,18 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                             p(Probe {
                                 dim: j,
                                 level,
+                                node: here,
                                 left,
                                 right,
                             });
                         }
-                        // here + step - (2 step if left is strictly better).
-                        let mask = A::left_mask(left, right);
-                        let next = here.wrapping_add(step).wrapping_sub((step << 1) & mask);
-                        if let Some(x) = h.get_mut(j) {
-                            *x = next;
-                        }
+                        A::left_mask(left, right)
+                    };
+                    // The left child if its value is strictly greater, else the right.
+                    let next = here.choose(mask);
+                    if let (Some(n), Some(x)) = (node.get_mut(j), h.get_mut(j)) {
+                        *n = next;
+                        *x = next.point();
                     }
                 }
             }

@@ -26,9 +26,10 @@ fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
                 .map(|_| Dimension {
                     min: -1.0,
                     max: 1.0,
-                    bits: 8,
+                    levels: 256,
                 })
                 .collect(),
+            schedule: bas_embedded::action::Schedule::Sequential,
         },
         search: Search::BinaryV,
         state_len: s as u8,
@@ -82,7 +83,7 @@ fn a_real_shaped_blob_loads() {
 
 #[test]
 fn a_newer_format_version_is_refused_as_such() {
-    for newer in [FORMAT_VERSION + 1, FORMAT_VERSION + 7, u16::MAX] {
+    for newer in [0, FORMAT_VERSION + 1, FORMAT_VERSION + 7, u16::MAX] {
         let mut b = pendulum_blob();
         b[4..6].copy_from_slice(&newer.to_le_bytes());
         reseal(&mut b);
@@ -93,7 +94,7 @@ fn a_newer_format_version_is_refused_as_such() {
         assert_eq!(PendulumPolicy::from_blob(&b), Err(want));
         assert_eq!(AnyPolicy::from_blob(&b), Err(want));
         assert!(want.to_string().contains(&format!(
-            "format version {newer} is not supported (this build reads version {FORMAT_VERSION})"
+            "format version {newer} is not supported (this build reads versions 1 to {FORMAT_VERSION})"
         )));
         // Whatever a newer version puts after its header: still named as the version.
         let mut longer = b.clone();

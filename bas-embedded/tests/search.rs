@@ -19,9 +19,10 @@ use fixed::types::I16F16;
 type P64 = Policy<F64, 1, 1, 8>;
 type PFx = Policy<Fixed, 1, 1, 8>;
 
-/// A 1-state, 1-action policy whose V peaks at action coordinate `t` ∈ [-1, 1].
-fn peaked(bits: u8, t: f64, search: Search) -> P64 {
-    let max_code = f64::from((1u32 << bits) - 1);
+/// A 1-state, 1-action policy over `levels` codes whose V peaks at action coordinate
+/// `t` ∈ [-1, 1].
+fn peaked(levels: u32, t: f64, search: Search) -> P64 {
+    let max_code = f64::from(levels - 1);
     let terms = [[0u8, 0], [0, 1], [0, 2]]
         .iter()
         .map(|e| e.iter().copied().collect())
@@ -35,10 +36,11 @@ fn peaked(bits: u8, t: f64, search: Search) -> P64 {
             dims: [Dimension {
                 min: -1.0,
                 max: 1.0,
-                bits,
+                levels,
             }]
             .into_iter()
             .collect(),
+            schedule: bas_embedded::action::Schedule::Sequential,
         },
         search,
         state_len: 1,
@@ -62,18 +64,21 @@ fn peaked(bits: u8, t: f64, search: Search) -> P64 {
     .unwrap()
 }
 
+/// Every code of every number of levels, powers of two or not (leaves at two depths): a
+/// value peaked on code k's value ends the search on k. (A half's search point is the
+/// middle of its codes, so the half holding k always has the nearer one.)
 #[test]
 fn every_code_is_reachable_in_f64_and_fixed_point() {
-    for bits in 1..=10u8 {
-        let max_code = (1u32 << bits) - 1;
+    for levels in (2..=70u32).chain([255, 256, 1000, 1023, 1025]) {
+        let max_code = levels - 1;
         for code in 0..=max_code {
             let t = -1.0 + 2.0 * f64::from(code) / f64::from(max_code);
-            let float = peaked(bits, t, Search::BinaryV);
+            let float = peaked(levels, t, Search::BinaryV);
             let fixed = PFx::quantise(&float).unwrap();
             let got_f = float.decide(&[0.0]).unwrap().codes[0];
             let got_x = fixed.decide_general(&[I16F16::ZERO]).unwrap().codes[0];
-            assert_eq!(u32::from(got_f), code, "f64, {bits} bits");
-            assert_eq!(u32::from(got_x), code, "fixed, {bits} bits");
+            assert_eq!(u32::from(got_f), code, "f64, {levels} levels");
+            assert_eq!(u32::from(got_x), code, "fixed, {levels} levels");
             let value = float.action_value(0, got_f);
             assert!(
                 (value - t).abs() < 1e-12,
@@ -90,9 +95,9 @@ fn the_search_agrees_with_exhaustive_on_a_concave_value() {
         .into_iter()
         .enumerate()
     {
-        let bits = 6 + (i as u8 % 3);
-        let bin = peaked(bits, t, Search::BinaryV);
-        let exh = peaked(bits, t, Search::Exhaustive);
+        let levels = 1 << (6 + i % 3);
+        let bin = peaked(levels, t, Search::BinaryV);
+        let exh = peaked(levels, t, Search::Exhaustive);
         assert_eq!(
             bin.decide(&[0.0]).unwrap(),
             exh.decide(&[0.0]).unwrap(),
@@ -109,23 +114,27 @@ fn the_search_agrees_with_exhaustive_on_a_concave_value() {
 #[test]
 fn ties_go_right() {
     // A flat V: every comparison ties, so the search goes right every time: the largest code.
-    let mut parts = peaked(8, 0.0, Search::BinaryV).into_parts();
-    parts.weights = [1.0, 0.0, 0.0].into_iter().collect();
-    let p = Policy::from_parts(parts).unwrap();
-    assert_eq!(p.decide(&[0.0]).unwrap().codes[0], 255);
-    assert_eq!(
-        PFx::quantise(&p)
-            .unwrap()
-            .decide_general(&[I16F16::ZERO])
-            .unwrap()
-            .codes[0],
-        255
-    );
+    // Below a shallow leaf the leaf compares with itself, a tie that keeps it.
+    for levels in [256, 1000, 5, 3] {
+        let mut parts = peaked(levels, 0.0, Search::BinaryV).into_parts();
+        parts.weights = [1.0, 0.0, 0.0].into_iter().collect();
+        let p = Policy::from_parts(parts).unwrap();
+        let top = (levels - 1) as u16;
+        assert_eq!(p.decide(&[0.0]).unwrap().codes[0], top);
+        assert_eq!(
+            PFx::quantise(&p)
+                .unwrap()
+                .decide_general(&[I16F16::ZERO])
+                .unwrap()
+                .codes[0],
+            top
+        );
+    }
 }
 
 #[test]
 fn wrong_state_length_is_an_error_not_a_panic() {
-    let p = PFx::quantise(&peaked(4, 0.2, Search::BinaryV)).unwrap();
+    let p = PFx::quantise(&peaked(16, 0.2, Search::BinaryV)).unwrap();
     assert_eq!(
         p.decide_general(&[]),
         Err(bas_embedded::Error::StateLength {
@@ -141,7 +150,7 @@ fn weights_at_power_of_two_boundaries_quantise() {
     // rounds at a power of two.
     for k in -30..60 {
         for eps in [-1e-15, 0.0, 1e-15, 1e-9] {
-            let mut parts = peaked(4, 0.2, Search::BinaryV).into_parts();
+            let mut parts = peaked(16, 0.2, Search::BinaryV).into_parts();
             let big = 2f64.powi(k) * (1.0 + eps);
             parts.weights = [big, -0.5 * big, 0.25].into_iter().collect();
             let p = Policy::from_parts(parts).unwrap();

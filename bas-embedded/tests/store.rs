@@ -22,10 +22,11 @@ fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
             dims: [Dimension {
                 min: -1.0,
                 max: 1.0,
-                bits: 8,
+                levels: 256,
             }]
             .into_iter()
             .collect(),
+            schedule: bas_embedded::action::Schedule::Sequential,
         },
         search: Search::BinaryV,
         state_len: 2,
@@ -55,7 +56,7 @@ fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
     buf
 }
 
-/// 97, 220 and 334 bytes: what was in the idle slot, the running policy, the update.
+/// 99, 222 and 336 bytes: what was in the idle slot, the running policy, the update.
 fn stale() -> Vec<u8> {
     blob(&[2, 2], 3)
 }
@@ -325,26 +326,26 @@ fn sequence_numbers_wrap_past_u32_max() {
 
 #[test]
 fn a_too_large_blob_is_refused_cleanly_and_the_old_policy_stays() {
-    // 384-byte slots hold 352 bytes of blob: the 334-byte one fits, a 370-byte one does not.
+    // 384-byte slots hold 352 bytes of blob: the 336-byte one fits, a 372-byte one does not.
     let layout = Layout::new(0, 384);
     let mut f = SimFlash::<1024, 1, 1, 128>::new();
     let mut s = PolicyStore::new(&mut f, layout).unwrap();
     s.update(&old()).unwrap();
     s.update(&new()).unwrap();
     let big = blob(&[8, 8], 0);
-    assert_eq!(big.len(), 370);
+    assert_eq!(big.len(), 372);
     let erases = s.flash().stats().erases;
     assert_eq!(
         s.update(&big),
         Err(StoreError::TooLarge {
-            len: 370,
+            len: 372,
             capacity: 352
         })
     );
     assert_eq!(
         s.begin(big.len(), 0),
         Err(StoreError::TooLarge {
-            len: 370,
+            len: 372,
             capacity: 352
         })
     );
@@ -355,7 +356,7 @@ fn a_too_large_blob_is_refused_cleanly_and_the_old_policy_stays() {
     assert_eq!(
         s.active(&mut buf[..300]),
         Err(StoreError::BufferTooSmall {
-            needed: 334,
+            needed: 336,
             got: 300
         })
     );
@@ -453,7 +454,7 @@ fn chunks_of_any_size_write_the_same_slot() {
     let base = with_old::<4, 8, 1024>(false);
     let mut reference = base.clone();
     store(&mut reference).update(&new).unwrap();
-    for size in (1..=70).chain([127, 128, 333, 334]) {
+    for size in (1..=70).chain([127, 128, 335, 336]) {
         let mut f = base.clone();
         let mut s = store(&mut f);
         s.begin(new.len(), crc).unwrap();

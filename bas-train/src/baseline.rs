@@ -36,7 +36,7 @@ pub fn fit_exhaustive(
         bail!("exhaustive-lspi enumerates every joint action; it is offered for one action dimension (the bicycle's 65,536 actions are what action search exists to avoid)");
     }
     let dim = policy.action().dims[0];
-    let actions = dim.codes() as usize;
+    let actions = dim.levels as usize;
     if actions > EXHAUSTIVE_MAX_ACTIONS {
         bail!(
             "exhaustive-lspi over {actions} actions is too large (limit {EXHAUSTIVE_MAX_ACTIONS})"
@@ -91,11 +91,10 @@ pub fn coarse_actions(domain: Domain) -> Result<Vec<Vec<f64>>> {
 }
 
 /// The coarse controller's action variable: the range of its actions, which are equally
-/// spaced over it with both ends included ([`Search::Discrete`]). `bits` is the smallest
-/// resolution that holds the action count.
+/// spaced over it with both ends included ([`Search::Discrete`]), one level each.
 pub fn coarse_action_variable(var: &ActionVariable, count: usize) -> ActionVariable {
     ActionVariable {
-        bits: (usize::BITS - (count - 1).leading_zeros()).max(1) as u8,
+        levels: count.max(2) as u32,
         ..var.clone()
     }
 }

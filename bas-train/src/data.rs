@@ -27,14 +27,13 @@ pub struct Transition {
 
 /// Physical value of code `k` of an action variable.
 pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
-    let max_code = ((1u32 << var.bits) - 1) as u16;
-    bas_embedded::action::point_value(var.min, var.max, max_code, 2 * u32::from(code))
+    bas_embedded::action::point_value(var.min, var.max, var.max_code(), 2 * u32::from(code))
 }
 
 /// One uniformly random code per action variable (the random policy's action).
 pub fn random_codes(vars: &[ActionVariable], rng: &mut ChaCha8Rng) -> Vec<u16> {
     vars.iter()
-        .map(|v| rng.gen_range(0..(1u32 << v.bits)) as u16)
+        .map(|v| rng.gen_range(0..v.levels) as u16)
         .collect()
 }
 
@@ -109,7 +108,7 @@ pub fn collect_exploring(
 ) -> Result<Vec<Transition>> {
     let vars = plant.action_variables();
     let dims = &controller.policy().action().dims;
-    if dims.len() != vars.len() || dims.iter().zip(&vars).any(|(d, v)| d.bits != v.bits) {
+    if dims.len() != vars.len() || dims.iter().zip(&vars).any(|(d, v)| d.levels != v.levels) {
         bail!(
             "the blob's action space ({} dimensions) is not the {} plant's",
             dims.len(),

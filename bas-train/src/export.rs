@@ -1,5 +1,6 @@
 //! Quantise a model to the blob bas-embedded loads, and say what the rounding cost.
 use anyhow::{anyhow, Result};
+use bas_embedded::action::Node;
 use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64, DecisionPath, Features, Search};
 use clap::ValueEnum as _;
 use rand::{Rng, SeedableRng};
@@ -43,7 +44,8 @@ pub struct ExportReport {
     /// The bound on a node comparison's fixed-point error, in value units (the largest of
     /// [`margin_bounds`](Self::margin_bounds)).
     pub margin_bound: f64,
-    /// The bound at each level of the tree, top first ([`AnyController::comparison_bound`]
+    /// The bound at each comparison of a decision, in schedule order
+    /// ([`AnyController::comparison_bound`]
     /// plus nothing: the weights' rounding is measured exactly, see `near_ties`).
     pub margin_bounds: Vec<f64>,
     /// Closed-loop states with a near-tie on the f64 search path (where fixed point may choose
@@ -86,9 +88,10 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         .map(|(a, b)| (a - b).abs())
         .collect();
     let max_weight_rounding = rounding.iter().copied().fold(0.0, f64::max) / largest;
-    let levels: u32 = float.action().dims.iter().map(|d| u32::from(d.bits)).sum();
-    let margin_bounds: Vec<f64> = (1..=levels)
-        .map(|l| controller.comparison_bound(l))
+    let margin_bounds: Vec<f64> = float
+        .action()
+        .steps()
+        .map(|(dim, level)| controller.comparison_bound(dim, level))
         .collect();
     let margin_bound = margin_bounds.iter().copied().fold(0.0, f64::max);
     let twins = Twins {
@@ -223,24 +226,15 @@ impl Twins<'_> {
     /// and D_blob the same with the blob's weights (so the weights' rounding counts exactly),
     /// up to the node where the two f64 searches part.
     fn near_tie(&self, r: &[f64]) -> Result<bool> {
-        // Every comparison of a search: its dimension, level within it, V(left) - V(right).
-        let diffs = |p: &AnyPolicyF64| -> Result<Vec<(usize, u32, f64)>> {
+        // Every comparison of a search: its dimension, node, V(left) - V(right).
+        let diffs = |p: &AnyPolicyF64| -> Result<Vec<(usize, Node, f64)>> {
             let mut out = Vec::new();
-            p.decide_with(r, |x| out.push((x.dim, x.level, x.left - x.right)))
+            p.decide_with(r, |x| out.push((x.dim, x.node, x.left - x.right)))
                 .map_err(|e| anyhow!("{e}"))?;
             Ok(out)
         };
         let (model, blob) = (diffs(self.float)?, diffs(self.blob)?);
         let dims = &self.blob.action().dims;
-        // Levels of the dimensions searched before each one.
-        let before: Vec<u32> = dims
-            .iter()
-            .scan(0u32, |acc, d| {
-                let start = *acc;
-                *acc += u32::from(d.bits);
-                Some(start)
-            })
-            .collect();
         // The general search of an RBF map in the V form: a bound for each comparison, from
         // the features at its two children (far below the level's worst case).
         let per_node = self.controller.path() == DecisionPath::General
@@ -248,17 +242,16 @@ impl Twins<'_> {
             && matches!(self.blob.features(), Features::Rbf { .. });
         let mut h: Vec<u32> = dims.iter().map(|d| d.middle()).collect();
         let mut phi = vec![0.0; self.blob.feature_len()];
-        for (&(dim, level, d), &(_, _, d_blob)) in model.iter().zip(&blob) {
-            let mut bound = self
-                .bounds
-                .get((before[dim] + level) as usize - 1)
-                .copied()
-                .unwrap_or(f64::INFINITY);
+        for (k, (&(dim, node, d), &(_, _, d_blob))) in model.iter().zip(&blob).enumerate() {
+            if node.is_leaf() {
+                // Below a shallow leaf: no choice to disagree on.
+                continue;
+            }
+            let mut bound = self.bounds.get(k).copied().unwrap_or(f64::INFINITY);
+            let (left, right) = node.children();
             if per_node {
-                let step = 1u32 << (u32::from(dims[dim].bits) - level);
-                let here = h[dim];
                 let mut b = 0.0;
-                for x in [here - step, here + step] {
+                for x in [left.point(), right.point()] {
                     h[dim] = x;
                     self.blob
                         .features_at(r, &h, &mut phi)
@@ -268,7 +261,7 @@ impl Twins<'_> {
                     }
                 }
                 bound = bound.min(b);
-                h[dim] = if d > 0.0 { here - step } else { here + step };
+                h[dim] = if d > 0.0 { left.point() } else { right.point() };
             }
             if d.abs() <= (d - d_blob).abs() + bound {
                 return Ok(true);

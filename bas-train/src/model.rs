@@ -6,6 +6,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
+use bas_embedded::action::Schedule;
 use bas_embedded::features::{Features, MAX_AXES, MAX_CENTRES};
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::Kernel;
@@ -173,8 +174,12 @@ pub struct Model {
     pub format: String,
     /// State variable names with units, in input order.
     pub state_names: Vec<String>,
-    /// Action variables in search order.
+    /// Action variables in code order.
     pub actions: Vec<ActionVariable>,
+    /// The order of the search's comparisons over the action variables (sequential when a
+    /// model file does not say).
+    #[serde(default)]
+    pub schedule: Schedule,
     /// Discount factor the model was learned with.
     pub gamma: f64,
     /// How values steer the search.
@@ -267,7 +272,7 @@ impl Model {
             self.actions.iter().map(|a| Dimension {
                 min: a.min as f32,
                 max: a.max as f32,
-                bits: a.bits,
+                levels: a.levels,
             }),
             "action variables",
         )?;
@@ -330,7 +335,7 @@ impl Model {
         }
         let mut action_axes = heapless::Vec::new();
         for (a, n) in self.actions.iter().zip(action_norm) {
-            let half_codes = 2.0 * ((1u32 << a.bits) - 1) as f64;
+            let half_codes = 2.0 * f64::from(a.max_code());
             let axis = ActionAxis {
                 origin: a.min / n * ks,
                 step: (a.max - a.min) / half_codes / n * ks,
@@ -378,7 +383,10 @@ impl Model {
             self.weights.clone()
         };
         AnyPolicyF64::from_parts(PolicyParts {
-            action: ActionSpace { dims },
+            action: ActionSpace {
+                dims,
+                schedule: self.schedule,
+            },
             search: self.search,
             state_len: u8::try_from(s).context("too many state variables")?,
             state_axes,
@@ -438,8 +446,9 @@ mod tests {
                     name: "u".into(),
                     min: -50.0,
                     max: 50.0,
-                    bits: 8,
+                    levels: 256,
                 }],
+                schedule: Schedule::Sequential,
                 gamma: 0.9,
                 search: Search::BinaryV,
                 features: FeatureSpec::Rbf {

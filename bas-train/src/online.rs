@@ -246,10 +246,13 @@ pub fn train_online(
     for t in 0..opts.steps {
         let codes = match &learner {
             Some((_, policy, _, _)) => {
-                let dims = &policy.action().dims;
-                explore_search(dims, None, opts.epsilon(t), &mut rng, |h, j, step| {
-                    left_better(policy, &state, h, j, step)
-                })?
+                explore_search(
+                    policy.action(),
+                    None,
+                    opts.epsilon(t),
+                    &mut rng,
+                    |h, j, l, r| left_better(policy, &state, h, j, l, r),
+                )?
                 .0
             }
             None => random_codes(&vars, &mut rng),
@@ -277,6 +280,7 @@ pub fn train_online(
             let mut sk = skeleton(
                 plant.state_names(),
                 vars.clone(),
+                plant.schedule(),
                 gamma,
                 features,
                 Provenance::default(),

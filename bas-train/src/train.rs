@@ -1,5 +1,6 @@
 //! From a plant (or logged transitions) to a trained [`Model`].
 use anyhow::{bail, Result};
+use bas_embedded::action::Schedule;
 use bas_embedded::{Kernel, Search};
 use serde::{Deserialize, Serialize};
 
@@ -248,6 +249,7 @@ pub fn fit(
 pub fn skeleton(
     state_names: Vec<String>,
     actions: Vec<ActionVariable>,
+    schedule: Schedule,
     gamma: f64,
     features: FeatureSpec,
     provenance: Provenance,
@@ -256,6 +258,7 @@ pub fn skeleton(
         format: MODEL_FORMAT.to_string(),
         state_names,
         actions,
+        schedule,
         gamma,
         search: Search::BinaryV,
         features,
@@ -351,6 +354,7 @@ pub fn train_on(
     let sk = skeleton(
         plant.state_names(),
         actions,
+        plant.schedule(),
         plant.gamma(),
         features,
         provenance,

@@ -1,42 +1,48 @@
-//! The tree transformation: every original transition becomes one sample per level.
+//! The tree transformation: every original transition becomes one sample per comparison
+//! on the path to its action's leaf.
 //!
-//! The search schedule visits dimension 0's levels first, then dimension 1's, … (the same
-//! order as `bas-embedded`'s search). A node is the state with the search point (in
-//! half-codes) after a choice; the root (all middles) has no stored value.
+//! The search visits the dimensions' levels in the action space's schedule (the same order
+//! as `bas-embedded`'s search). A node is the state with the search point (in half-codes)
+//! after a choice; the root (all middles) has no stored value. A dimension whose number of
+//! levels is not a power of two has leaves at two depths (thesis 5.3); a comparison below
+//! a leaf compares the leaf with itself, so it makes no sample: a transition gives one
+//! sample per real comparison.
 //!
 //! - V form (chapter 5): sample k has the features of node x_k; if it is internal its "next"
-//!   candidates are its two children (reward 0, discount 1); the leaf's are the children of
-//!   the root of s' (reward r, discount γ, none when terminal).
+//!   candidates are the two children of the next comparison; the leaf's are the children of
+//!   the first comparison from the root of s' (reward r, discount γ, none when terminal).
 //! - Q form (appendix A): sample k is ((s, p_{k-1}), c_k, 0, (s, p_k)); the last one is
 //!   ((s, p_{L-1}), c_L, r, (s', p_0)), discounted by γ, terminal if the transition was.
 use anyhow::{bail, Result};
+use bas_embedded::action::{ActionSpace, Node};
 use bas_embedded::AnyPolicyF64;
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 
 use crate::data::Transition;
 
-/// One level of the search: which dimension, and its step in half-codes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Level {
-    /// Dimension searched.
-    pub dim: usize,
-    /// Half-codes moved by this level's choice.
-    pub step: u32,
+/// One real comparison on the path to a leaf.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Comparison {
+    /// The search points (half-codes) of the node compared: before the choice.
+    pub before: Vec<u32>,
+    /// The points at the left child.
+    pub left: Vec<u32>,
+    /// The points at the right child.
+    pub right: Vec<u32>,
+    /// The choice towards the leaf (true = right, increase).
+    pub choice: bool,
 }
 
-/// The fixed search schedule of a policy's action space.
-pub fn schedule(policy: &AnyPolicyF64) -> Vec<Level> {
-    let mut out = Vec::new();
-    for (dim, d) in policy.action().dims.iter().enumerate() {
-        for level in 1..=u32::from(d.bits) {
-            out.push(Level {
-                dim,
-                step: 1 << (u32::from(d.bits) - level),
-            });
+impl Comparison {
+    /// The points after the choice.
+    pub fn after(&self) -> &[u32] {
+        if self.choice {
+            &self.right
+        } else {
+            &self.left
         }
     }
-    out
 }
 
 /// The search point (half-codes) of every dimension's middle: the root.
@@ -44,32 +50,45 @@ pub fn root(policy: &AnyPolicyF64) -> Vec<u32> {
     policy.action().dims.iter().map(|d| d.middle()).collect()
 }
 
-/// The points after each choice on the path to `codes`, with the choice (true = right).
-pub fn path(policy: &AnyPolicyF64, codes: &[u16]) -> Vec<(Vec<u32>, bool)> {
-    let mut h = root(policy);
+/// The real comparisons on the path from the root to the leaf of `codes`, in schedule
+/// order (a comparison below a dimension's leaf is skipped). With `codes = None` the path
+/// stops after the first comparison, whose children are the root's.
+fn walk<const D: usize>(space: &ActionSpace<D>, codes: Option<&[u16]>) -> Vec<Comparison> {
+    let mut nodes: Vec<Node> = space.dims.iter().map(Node::root).collect();
+    let mut h: Vec<u32> = nodes.iter().map(|n| n.point()).collect();
     let mut out = Vec::new();
-    for (dim, d) in policy.action().dims.iter().enumerate() {
-        let n = u32::from(d.bits);
-        for level in 1..=n {
-            let step = 1u32 << (n - level);
-            let right = (u32::from(codes[dim]) >> (n - level)) & 1 == 1;
-            if right {
-                h[dim] += step;
-            } else {
-                h[dim] -= step;
-            }
-            out.push((h.clone(), right));
+    for (dim, _) in space.steps() {
+        let node = nodes[dim];
+        if node.is_leaf() {
+            continue;
         }
+        let (l, r) = node.children();
+        let (mut left, mut right) = (h.clone(), h.clone());
+        left[dim] = l.point();
+        right[dim] = r.point();
+        let choice = codes.is_some_and(|c| c[dim] >= r.code());
+        out.push(Comparison {
+            before: h.clone(),
+            left,
+            right,
+            choice,
+        });
+        let Some(_) = codes else { break };
+        nodes[dim] = if choice { r } else { l };
+        h[dim] = nodes[dim].point();
     }
     out
 }
 
-fn children(h: &[u32], level: Level) -> (Vec<u32>, Vec<u32>) {
-    let mut l = h.to_vec();
-    let mut r = h.to_vec();
-    l[level.dim] -= level.step;
-    r[level.dim] += level.step;
-    (l, r)
+/// The comparisons on the path to the leaf of `codes` (one per real comparison: the sum of
+/// the leaves' depths).
+pub fn path(policy: &AnyPolicyF64, codes: &[u16]) -> Vec<Comparison> {
+    walk(policy.action(), Some(codes))
+}
+
+/// The first comparison of a decision, at the root.
+pub fn first(policy: &AnyPolicyF64) -> Comparison {
+    walk(policy.action(), None).remove(0)
 }
 
 fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<()> {
@@ -126,41 +145,45 @@ fn check(policy: &AnyPolicyF64, t: &Transition) -> Result<()> {
     Ok(())
 }
 
-/// The V-form samples of all transitions (L per transition).
+/// The V-form samples of all transitions (one per comparison on each path).
 pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Result<VSamples> {
     let f = policy.feature_len();
-    let sched = schedule(policy);
-    let l = sched.len();
     for t in data {
         check(policy, t)?;
     }
+    let first = first(policy);
     let rows: Vec<VRow> = data
         .par_iter()
         .flat_map_iter(|t| {
             let p = path(policy, &t.codes);
+            let l = p.len();
             // In the state: φ at the path's first node (row 0), then both children of every
-            // node on the path (rows 2k + 1, 2k + 2), in one call; a node after the first is
-            // one of its parent's children, so its row is already there. In the next state:
-            // the root's children.
-            let mut points = p[0].0.clone();
-            for k in 0..l - 1 {
-                let (lc, rc) = children(&p[k].0, sched[k + 1]);
-                points.extend(lc);
-                points.extend(rc);
+            // comparison after the first (rows 2k + 1, 2k + 2), in one call; a node after the
+            // first is one of its parent's children, so its row is already there. In the
+            // next state: the root's children.
+            let mut points = p[0].after().to_vec();
+            for c in &p[1..] {
+                points.extend_from_slice(&c.left);
+                points.extend_from_slice(&c.right);
             }
             let mut here = vec![0.0; f * (2 * l - 1)];
             phi(policy, &t.state, &points, &mut here).ok();
             let mut next = vec![0.0; 2 * f];
             if !t.terminal {
-                let (lc, rc) = children(&root(policy), sched[0]);
-                phi(policy, &t.next, &[lc, rc].concat(), &mut next).ok();
+                phi(
+                    policy,
+                    &t.next,
+                    &[first.left.clone(), first.right.clone()].concat(),
+                    &mut next,
+                )
+                .ok();
             }
             let row = |m: &[f64], j: usize| m[j * f..(j + 1) * f].to_vec();
             (0..l)
                 .map(|k| {
                     let x = match k {
                         0 => row(&here, 0),
-                        _ => row(&here, if p[k].1 { 2 * k } else { 2 * k - 1 }),
+                        _ => row(&here, if p[k].choice { 2 * k } else { 2 * k - 1 }),
                     };
                     if k + 1 < l {
                         (x, row(&here, 2 * k + 1), row(&here, 2 * k + 2), 0.0, 1.0)
@@ -191,10 +214,9 @@ pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
     Ok(out)
 }
 
-/// The Q-form samples of all transitions (L per transition).
+/// The Q-form samples of all transitions (one per comparison on each path).
 pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Result<QSamples> {
     let f = policy.feature_len();
-    let l = schedule(policy).len();
     for t in data {
         check(policy, t)?;
     }
@@ -202,15 +224,15 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
         .par_iter()
         .flat_map_iter(|t| {
             let p = path(policy, &t.codes);
+            let l = p.len();
             let r0 = root(policy);
             (0..l)
                 .map(|k| {
-                    let before = if k == 0 { &r0 } else { &p[k - 1].0 };
                     let mut x = vec![0.0; f];
                     let mut nx = vec![0.0; f];
-                    phi(policy, &t.state, before, &mut x).ok();
+                    phi(policy, &t.state, &p[k].before, &mut x).ok();
                     let (r, d) = if k + 1 < l {
-                        phi(policy, &t.state, &p[k].0, &mut nx).ok();
+                        phi(policy, &t.state, p[k].after(), &mut nx).ok();
                         (0.0, 1.0)
                     } else if t.terminal {
                         (t.reward, 0.0)
@@ -218,7 +240,7 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
                         phi(policy, &t.next, &r0, &mut nx).ok();
                         (t.reward, gamma)
                     };
-                    (x, u8::from(p[k].1), nx, r, d)
+                    (x, u8::from(p[k].choice), nx, r, d)
                 })
                 .collect::<Vec<_>>()
         })
@@ -247,9 +269,10 @@ mod tests {
     use super::*;
     use crate::model::{FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
     use crate::plant::ActionVariable;
+    use bas_embedded::action::Schedule;
     use bas_embedded::Search;
 
-    /// A policy over 1 state variable and 1 action on \[1, 8\] with 3 bits, whose features are
+    /// A policy over 1 state variable and 1 action on \[1, 8\] with 8 levels, whose features are
     /// (1, s, a): so the features of a sample read back its state and search point.
     fn appendix_a_policy(search: Search) -> AnyPolicyF64 {
         Model {
@@ -259,8 +282,9 @@ mod tests {
                 name: "a".into(),
                 min: 1.0,
                 max: 8.0,
-                bits: 3,
+                levels: 8,
             }],
+            schedule: Schedule::Sequential,
             gamma: 0.9,
             search,
             features: FeatureSpec::Poly {

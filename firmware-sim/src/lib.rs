@@ -46,19 +46,19 @@ pub struct RunSummary {
     pub chatter: Vec<f64>,
 }
 
-/// Value comparisons one decision makes: one per resolution bit for action search, one
-/// fewer than the number of actions for the exhaustive and discrete controllers.
+/// Value comparisons one decision makes: ⌈log2 levels⌉ per dimension for action search,
+/// one fewer than the number of actions for the exhaustive and discrete controllers.
 pub fn comparisons(policy: &bas_embedded::AnyPolicy) -> u32 {
     match policy.search() {
         bas_embedded::Search::Exhaustive => policy
             .action()
             .dims
             .iter()
-            .map(|d| d.codes())
+            .map(|d| d.levels)
             .product::<u32>()
             .saturating_sub(1),
         bas_embedded::Search::Discrete { count } => u32::from(count).saturating_sub(1),
-        _ => policy.action().levels(),
+        _ => policy.action().comparisons(),
     }
 }
 

@@ -19,9 +19,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
+use bas_embedded::action::Schedule;
 use bas_embedded::Kernel;
 use bas_train::eval::{blob_controller, episode, episode_rng, load_controller};
 use bas_train::export::export;
+use bas_train::plant::options::ActionOptions;
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
 use firmware_sim::qemu::{self, ArithArg, QemuOptions, QemuReport, SearchArg, Target};
@@ -42,17 +44,41 @@ fn blob(domain: Domain, kernel: Kernel, episodes: usize) -> PathBuf {
 
 /// [`blob`] with a feature set.
 fn blob_with(domain: Domain, kernel: Kernel, features: FeatureSet, episodes: usize) -> PathBuf {
+    blob_grid(
+        domain,
+        kernel,
+        features,
+        episodes,
+        &[],
+        Schedule::Sequential,
+    )
+}
+
+/// [`blob_with`] on another action grid: `levels` per action variable (none: the thesis's
+/// 256), searched in `schedule`.
+fn blob_grid(
+    domain: Domain,
+    kernel: Kernel,
+    features: FeatureSet,
+    episodes: usize,
+    levels: &[u32],
+    schedule: Schedule,
+) -> PathBuf {
     let dir = qemu::firmware_target_dir().join("test-blobs");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!(
-        "{:?}-{:?}-{:?}-{episodes}-{}.bas",
+        "{:?}-{:?}-{:?}-{episodes}-{levels:?}-{schedule:?}-{}.bas",
         domain,
         kernel,
         features,
         std::process::id()
     ));
     if !path.exists() {
-        let plant = domain.plant();
+        let grid = ActionOptions {
+            levels: levels.to_vec(),
+            schedule,
+        };
+        let plant = grid.apply(domain.plant()).unwrap();
         let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
         cfg.kernel = kernel;
         cfg.features = features;
@@ -82,6 +108,14 @@ blobs! {
     pendulum_full => blob_with(Domain::Pendulum, Kernel::Gaussian, FeatureSet::Full, 300);
     double_integrator => blob(Domain::DoubleIntegrator, Kernel::Thesis, 300);
     bicycle => blob(Domain::Bicycle, Kernel::Thesis, 50);
+    // Action spaces that are not 2^N codes: leaves at two depths, and the interleaved
+    // schedule.
+    pendulum_1000_levels => blob_grid(
+        Domain::Pendulum, Kernel::Thesis, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
+    pendulum_gaussian_1000_levels => blob_grid(
+        Domain::Pendulum, Kernel::Gaussian, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
+    bicycle_interleaved_3600_by_256 => blob_grid(
+        Domain::Bicycle, Kernel::Thesis, FeatureSet::Thesis, 50, &[3600, 256], Schedule::Interleaved);
 }
 
 fn run(blob: &PathBuf, target: Target) -> QemuReport {
@@ -157,6 +191,15 @@ on_both_cores! {
     /// 256 leaves per decision (on the M0 about 780,000 instructions: within SysTick's 24-bit
     /// window).
     exhaustive_search_matches_the_host_in_constant_time => |t| exhaustive(t);
+    /// 1,000 levels: 10 comparisons, shallow leaves compare with themselves.
+    pendulum_with_1000_levels_matches_the_host_in_constant_time =>
+        |t| check(&run(pendulum_1000_levels(), t));
+    /// 1,000 levels through the tables: the top levels tabled, the rest factored.
+    gaussian_pendulum_with_1000_levels_matches_the_host_in_constant_time =>
+        |t| check(&run(pendulum_gaussian_1000_levels(), t));
+    /// 3,600 × 256 levels (a 20 kHz timer's compare values), interleaved: 20 comparisons.
+    interleaved_bicycle_matches_the_host_in_constant_time =>
+        |t| check(&run(bicycle_interleaved_3600_by_256(), t));
 }
 
 #[test]

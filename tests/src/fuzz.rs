@@ -98,7 +98,7 @@ fn leaves<const S: usize, const D: usize, const F: usize>(p: &Policy<Fixed, S, D
     p.action()
         .dims
         .iter()
-        .fold(1u64, |acc, d| acc.saturating_mul(u64::from(d.codes())))
+        .fold(1u64, |acc, d| acc.saturating_mul(u64::from(d.levels)))
 }
 
 fn check<const S: usize, const D: usize, const F: usize>(blob: &[u8]) -> Stats {

@@ -15,7 +15,7 @@
 use embedded_storage::nor_flash::ReadNorFlash;
 
 use super::StoreError;
-use crate::blob::{crc32, crc32_update, le16, CRC_LEN, FORMAT_VERSION, HEADER_LEN, MAGIC};
+use crate::blob::{crc32, crc32_update, le16, CRC_LEN, HEADER_LEN, MAGIC};
 use crate::error::Error;
 
 /// The first four bytes of a committed slot (a blob starts with `BASC`, a slot with `BASS`).
@@ -116,13 +116,7 @@ fn check_head(head: &[u8], len: usize) -> Result<(), Error> {
     if head.get(0..4) != Some(&MAGIC[..]) {
         return Err(Error::BadMagic);
     }
-    let version = le16(head, 4).unwrap_or(0);
-    if version != FORMAT_VERSION {
-        return Err(Error::UnsupportedVersion {
-            found: version,
-            supported: FORMAT_VERSION,
-        });
-    }
+    crate::blob::check_version(le16(head, 4).unwrap_or(0))?;
     let total = HEADER_LEN
         .saturating_add(le32(head, 12) as usize)
         .saturating_add(usize::from(le16(head, 10).unwrap_or(0)))

@@ -1,6 +1,7 @@
 //! Deciding through the tables: the node tables' one product per state cell and level, the
 //! factor tables' per-centre products below them.
 use super::*;
+use crate::action::Node;
 
 impl<'a> Tables<'a> {
     /// `V(l) - V(r)` of tree node `node` from its node table: `Σ_i k_i b_i(node)` over the
@@ -100,15 +101,15 @@ pub(super) fn coefficients(
     c
 }
 
-/// The next search point and tree node after a level's comparison: `diff > 0` goes left
-/// (to `here - step`, child `2 node + 1`), else right (ties go right), without a branch.
+/// The next node of the search and of the heap-ordered tables after a level's comparison:
+/// `diff > 0` goes left (child `2 i + 1`), else right (ties go right), without a branch.
 #[inline(always)]
-pub(super) fn descend(here: u32, node: usize, step: u32, diff: i64) -> (u32, usize) {
+pub(super) fn descend(here: Node, index: usize, diff: i64) -> (Node, usize) {
     let mask = Fixed::left_mask(diff, 0);
     let right = (mask.wrapping_add(1) & 1) as usize;
     (
-        here.wrapping_add(step).wrapping_sub((step << 1) & mask),
-        node.wrapping_mul(2).wrapping_add(1).wrapping_add(right),
+        here.choose(mask),
+        index.wrapping_mul(2).wrapping_add(1).wrapping_add(right),
     )
 }
 
@@ -182,8 +183,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         else {
             return Err(Error::Invalid("lattice: not every level is tabled"));
         };
-        let n = u32::from(dim.bits);
-        let (mut here, mut node) = (dim.middle(), 0usize);
+        let (mut here, mut index) = (Node::root(dim), 0usize);
         // The state cells' factors, in a buffer of the grid's largest size (not the policy's
         // scratch, which holds twice the weights: a firmware's stack is small).
         let mut coords = [I8F24::ZERO; MAX_AXES];
@@ -221,12 +221,11 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             }
         };
         let k = k.get(..m).unwrap_or(&[]);
-        for level in 1..=n {
-            let step = 1u32 << (n.wrapping_sub(level) & 31);
-            (here, node) = descend(here, node, step, lat.node_diff(node, k));
+        for _ in 0..lat.node_levels {
+            (here, index) = descend(here, index, lat.node_diff(index, k));
         }
         let mut codes = heapless::Vec::new();
-        let _ = codes.push(((here >> 1) & 0xFFFF) as u16);
+        let _ = codes.push(here.code());
         Ok(Action { codes })
     }
 
@@ -273,54 +272,60 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
         let (c, k16) = terms.scratch.split_at(na.min(F));
         let k16 = k16.get(..ns).unwrap_or(&[]);
+        let mut node = [Node::default(); D];
         let mut h = [0u32; D];
-        for (x, dim) in h.iter_mut().zip(&self.action.dims) {
-            *x = dim.middle();
+        for ((n, x), dim) in node.iter_mut().zip(h.iter_mut()).zip(&self.action.dims) {
+            *n = Node::root(dim);
+            *x = n.point();
         }
-        let mut node = 0usize;
-        for j in 0..nd {
-            let n = self.action.dims.get(j).map_or(0, |d| u32::from(d.bits));
-            for level in 1..=n {
-                let step = 1u32 << (n.wrapping_sub(level) & 31);
-                let here = h.get(j).copied().unwrap_or(0);
-                let (l, r) = (here.wrapping_sub(step), here.wrapping_add(step));
-                // V(left) - V(right) (in one of two scales; only its sign is used).
-                let diff =
-                    match (lat.dims.first(), nd) {
-                        (Some(_), 1) if level <= lat.node_levels => lat.node_diff(node, k16),
-                        // One dimension: both children's factors in one pass over the centres.
-                        (Some(d), 1) => {
-                            let mut acc = 0i64;
-                            let n = d.centres.min(c.len()).min(MAX_CENTRES);
-                            let offsets = d.offsets.get(..n).unwrap_or(&[]);
-                            for (o, cj) in offsets.iter().zip(c.get(..n).unwrap_or(&[])) {
-                                let f = Tables::factor(d.table(), *o, l)
-                                    .wrapping_sub(Tables::factor(d.table(), *o, r));
-                                acc = Fixed::mac(acc, cj.to_bits(), I2F30::from_bits(f));
-                            }
-                            acc
-                        }
-                        _ => {
-                            let mut v = [0i64; 2];
-                            for (slot, x) in v.iter_mut().zip([l, r]) {
-                                if let Some(hj) = h.get_mut(j) {
-                                    *hj = x;
-                                }
-                                *slot = self.factored_value(lat, c, h.get(..nd).unwrap_or(&[]));
-                            }
-                            Fixed::diff(v[0], v[1])
-                        }
-                    };
-                let next;
-                (next, node) = descend(here, node, step, diff);
-                if let Some(x) = h.get_mut(j) {
-                    *x = next;
+        // The node-table index of dimension 0's node (heap order), for its tabled levels.
+        let mut index = 0usize;
+        for (j, level) in self.action.steps() {
+            if j >= nd {
+                continue;
+            }
+            let here = node.get(j).copied().unwrap_or_default();
+            let (l, r) = here.children();
+            let (l, r) = (l.point(), r.point());
+            // V(left) - V(right) (in one of two scales; only its sign is used).
+            let diff = match (lat.dims.first(), nd) {
+                (Some(_), 1) if level <= lat.node_levels => lat.node_diff(index, k16),
+                // One dimension: both children's factors in one pass over the centres.
+                (Some(d), 1) => {
+                    let mut acc = 0i64;
+                    let n = d.centres.min(c.len()).min(MAX_CENTRES);
+                    let offsets = d.offsets.get(..n).unwrap_or(&[]);
+                    for (o, cj) in offsets.iter().zip(c.get(..n).unwrap_or(&[])) {
+                        let f = Tables::factor(d.table(), *o, l).wrapping_sub(Tables::factor(
+                            d.table(),
+                            *o,
+                            r,
+                        ));
+                        acc = Fixed::mac(acc, cj.to_bits(), I2F30::from_bits(f));
+                    }
+                    acc
                 }
+                _ => {
+                    let mut v = [0i64; 2];
+                    for (slot, x) in v.iter_mut().zip([l, r]) {
+                        if let Some(hj) = h.get_mut(j) {
+                            *hj = x;
+                        }
+                        *slot = self.factored_value(lat, c, h.get(..nd).unwrap_or(&[]));
+                    }
+                    Fixed::diff(v[0], v[1])
+                }
+            };
+            let next;
+            (next, index) = descend(here, index, diff);
+            if let (Some(n), Some(x)) = (node.get_mut(j), h.get_mut(j)) {
+                *n = next;
+                *x = next.point();
             }
         }
         let mut codes = heapless::Vec::new();
-        for x in h.iter().take(nd) {
-            let _ = codes.push(((x >> 1) & 0xFFFF) as u16);
+        for n in node.iter().take(nd) {
+            let _ = codes.push(n.code());
         }
         Action { codes }
     }

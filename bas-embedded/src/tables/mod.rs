@@ -50,7 +50,7 @@
 //! blob and per kind of level: only their signs are used. Accuracy against f64 is tested
 //! (`tests` below); the decisions can differ from the generic fixed-point path's, which
 //! rounds differently, so the host uses this same path whenever a blob carries the tables.
-use crate::action::{Action, Dimension};
+use crate::action::{Action, Dimension, Node};
 use crate::blob::Header;
 use crate::error::Error;
 use crate::features::{grid_sums, Features, MAX_AXES, MAX_CELLS, MAX_CENTRES};
@@ -115,7 +115,7 @@ pub(crate) struct Tables<'a> {
     node_cells: usize,
     /// The node tables' shift `q` per level (what [`verify`](Self::verify) recomputes them
     /// with).
-    node_shifts: [u8; crate::action::MAX_BITS as usize],
+    node_shifts: [u8; crate::action::MAX_DEPTH as usize],
     /// The node tables' low halves: tree nodes in heap order, `node_cells` entries each, in
     /// place.
     node_lo: Option<&'a [[u8; 2]]>,
@@ -156,24 +156,20 @@ pub(super) fn state_cells(
 }
 
 /// Every node of the top `levels` levels of `dim`'s search tree in heap order (root first,
-/// then its children left before right, level by level): `f(search point, half-step to the
-/// children)`.
+/// then its children left before right, level by level): `f(left child's point, right
+/// child's point)` (half-codes). Below a leaf that lies above the bottom level, a node is
+/// the leaf itself and both points are its own.
 pub(super) fn for_each_node(dim: &Dimension, levels: u32, mut f: impl FnMut(u32, u32)) {
-    let n = u32::from(dim.bits);
-    for level in 1..=levels.min(n) {
-        let step = 1u32 << (n.wrapping_sub(level) & 31);
+    for level in 1..=levels.min(dim.depth()) {
         for p in 0..1u32 << (level.wrapping_sub(1) & 31) {
-            // The node's search point: the path's choices, first level highest (1 = right).
-            let mut here = dim.middle();
+            // The node: the path's choices from the root, first level highest (1 = right).
+            let mut node = Node::root(dim);
             for k in 1..level {
-                let s = 1u32 << (n.wrapping_sub(k) & 31);
-                here = if (p >> (level.wrapping_sub(1).wrapping_sub(k) & 31)) & 1 == 1 {
-                    here.wrapping_add(s)
-                } else {
-                    here.wrapping_sub(s)
-                };
+                let right = (p >> (level.wrapping_sub(1).wrapping_sub(k) & 31)) & 1 == 1;
+                node = node.choose(if right { 0 } else { u32::MAX });
             }
-            f(here, step);
+            let (l, r) = node.children();
+            f(l.point(), r.point());
         }
     }
 }
@@ -225,7 +221,7 @@ impl<'a> Tables<'a> {
         shift: 0,
         node_levels: 0,
         node_cells: 0,
-        node_shifts: [0; crate::action::MAX_BITS as usize],
+        node_shifts: [0; crate::action::MAX_DEPTH as usize],
         node_lo: None,
         node_hi: None,
         free: false,
@@ -243,7 +239,7 @@ impl<'a> Tables<'a> {
         self.shift = 0;
         self.node_levels = 0;
         self.node_cells = 0;
-        self.node_shifts = [0; crate::action::MAX_BITS as usize];
+        self.node_shifts = [0; crate::action::MAX_DEPTH as usize];
         self.node_lo = None;
         self.node_hi = None;
         self.free = false;
@@ -252,7 +248,7 @@ impl<'a> Tables<'a> {
     /// Whether the node tables cover every level of the policy's (one) dimension: then
     /// [`Policy::decide_node_tables`] applies.
     pub(crate) fn tables_every_level(&self, dim: &Dimension) -> bool {
-        self.n_dims == 1 && self.node_levels == u32::from(dim.bits)
+        self.n_dims == 1 && self.node_levels == dim.depth()
     }
     /// The action factor of a centre at offset `o` at half-code `h`, Q2.30.
     #[inline(always)]

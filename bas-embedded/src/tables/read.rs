@@ -133,7 +133,7 @@ impl<'a> Tables<'a> {
             let m = usize::from(le16(t, at.saturating_add(4)).ok_or(bad)?);
             let state_cells = state_cells(centres, policy.state_axes.len());
             if levels == 0
-                || levels > u32::from(dim.bits)
+                || levels > dim.depth()
                 || m != state_cells
                 || t.get(at.saturating_add(6)..at.saturating_add(8)) != Some(&[0, 0][..])
             {

@@ -15,6 +15,11 @@ fn policy(seed: u64, dims: usize) -> AnyPolicy {
 
 /// [`policy`] with raw weights up to `amplitude` in magnitude.
 fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
+    policy_levels(seed, dims, amplitude, if dims == 1 { 256 } else { 64 })
+}
+
+/// [`policy_scaled`] with `levels` codes in every dimension.
+fn policy_levels(seed: u64, dims: usize, amplitude: f64, levels: u32) -> AnyPolicy {
     let mut x = seed;
     let mut rnd = move || {
         x = x
@@ -27,8 +32,7 @@ fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
             .map(|i| I8F24::from_num(-1.0 + 2.0 * i as f64 / (n - 1) as f64))
             .collect()
     };
-    let bits = if dims == 1 { 8 } else { 6 };
-    let max_code = f64::from((1u32 << bits) - 1);
+    let max_code = f64::from(levels - 1);
     let n_action = if dims == 1 { 6 } else { 3 };
     let mut centres: heapless::Vec<_, 6> = [grid(5)].into_iter().collect();
     for _ in 0..dims {
@@ -41,9 +45,10 @@ fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
                 .map(|_| Dimension {
                     min: -50.0,
                     max: 50.0,
-                    bits,
+                    levels,
                 })
                 .collect(),
+            schedule: crate::action::Schedule::Sequential,
         },
         search: Search::BinaryV,
         state_len: 2,
@@ -73,7 +78,11 @@ fn policy_scaled(seed: u64, dims: usize, amplitude: f64) -> AnyPolicy {
 /// (w_ij = A (1 - 2 (a_j - 0.6 s_i)²) plus noise), so that the deep levels compare
 /// nearly equal values, as a learned controller's do.
 fn policy_peaked(seed: u64) -> AnyPolicy {
-    let mut p = policy(seed, 1);
+    peaked_weights(policy(seed, 1))
+}
+
+/// [`policy_peaked`]'s weights on a one-dimensional policy `p` of any levels.
+fn peaked_weights(mut p: AnyPolicy) -> AnyPolicy {
     let grid = |n: usize, i: usize| -1.0 + 2.0 * i as f64 / (n - 1) as f64;
     let noise = p.weights.clone();
     for i in 0..5 {
@@ -109,10 +118,11 @@ fn states(n: usize) -> impl Iterator<Item = [I16F16; 2]> {
 }
 
 /// `V(l) - V(r)` of the dequantised policy in f64 at the node `here` (one dimension).
-fn f64_diff(float: &crate::AnyPolicyF64, s: &[I16F16; 2], here: u32, step: u32) -> f64 {
+/// `V(l) - V(r)` in f64 for children at the points `l` and `r` (half-codes).
+fn f64_diff(float: &crate::AnyPolicyF64, s: &[I16F16; 2], l: u32, r: u32) -> f64 {
     let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
     let v = |h: u32| F64::zero() + float.value_at(&sf, &[h], 0).unwrap();
-    v(here - step) - v(here + step)
+    v(l) - v(r)
 }
 
 /// Σ|w| of a policy, w_0 left out (the scale of every error bound here).
@@ -227,7 +237,7 @@ fn node_diffs_are_within_the_controllers_bound() {
         let controller = crate::AnyController::from_blob(&b).unwrap();
         let mut worst = 0.0f64;
         node_diff_errors(&p, 8, 100, |node, fast, exact| {
-            let bound = controller.comparison_bound(node_level(node) as u32 + 1);
+            let bound = controller.comparison_bound(0, node_level(node) as u32 + 1);
             assert!(
                 (fast - exact).abs() <= bound,
                 "seed {seed}, node {node}: error {:e} above the bound {bound:e}",
@@ -267,11 +277,11 @@ fn node_diff_errors(p: &AnyPolicy, levels: u32, n: usize, mut visit: impl FnMut(
         p.state_factors(&mut terms, &s);
         let k: std::vec::Vec<I8F24> = terms.sums().to_vec();
         let mut node = 0;
-        for_each_node(dim, levels, |here, step| {
+        for_each_node(dim, levels, |l, r| {
             visit(
                 node,
                 lat.node_diff(node, &k) as f64 * scale(node),
-                f64_diff(&float, &s, here, step),
+                f64_diff(&float, &s, l, r),
             );
             node += 1;
         });
@@ -416,20 +426,19 @@ fn tabled_levels_decide_as_the_factor_path_up_to_near_ties() {
                 }
                 parted += 1;
                 // Walk down to the node where the two codes part.
-                let (ha, hb) = (2 * u32::from(a) + 1, 2 * u32::from(b) + 1);
-                let mut here = dim.middle();
-                for level in 1..=u32::from(dim.bits) {
-                    let step = 1u32 << (u32::from(dim.bits) - level);
-                    let (ga, gb) = (ha > here, hb > here);
-                    if ga != gb || ha == here || hb == here {
-                        let d = f64_diff(&float, &s, here, step);
+                let mut here = crate::action::Node::root(&dim);
+                loop {
+                    let (l, r) = here.children();
+                    let (ga, gb) = (a >= r.code(), b >= r.code());
+                    if ga != gb {
+                        let d = f64_diff(&float, &s, l.point(), r.point());
                         assert!(
                             d.abs() <= tie,
                             "seed {seed} {s:?}: {a} vs {b}, f64 diff {d:e}"
                         );
                         break;
                     }
-                    here = if ga { here + step } else { here - step };
+                    here = if ga { r } else { l };
                 }
             }
         }
@@ -528,6 +537,99 @@ fn fast_decisions_are_codes_in_range() {
                 expected: 2,
                 got: 1
             })
+        );
+    }
+}
+
+/// `V(left) - V(right)` in f64 at the comparison where the searches for `a` and `b` part
+/// (the schedule's order, shallow leaves skipped); `None` if they never part.
+fn parting_diff(float: &crate::AnyPolicyF64, s: &[I16F16; 2], a: &[u16], b: &[u16]) -> Option<f64> {
+    let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+    let dims = &float.action.dims;
+    let mut node: std::vec::Vec<crate::action::Node> =
+        dims.iter().map(crate::action::Node::root).collect();
+    let mut h: std::vec::Vec<u32> = node.iter().map(|n| n.point()).collect();
+    for (j, _) in float.action.steps() {
+        if node[j].is_leaf() {
+            continue;
+        }
+        let (l, r) = node[j].children();
+        let (ga, gb) = (a[j] >= r.code(), b[j] >= r.code());
+        if ga != gb {
+            let mut v = [0.0; 2];
+            for (x, p) in v.iter_mut().zip([l.point(), r.point()]) {
+                h[j] = p;
+                *x = F64::zero() + float.value_at(&sf, &h, 0).unwrap();
+            }
+            return Some(v[0] - v[1]);
+        }
+        node[j] = if ga { r } else { l };
+        h[j] = node[j].point();
+    }
+    None
+}
+
+/// Any number of levels (leaves at two depths) and either schedule: the tables (every
+/// level, the top ones, none, where they can be made) decide as f64 on the same weights
+/// except at near-ties, and every code stays in range.
+#[test]
+fn any_levels_and_schedules_decide_through_the_tables_as_in_f64() {
+    use crate::action::Schedule;
+    let cases: [(usize, &[u32], Schedule); 6] = [
+        (1, &[5], Schedule::Sequential),
+        (1, &[37], Schedule::Sequential),
+        // On the lattice (the action centres on half-codes): top levels tabled, the rest
+        // from the factor tables. (1,000 levels put 6 centres off it: no factor
+        // tables, and node tables of every level would not fit, so the general search.)
+        (1, &[1001], Schedule::Sequential),
+        (1, &[1501], Schedule::Sequential),
+        (2, &[1000, 5], Schedule::Sequential),
+        (2, &[1000, 5], Schedule::Interleaved),
+    ];
+    for (seed, (dims, levels, schedule)) in cases.into_iter().enumerate() {
+        let mut p = policy_levels(seed as u64 + 1, dims, 8e6, 2);
+        if dims == 1 {
+            p = peaked_weights(p);
+        }
+        for (d, &n) in p.action.dims.iter_mut().zip(levels) {
+            d.levels = n;
+        }
+        p.action.schedule = schedule;
+        for (axis, &n) in p.action_axes.iter_mut().zip(levels) {
+            axis.step = I24F40::from_num(1.0 / f64::from(n - 1));
+        }
+        let float = p.dequantise();
+        let tie = 2.0 * 4e-6 * sum_w(&float);
+        let blobs = [blob(&p), blob_with(&p, 15 * 5 * 4), blob_with(&p, 0)];
+        let mut distinct = std::collections::BTreeSet::new();
+        let mut tabled = 0;
+        for (k, b) in blobs.iter().enumerate() {
+            let Some(lat) = Tables::from_blob(b, &p).unwrap() else {
+                println!("{levels:?} {schedule:?}, blob {k}: no tables");
+                continue;
+            };
+            tabled += 1;
+            println!("{levels:?} {schedule:?}, blob {k}: {lat}");
+            for s in states(600) {
+                let a = p.decide_factored(&lat, &s).unwrap().codes;
+                let sf: std::vec::Vec<f64> = s.iter().map(|x| x.to_num()).collect();
+                let want = float.decide(&sf).unwrap().codes;
+                for (c, d) in a.iter().zip(&p.action.dims) {
+                    assert!(u32::from(*c) < d.levels);
+                }
+                distinct.insert(a.to_vec());
+                if let Some(d) = parting_diff(&float, &s, &a, &want) {
+                    assert!(
+                        d.abs() <= tie,
+                        "{levels:?} {schedule:?} {s:?}: {a:?} vs f64 {want:?}, f64 diff {d:e}"
+                    );
+                }
+            }
+        }
+        assert!(
+            distinct.len() >= 3,
+            "{levels:?}: {} distinct actions",
+            distinct.len()
         );
     }
 }

@@ -17,10 +17,10 @@ pub(super) fn node_sums<const S: usize, const D: usize, const F: usize>(
         return None;
     }
     let w = policy.weights.get(1..)?;
-    for_each_node(dim, levels, |here, s| {
+    for_each_node(dim, levels, |l, r| {
         let mut d = [0i128; MAX_CENTRES];
         for (j, dj) in d.iter_mut().enumerate().take(na) {
-            *dj = factor(here.wrapping_sub(s), j).wrapping_sub(factor(here.wrapping_add(s), j));
+            *dj = factor(l, j).wrapping_sub(factor(r, j));
         }
         for row in w.chunks_exact(na) {
             let x = row.iter().zip(&d).fold(0i128, |acc, (wi, dj)| {
@@ -139,7 +139,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let state_cells = state_cells(centres, self.state_axes.len());
         // One dimension: as many levels of node tables as `node_bytes` holds.
         let levels = match (nd, self.action.dims.first()) {
-            (1, Some(dim)) => (0..=u32::from(dim.bits))
+            (1, Some(dim)) => (0..=dim.depth())
                 .rev()
                 .find(|&l| {
                     ((1usize << l).wrapping_sub(1))
@@ -150,7 +150,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 .unwrap_or(0),
             _ => 0,
         };
-        let every = self.action.dims.first().map(|d| u32::from(d.bits)) == Some(levels);
+        let every = self.action.dims.first().map(|d| d.depth()) == Some(levels);
         let mut put = |at: usize, b: &[u8]| -> Option<()> {
             out.get_mut(at..at.checked_add(b.len())?)?
                 .copy_from_slice(b);
@@ -211,7 +211,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             let factor = self.action_factor(free, offsets.first()?)?;
             // Per level, the smallest shift that brings every node's Σ_i |b_i| / 2^q below
             // NODE_ROW_LIMIT - m (so that, floored, a row's entries sum to at most the limit).
-            let mut largest = [0u128; crate::action::MAX_BITS as usize];
+            let mut largest = [0u128; crate::action::MAX_DEPTH as usize];
             let (mut row, mut k) = (0u128, 0usize);
             node_sums(self, na, &factor, levels, |x| {
                 row = row.saturating_add(x.unsigned_abs());
@@ -226,7 +226,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 }
             })?;
             let room = u128::from(NODE_ROW_LIMIT).checked_sub(state_cells as u128)?;
-            let mut shifts = [0u8; crate::action::MAX_BITS as usize];
+            let mut shifts = [0u8; crate::action::MAX_DEPTH as usize];
             for (q, l) in shifts.iter_mut().zip(&largest).take(levels as usize) {
                 *q = (0..=100u8).find(|&q| (l >> q) < room)?;
             }

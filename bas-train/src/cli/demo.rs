@@ -40,6 +40,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &learner,
         &args.collection,
         &PlantOptions::default(),
+        &Default::default(),
     )?;
     model.save(&model_path)?;
     train::print_train(&model, &model_path);

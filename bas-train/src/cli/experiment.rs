@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use bas_train::plant::options::ActionOptions;
 use bas_train::plant::Domain;
 use bas_train::study::experiment::{self, ExperimentConfig};
 use bas_train::train::{Method, TrainConfig};
@@ -31,6 +32,8 @@ pub struct ExperimentArgs {
     /// x-axis, `--points`, counts steps; writes `online-<domain>.*`).
     #[arg(long)]
     online: bool,
+    #[command(flatten)]
+    actions: ActionOptions,
 }
 
 pub fn run(args: ExperimentArgs) -> Result<()> {
@@ -42,6 +45,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         methods,
         eval_episodes,
         online,
+        actions,
     } = args;
     if reps == 0 || eval_episodes == 0 {
         bail!("--reps and --eval-episodes must be at least 1");
@@ -64,6 +68,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
             .collect();
     }
     cfg.eval_episodes = eval_episodes;
+    cfg.actions = actions;
     println!(
         "{} controllers ({} methods x {} points x {} repetitions) on {} threads",
         cfg.methods.len() * cfg.points.len() * reps,

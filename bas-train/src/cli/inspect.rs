@@ -26,11 +26,12 @@ pub fn run(args: &InspectArgs) -> Result<()> {
     println!("state variables: {}", policy.state_len());
     for (j, d) in policy.action().dims.iter().enumerate() {
         println!(
-            "action dimension {j}: [{}, {}], {} bits = {} codes, step {}",
+            "action dimension {j}: [{}, {}], {} levels (codes 0 to {}), {} comparisons, step {}",
             d.min,
             d.max,
-            d.bits,
-            d.codes(),
+            d.levels,
+            d.max_code(),
+            d.depth(),
             (d.max - d.min) / f32::from(d.max_code())
         );
     }
@@ -41,8 +42,9 @@ pub fn run(args: &InspectArgs) -> Result<()> {
         _ => "other",
     };
     println!(
-        "search: {search}; {} comparisons per decision",
-        policy.action().levels()
+        "search: {search}; {} comparisons per decision, schedule {:?}",
+        policy.action().comparisons(),
+        policy.action().schedule
     );
     match &policy.features() {
         Features::Rbf { kernel, centres } => {

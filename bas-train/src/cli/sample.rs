@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use bas_train::eval::load_controller;
 use bas_train::export::load_blob;
+use bas_train::plant::options::ActionOptions;
 use bas_train::plant::Domain;
 
 use super::Collection;
@@ -19,6 +20,8 @@ pub struct SampleArgs {
     domain: Domain,
     #[command(flatten)]
     collection: Collection,
+    #[command(flatten)]
+    actions: ActionOptions,
     /// Where to write the transitions (CSV).
     #[arg(long)]
     out: PathBuf,
@@ -40,8 +43,10 @@ pub fn run(args: &SampleArgs) -> Result<()> {
     let blob = args.policy.as_deref().map(load_blob).transpose()?;
     let controller = blob.as_ref().map(|(_, b)| load_controller(b)).transpose()?;
     let explorer = controller.as_ref().map(|c| (c, args.explore));
+    let plant = args.actions.apply(domain.plant())?;
     let r = bas_train::import::sample_to_csv(
         domain,
+        plant.as_ref(),
         episodes,
         seed,
         out,

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use bas_train::model::Model;
 use bas_train::online::OnlineOptions;
-use bas_train::plant::options::PlantOptions;
+use bas_train::plant::options::{ActionOptions, PlantOptions};
 use bas_train::plant::Domain;
 use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -21,7 +21,7 @@ pub struct TrainArgs {
     /// Logged transitions (CSV) to learn from instead of a built-in plant; needs --spec.
     /// Several logs of the plant (random and exploring ones) learn together: `--data a.csv
     /// b.csv` or `--data a.csv --data b.csv`.
-    #[arg(long, num_args = 1.., requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed"])]
+    #[arg(long, num_args = 1.., requires = "spec", conflicts_with_all = ["domain", "method", "formulation", "kernel", "raw_pca", "episodes", "seed", "levels", "schedule"])]
     data: Vec<PathBuf>,
     /// The plant spec (TOML): the columns of --data, the action grid, γ, features, learner.
     #[arg(long, requires = "data")]
@@ -39,6 +39,8 @@ pub struct TrainArgs {
     out: PathBuf,
     #[command(flatten)]
     plant: PlantOptions,
+    #[command(flatten)]
+    actions: ActionOptions,
 }
 
 /// The learner and its features (`train --domain`; `demo` fixes them).
@@ -84,11 +86,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
             steps,
             out,
             plant,
+            actions,
             ..
         } => {
             let model = match (learner.method, steps) {
                 (Method::OnlineLspi, Some(steps)) => {
-                    train_online(domain, &learner, &collection, &plant, steps)?
+                    train_online(domain, &learner, &collection, &plant, &actions, steps)?
                 }
                 (Method::OnlineLspi, None) => {
                     bail!("--method online-lspi needs its interaction budget, --steps N")
@@ -97,7 +100,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
                     "--steps is the interaction budget of --method online-lspi; {} learns from --episodes random episodes",
                     m.name()
                 ),
-                (_, None) => train_model(domain, &learner, &collection, &plant)?,
+                (_, None) => train_model(domain, &learner, &collection, &plant, &actions)?,
             };
             model.save(&out)?;
             print_train(&model, &out);
@@ -124,8 +127,9 @@ pub(super) fn train_model(
     learner: &Learner,
     collection: &Collection,
     plant_options: &PlantOptions,
+    actions: &ActionOptions,
 ) -> Result<Model> {
-    let plant = plant_options.build(domain);
+    let plant = actions.apply(plant_options.build(domain))?;
     let cfg = config(domain, learner);
     let limit = cfg.learn_options().max_iterations;
     let pb = bar(limit as u64, learner.method.name());
@@ -165,9 +169,10 @@ fn train_online(
     learner: &Learner,
     collection: &Collection,
     plant_options: &PlantOptions,
+    actions: &ActionOptions,
     steps: usize,
 ) -> Result<Model> {
-    let plant = plant_options.build(domain);
+    let plant = actions.apply(plant_options.build(domain))?;
     let cfg = config(domain, learner);
     let mut opts = OnlineOptions::for_steps(steps);
     opts.episodes = Some(collection.episodes);

@@ -78,12 +78,33 @@ impl PlantSpec {
             ));
         }
         for a in actions {
-            let bits = *a.bits.get_ref();
-            if !(1..=16).contains(&bits) {
-                return Err(at(
-                    a.bits.span(),
-                    format!("action {:?}: bits: expected 1 to 16, found {bits}", a.name),
-                ));
+            match (&a.levels, &a.bits) {
+                (Some(l), None) => {
+                    if let Err(e) = crate::plant::check_levels(*l.get_ref()) {
+                        return Err(at(l.span(), format!("action {:?}: {e}", a.name)));
+                    }
+                }
+                (None, Some(b)) => {
+                    let bits = *b.get_ref();
+                    if !(1..=16).contains(&bits) {
+                        return Err(at(
+                            b.span(),
+                            format!("action {:?}: bits: expected 1 to 16, found {bits}", a.name),
+                        ));
+                    }
+                }
+                (Some(l), Some(_)) => {
+                    return Err(at(
+                        l.span(),
+                        format!("action {:?}: give `levels` or `bits`, not both", a.name),
+                    ))
+                }
+                (None, None) => {
+                    return Err(at(
+                        a.max.span(),
+                        format!("action {:?}: missing `levels = N` (2 to 65536)", a.name),
+                    ))
+                }
             }
             let (min, max) = (*a.min.get_ref(), *a.max.get_ref());
             if !(min.is_finite() && max.is_finite() && min < max) {
@@ -291,13 +312,35 @@ mod tests {
     #[test]
     fn spec_errors_have_locations() {
         let good = pendulum_spec();
-        let e = err(&good.replace("bits = 8", "bits = 17"));
+        let e = err(&good.replace("levels = 256", "levels = 1"));
         assert!(
-            e.starts_with("p.toml:") && e.contains("bits: expected 1 to 16"),
+            e.starts_with("p.toml:") && e.contains("levels: expected 2 to 65536, found 1"),
             "{e}"
         );
-        let line = good.lines().position(|l| l.starts_with("bits")).unwrap() + 1;
-        assert!(e.starts_with(&format!("p.toml:{line}:8:")), "{e}");
+        let line = good.lines().position(|l| l.starts_with("levels")).unwrap() + 1;
+        assert!(e.starts_with(&format!("p.toml:{line}:10:")), "{e}");
+        let e = err(&good.replace("levels = 256", "levels = 65537"));
+        assert!(
+            e.contains("levels: expected 2 to 65536, found 65537"),
+            "{e}"
+        );
+        // The older spelling reads, and is checked as before.
+        assert!(PlantSpec::parse(
+            &good.replace("levels = 256", "bits = 8"),
+            Path::new("p.toml")
+        )
+        .is_ok());
+        let e = err(&good.replace("levels = 256", "bits = 17"));
+        assert!(e.contains("bits: expected 1 to 16"), "{e}");
+        let e = err(&good.replace("levels = 256", "levels = 256\nbits = 8"));
+        assert!(e.contains("give `levels` or `bits`, not both"), "{e}");
+        let e = err(&good.replace("levels = 256\n", ""));
+        assert!(e.contains("missing `levels = N`"), "{e}");
+        let e = err(&format!("schedule = \"zigzag\"\n{good}"));
+        assert!(
+            e.starts_with("p.toml:1:12:") && e.contains("unknown variant"),
+            "{e}"
+        );
 
         let e = err(&good.replace("gamma = 0.98", "gamma = 1.5"));
         assert!(

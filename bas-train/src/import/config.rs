@@ -21,7 +21,7 @@ impl PlantSpec {
                 name: a.name.clone(),
                 min: *a.min.get_ref(),
                 max: *a.max.get_ref(),
-                bits: *a.bits.get_ref(),
+                levels: a.level_count(),
             })
             .collect()
     }

@@ -3,7 +3,7 @@
 //! The CSV has a header row and one transition per line: the state columns, the action
 //! columns, the reward, the next-state columns and a terminal flag (other columns are
 //! allowed and ignored). The spec names those columns and describes the plant: state
-//! variables, action dimensions (range and resolution bits), γ, the feature map, the
+//! variables, action dimensions (range and number of levels), γ, the feature map, the
 //! formulation and the learner. Learning reuses [`crate::train::fit`] — the same code that
 //! trains the built-in plants — so a log of a built-in plant with its generated spec gives
 //! the same model, bit for bit, as training on the plant directly.
@@ -32,7 +32,7 @@
 //! column = "force"
 //! min = -50.0
 //! max = 50.0
-//! bits = 8
+//! levels = 256             # evenly spaced values, 2 to 65536 (older specs: bits = 8)
 //!
 //! [features]
 //! family = "rbf"             # rbf | polynomial

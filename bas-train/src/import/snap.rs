@@ -33,7 +33,7 @@ pub(super) struct Snap {
 /// The nearest code of `x` on the grid of `v`, or `None` if `x` is outside the range by
 /// more than half a code step.
 pub(super) fn snap(v: &ActionVariable, x: f64) -> Option<Snap> {
-    let max_code = ((1u32 << v.bits) - 1) as f64;
+    let max_code = f64::from(v.max_code());
     let step = (v.max - v.min) / max_code;
     let k = ((x - v.min) / step).round();
     if k < 0.0 || k > max_code {

@@ -4,6 +4,7 @@
 //! then checks the values (see `check`).
 use std::fmt;
 
+use bas_embedded::action::Schedule;
 use serde::de::{self, Deserializer, SeqAccess, Visitor};
 use serde::Deserialize;
 use toml::Spanned;
@@ -219,8 +220,23 @@ pub struct ActionSpec {
     pub min: Spanned<f64>,
     /// Value of the largest code.
     pub max: Spanned<f64>,
-    /// Resolution bits, 1 to 16.
-    pub bits: Spanned<u8>,
+    /// Number of evenly spaced values, 2 to 65,536 (codes 0 … levels − 1).
+    #[serde(default)]
+    pub levels: Option<Spanned<u32>>,
+    /// The older spelling: 2^bits levels, bits 1 to 16.
+    #[serde(default)]
+    pub bits: Option<Spanned<u8>>,
+}
+
+impl ActionSpec {
+    /// The number of levels: `levels`, or 2^`bits` (checked by the spec's check).
+    pub fn level_count(&self) -> u32 {
+        match (&self.levels, &self.bits) {
+            (Some(l), _) => *l.get_ref(),
+            (None, Some(b)) => 1u32.checked_shl(u32::from(*b.get_ref())).unwrap_or(0),
+            (None, None) => 0,
+        }
+    }
 }
 
 /// Column names of the reward and the terminal flag.
@@ -368,8 +384,12 @@ pub struct PlantSpec {
     pub columns: Columns,
     /// State variables, in input order.
     pub state: Spanned<Vec<StateSpec>>,
-    /// Action dimensions, in search order.
+    /// Action dimensions, in code order.
     pub action: Spanned<Vec<ActionSpec>>,
+    /// The order of the search's comparisons over several action dimensions:
+    /// `"sequential"` (default) or `"interleaved"`.
+    #[serde(default)]
+    pub schedule: Schedule,
     /// The feature map.
     pub features: Spanned<FeaturesSpec>,
     /// Learner settings.

@@ -85,6 +85,7 @@ pub fn train_spec(
             .map(|s| s.name.clone())
             .collect(),
         spec.action_variables(),
+        spec.schedule,
         *spec.gamma.get_ref(),
         features,
         provenance,

@@ -2,12 +2,13 @@
 use std::path::Path;
 
 use anyhow::{bail, Result};
+use bas_embedded::action::Schedule;
 use bas_embedded::{AnyController, Kernel};
 
 use super::config::spread;
 use crate::data::{code_value, collect_exploring, collect_random, Transition};
 use crate::model::{grid, FeatureSpec, Projection};
-use crate::plant::Domain;
+use crate::plant::{Domain, Plant};
 use crate::train::{self, Formulation, Method, TrainConfig};
 
 /// A CSV column name for a variable name with a unit: `"theta_dot [rad/s]"` → `theta_dot`.
@@ -53,8 +54,7 @@ fn toml_list(xs: &[f64]) -> String {
 /// `bas-train train --domain` fits), fitted to nothing: a starting point for your own.
 ///
 /// `states` are the training states, used only to read the shape of the thesis's map.
-pub fn spec_for_domain(domain: Domain, states: &[Transition]) -> Result<String> {
-    let plant = domain.plant();
+pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition]) -> Result<String> {
     let cfg = TrainConfig::thesis(domain, Method::BasLspi);
     let features = train::thesis_features(domain, states, &cfg)?;
     let mut t = String::new();
@@ -66,6 +66,12 @@ pub fn spec_for_domain(domain: Domain, states: &[Transition]) -> Result<String> 
     ));
     t.push_str(&format!("name = {}\n", toml_str(plant.name())));
     t.push_str(&format!("gamma = {:?}\n", plant.gamma()));
+    if plant.schedule() != Schedule::Sequential {
+        t.push_str(&format!(
+            "schedule = \"{}\"   # sequential | interleaved\n",
+            schedule_name(plant.schedule())
+        ));
+    }
     t.push_str("method = \"bas-lspi\"        # bas-lspi | bas-fqi\n");
     t.push_str(&format!(
         "formulation = \"{}\"          # v | q\n\n",
@@ -89,12 +95,12 @@ pub fn spec_for_domain(domain: Domain, states: &[Transition]) -> Result<String> 
     let vars = plant.action_variables();
     for v in &vars {
         t.push_str(&format!(
-            "[[action]]\nname = {}\ncolumn = {}\nmin = {:?}\nmax = {:?}\nbits = {}\n\n",
+            "[[action]]\nname = {}\ncolumn = {}\nmin = {:?}\nmax = {:?}\nlevels = {}\n\n",
             toml_str(&v.name),
             toml_str(&column_name(&v.name)),
             v.min,
             v.max,
-            v.bits
+            v.levels
         ));
     }
     t.push_str("[features]\n");
@@ -260,6 +266,7 @@ pub fn default_spec_path(csv: &Path) -> std::path::PathBuf {
 /// blob's controller exploring instead ([`collect_exploring`]).
 pub fn sample_to_csv(
     domain: Domain,
+    plant: &dyn Plant,
     episodes: usize,
     seed: u64,
     out: &Path,
@@ -278,14 +285,11 @@ pub fn sample_to_csv(
             out.display()
         );
     }
-    let plant = domain.plant();
     let data = match explorer {
-        None => collect_random(plant.as_ref(), episodes, seed),
-        Some((controller, eps)) => {
-            collect_exploring(plant.as_ref(), controller, eps, episodes, seed)?
-        }
+        None => collect_random(plant, episodes, seed),
+        Some((controller, eps)) => collect_exploring(plant, controller, eps, episodes, seed)?,
     };
-    let spec = spec_for_domain(domain, &data)?;
+    let spec = spec_for_domain(domain, plant, &data)?;
     let csv = transitions_csv(domain, &data);
     let spec_existed = spec_path.exists();
     crate::write_atomic(&spec_path, spec.as_bytes())?;
@@ -301,6 +305,14 @@ pub fn sample_to_csv(
     })
 }
 
+/// The spec's spelling of a schedule.
+fn schedule_name(s: Schedule) -> &'static str {
+    match s {
+        Schedule::Interleaved => "interleaved",
+        _ => "sequential",
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -310,7 +322,7 @@ mod tests {
     fn generated_specs_parse() {
         for d in [Domain::Pendulum, Domain::Bicycle, Domain::DoubleIntegrator] {
             let data = collect_random(d.plant().as_ref(), 20, 1);
-            let text = spec_for_domain(d, &data).unwrap();
+            let text = spec_for_domain(d, d.plant().as_ref(), &data).unwrap();
             let spec = PlantSpec::parse(&text, Path::new("x.toml"))
                 .unwrap_or_else(|e| panic!("{d:?}: {e:#}\n{text}"));
             let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
@@ -328,8 +340,11 @@ mod tests {
     fn csv_round_trips_the_transitions() {
         let d = Domain::Bicycle;
         let data = collect_random(d.plant().as_ref(), 30, 2);
-        let spec =
-            PlantSpec::parse(&spec_for_domain(d, &data).unwrap(), Path::new("b.toml")).unwrap();
+        let spec = PlantSpec::parse(
+            &spec_for_domain(d, d.plant().as_ref(), &data).unwrap(),
+            Path::new("b.toml"),
+        )
+        .unwrap();
         let csv = transitions_csv(d, &data);
         let (back, report) =
             read_transitions(&format!("\u{feff}{csv}"), Path::new("b.csv"), &spec).unwrap();

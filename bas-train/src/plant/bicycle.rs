@@ -180,8 +180,8 @@ impl Plant for Bicycle {
     /// 16 comparisons); τ first is the spec's \[DEFAULT\] search order.
     fn action_variables(&self) -> Vec<ActionVariable> {
         vec![
-            ActionVariable::new("torque [N m]", -TAU_MAX, TAU_MAX, 8),
-            ActionVariable::new("displacement [m]", -D_MAX, D_MAX, 8),
+            ActionVariable::new("torque [N m]", -TAU_MAX, TAU_MAX, 256),
+            ActionVariable::new("displacement [m]", -D_MAX, D_MAX, 256),
         ]
     }
 
@@ -547,8 +547,8 @@ mod tests {
         assert_eq!(bike.state_names().len(), 4);
         let av = bike.action_variables();
         assert_eq!(av.len(), 2);
-        assert_eq!((av[0].min, av[0].max, av[0].bits), (-2.0, 2.0, 8));
-        assert_eq!((av[1].min, av[1].max, av[1].bits), (-0.02, 0.02, 8));
+        assert_eq!((av[0].min, av[0].max, av[0].levels), (-2.0, 2.0, 256));
+        assert_eq!((av[1].min, av[1].max, av[1].levels), (-0.02, 0.02, 256));
         assert!(av[0].name.starts_with("torque") && av[1].name.starts_with("displacement"));
         assert_eq!(bike.gamma(), 0.9);
         assert_eq!((bike.training_horizon(), bike.test_horizon()), (20, 30_000));

@@ -96,7 +96,7 @@ impl Plant for DoubleIntegrator {
 
     /// One variable, 8 bits on \[−1, 1\] (thesis §6.2).
     fn action_variables(&self) -> Vec<ActionVariable> {
-        vec![ActionVariable::new("acceleration", -1.0, 1.0, 8)]
+        vec![ActionVariable::new("acceleration", -1.0, 1.0, 256)]
     }
 
     /// γ = 0.98 (thesis §6.2).
@@ -445,7 +445,7 @@ mod tests {
         let av = plant.action_variables();
         assert_eq!(av.len(), 1);
         assert_eq!(
-            (av[0].name.as_str(), av[0].min, av[0].max, av[0].bits),
+            (av[0].name.as_str(), av[0].min, av[0].max, av[0].levels),
             ("acceleration", -1.0, 1.0, 8)
         );
         assert_eq!(plant.gamma(), 0.98);

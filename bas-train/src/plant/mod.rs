@@ -20,30 +20,93 @@ pub mod double_integrator;
 pub mod options;
 pub mod pendulum;
 
+use bas_embedded::action::Schedule;
 use rand_chacha::ChaCha8Rng;
 
-/// One action variable of a plant: its name, physical range and resolution.
+/// One action variable of a plant: its name, physical range and number of levels.
+///
+/// Models written before levels existed give `bits` (2^bits levels); they still read.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "ActionVariableRecord")]
 pub struct ActionVariable {
     /// Name with unit, e.g. `"force \[N\]"`.
     pub name: String,
     /// Smallest value (code 0).
     pub min: f64,
-    /// Largest value (code 2^bits - 1).
+    /// Largest value (code `levels - 1`).
     pub max: f64,
-    /// Resolution bits (the thesis uses 8).
-    pub bits: u8,
+    /// Number of evenly spaced values, codes 0 … levels − 1 (the thesis uses 256).
+    pub levels: u32,
+}
+
+/// An action variable as a model file spells it: `levels`, or the older `bits`.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ActionVariableRecord {
+    name: String,
+    min: f64,
+    max: f64,
+    #[serde(default)]
+    levels: Option<u32>,
+    #[serde(default)]
+    bits: Option<u8>,
+}
+
+impl TryFrom<ActionVariableRecord> for ActionVariable {
+    type Error = String;
+    fn try_from(r: ActionVariableRecord) -> Result<Self, String> {
+        let levels = match (r.levels, r.bits) {
+            (Some(n), None) => n,
+            (None, Some(b)) if (1..=16).contains(&b) => 1u32 << b,
+            (None, Some(b)) => {
+                return Err(format!(
+                    "action {:?}: bits: expected 1 to 16, found {b}",
+                    r.name
+                ))
+            }
+            (None, None) => return Err(format!("action {:?}: missing field `levels`", r.name)),
+            (Some(_), Some(_)) => {
+                return Err(format!(
+                    "action {:?}: give `levels` or `bits`, not both",
+                    r.name
+                ))
+            }
+        };
+        check_levels(levels).map_err(|e| format!("action {:?}: {e}", r.name))?;
+        Ok(ActionVariable {
+            name: r.name,
+            min: r.min,
+            max: r.max,
+            levels,
+        })
+    }
+}
+
+/// Refuse a number of levels the search cannot take (2 to 65,536).
+pub fn check_levels(levels: u32) -> Result<(), String> {
+    use bas_embedded::action::{MAX_LEVELS, MIN_LEVELS};
+    if (MIN_LEVELS..=MAX_LEVELS).contains(&levels) {
+        Ok(())
+    } else {
+        Err(format!(
+            "levels: expected {MIN_LEVELS} to {MAX_LEVELS}, found {levels}"
+        ))
+    }
 }
 
 impl ActionVariable {
-    /// A variable named `name` on `[min, max]` with `bits` of resolution.
-    pub fn new(name: &str, min: f64, max: f64, bits: u8) -> ActionVariable {
+    /// A variable named `name` on `[min, max]` with `levels` evenly spaced values.
+    pub fn new(name: &str, min: f64, max: f64, levels: u32) -> ActionVariable {
         ActionVariable {
             name: name.into(),
             min,
             max,
-            bits,
+            levels,
         }
+    }
+    /// Largest code, `levels - 1`.
+    pub fn max_code(&self) -> u16 {
+        (self.levels - 1) as u16
     }
 }
 
@@ -78,8 +141,12 @@ pub trait Plant: Send + Sync {
     fn name(&self) -> &'static str;
     /// Names (with units) of the state variables, in order.
     fn state_names(&self) -> Vec<String>;
-    /// The action variables, in the order the search visits them.
+    /// The action variables, in code order.
     fn action_variables(&self) -> Vec<ActionVariable>;
+    /// The order of the search's comparisons over the action variables.
+    fn schedule(&self) -> Schedule {
+        Schedule::Sequential
+    }
     /// Discount factor the thesis uses for this plant.
     fn gamma(&self) -> f64;
     /// Start state of a training episode (random-policy sample collection).
@@ -142,5 +209,90 @@ impl Domain {
             Domain::DoubleIntegrator => Box::new(double_integrator::DoubleIntegrator::default()),
             Domain::Bicycle => Box::new(bicycle::Bicycle::default()),
         }
+    }
+}
+
+/// A plant with its action variables' number of levels or its schedule changed
+/// (`--levels`, `--schedule`): the same dynamics, a finer or coarser action grid over the
+/// same ranges, searched in the given order.
+pub struct Relevelled {
+    /// The plant.
+    pub inner: Box<dyn Plant>,
+    /// Levels of each action variable; one entry serves every variable, none keeps the
+    /// plant's.
+    pub levels: Vec<u32>,
+    /// The search's schedule.
+    pub schedule: Schedule,
+}
+
+impl Relevelled {
+    /// `inner` with `levels` (one count, or one per action variable; none keeps the
+    /// plant's) and `schedule`, checked.
+    pub fn new(
+        inner: Box<dyn Plant>,
+        levels: Vec<u32>,
+        schedule: Schedule,
+    ) -> Result<Relevelled, String> {
+        let n = inner.action_variables().len();
+        if levels.len() > 1 && levels.len() != n {
+            return Err(format!(
+                "--levels: {} counts for the {} plant's {n} action variables (give one, or one per variable)",
+                levels.len(),
+                inner.name()
+            ));
+        }
+        for &l in &levels {
+            check_levels(l).map_err(|e| format!("--{e}"))?;
+        }
+        Ok(Relevelled {
+            inner,
+            levels,
+            schedule,
+        })
+    }
+}
+
+impl Plant for Relevelled {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn state_names(&self) -> Vec<String> {
+        self.inner.state_names()
+    }
+    fn action_variables(&self) -> Vec<ActionVariable> {
+        let one = self.levels.first().copied();
+        self.inner
+            .action_variables()
+            .into_iter()
+            .enumerate()
+            .map(|(j, v)| ActionVariable {
+                levels: self.levels.get(j).copied().or(one).unwrap_or(v.levels),
+                ..v
+            })
+            .collect()
+    }
+    fn schedule(&self) -> Schedule {
+        self.schedule
+    }
+    fn gamma(&self) -> f64 {
+        self.inner.gamma()
+    }
+    fn training_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        self.inner.training_start(rng)
+    }
+    fn test_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        self.inner.test_start(rng)
+    }
+    fn training_horizon(&self) -> usize {
+        self.inner.training_horizon()
+    }
+    fn test_horizon(&self) -> usize {
+        self.inner.test_horizon()
+    }
+    fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step {
+        self.inner.step(state, action, rng)
+    }
+    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
+        self.inner.nominal_next(state, action)
     }
 }

@@ -3,7 +3,8 @@
 use super::bicycle::{Bicycle, BicycleIntegrator, BicycleStart};
 use super::double_integrator::{Discretisation, DoubleIntegrator, RewardConvention, ViolationRule};
 use super::pendulum::{Pendulum, PendulumNoise};
-use super::{Domain, Plant};
+use super::{Domain, Plant, Relevelled};
+use bas_embedded::action::Schedule;
 
 /// How the double integrator treats a next state outside |p| ≤ 1, |v| ≤ 1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -44,6 +45,32 @@ pub struct PlantOptions {
     /// Bicycle: start distribution.
     #[arg(long, value_enum, default_value = "perturbed")]
     pub bicycle_start: BicycleStart,
+}
+
+/// The action grid of a built-in plant: `train`, `sample` and `experiment` take it.
+#[derive(Clone, Debug, Default, PartialEq, clap::Args)]
+pub struct ActionOptions {
+    /// Levels of each action variable, 2 to 65,536 (one count for every variable, or one
+    /// per variable, comma-separated); codes run 0 … levels − 1 over the plant's range.
+    /// Default: the thesis's 256.
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub levels: Vec<u32>,
+    /// The order of the search's comparisons over several action variables: sequential
+    /// (every level of the first, then the next) or interleaved (one level of each in turn).
+    #[arg(long, default_value = "sequential")]
+    pub schedule: Schedule,
+}
+
+impl ActionOptions {
+    /// `plant` with these levels and schedule (itself when they are the defaults).
+    pub fn apply(&self, plant: Box<dyn Plant>) -> anyhow::Result<Box<dyn Plant>> {
+        if self.levels.is_empty() && self.schedule == Schedule::Sequential {
+            return Ok(plant);
+        }
+        let p = Relevelled::new(plant, self.levels.clone(), self.schedule)
+            .map_err(anyhow::Error::msg)?;
+        Ok(Box::new(p))
+    }
 }
 
 impl Default for PlantOptions {

@@ -137,9 +137,9 @@ impl Plant for Pendulum {
         vec!["theta [rad]".into(), "theta_dot [rad/s]".into()]
     }
 
-    /// One variable, 8 bits on \[−50, 50\] N (thesis §6.1).
+    /// One variable, 256 levels (8 bits) on \[−50, 50\] N (thesis §6.1).
     fn action_variables(&self) -> Vec<ActionVariable> {
-        vec![ActionVariable::new("force [N]", -U_MAX, U_MAX, 8)]
+        vec![ActionVariable::new("force [N]", -U_MAX, U_MAX, 256)]
     }
 
     /// γ = 0.98 (thesis §6.1).
@@ -499,7 +499,7 @@ mod tests {
         let av = p.action_variables();
         assert_eq!(av.len(), 1);
         assert_eq!(av[0].name, "force [N]");
-        assert_eq!((av[0].min, av[0].max, av[0].bits), (-50.0, 50.0, 8));
+        assert_eq!((av[0].min, av[0].max, av[0].levels), (-50.0, 50.0, 256));
         assert!((grid()[1] - grid()[0] - 0.392157).abs() < 1e-6);
         assert_eq!(p.gamma(), 0.98);
         assert_eq!((p.training_horizon(), p.test_horizon()), (3000, 3000));

@@ -7,59 +7,10 @@ use std::time::Instant;
 use anyhow::{anyhow, Result};
 use bas_embedded::num::input_from_f64;
 use bas_embedded::{AnyController, AnyPolicy};
-use rand_chacha::ChaCha8Rng;
 
 use crate::baseline::EXHAUSTIVE_MAX_ACTIONS;
-use crate::plant::{ActionVariable, Domain, Plant, Step};
+use crate::plant::{Domain, Relevelled};
 use crate::train::{train_domain, Method, TrainConfig};
-
-/// A plant with its action variables' resolution changed.
-pub struct Rebits {
-    /// The plant.
-    pub inner: Box<dyn Plant>,
-    /// Resolution bits of every action variable.
-    pub bits: u8,
-}
-
-impl Plant for Rebits {
-    fn name(&self) -> &'static str {
-        self.inner.name()
-    }
-    fn state_names(&self) -> Vec<String> {
-        self.inner.state_names()
-    }
-    fn action_variables(&self) -> Vec<ActionVariable> {
-        self.inner
-            .action_variables()
-            .into_iter()
-            .map(|v| ActionVariable {
-                bits: self.bits,
-                ..v
-            })
-            .collect()
-    }
-    fn gamma(&self) -> f64 {
-        self.inner.gamma()
-    }
-    fn training_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        self.inner.training_start(rng)
-    }
-    fn test_start(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        self.inner.test_start(rng)
-    }
-    fn training_horizon(&self) -> usize {
-        self.inner.training_horizon()
-    }
-    fn test_horizon(&self) -> usize {
-        self.inner.test_horizon()
-    }
-    fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step {
-        self.inner.step(state, action, rng)
-    }
-    fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
-        self.inner.nominal_next(state, action)
-    }
-}
 
 /// Seconds per decision of `policy`'s blob through the controller (as a firmware decides).
 fn decision_seconds(policy: &AnyPolicy, states: &[Vec<f64>], budget_s: f64) -> Result<f64> {
@@ -106,9 +57,10 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
     let base = Domain::Pendulum.plant();
     let states: Vec<Vec<f64>> = (0..64).map(|_| base.test_start(&mut probe_rng)).collect();
     for bits in [4u8, 6, 8, 10, 12, 14, 16] {
-        let plant = Rebits {
+        let plant = Relevelled {
             inner: Domain::Pendulum.plant(),
-            bits,
+            levels: vec![1 << bits],
+            schedule: bas_embedded::action::Schedule::Sequential,
         };
         let actions = 1usize << bits;
         let train = |method| {

@@ -2,6 +2,8 @@
 //! number of training episodes, independent sample sets per point, 95 % intervals, each
 //! learned controller evaluated as the microcontroller runs it (bas-embedded's fixed point)
 //! and in f64.
+use crate::plant::options::ActionOptions;
+use bas_embedded::action::Schedule;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -38,6 +40,8 @@ pub struct ExperimentConfig {
     pub eval_episodes: usize,
     /// Output directory.
     pub out: PathBuf,
+    /// The plant's action grid (`--levels`, `--schedule`); the default is the thesis's.
+    pub actions: ActionOptions,
 }
 
 /// What an experiment's x-axis counts.
@@ -74,6 +78,7 @@ impl ExperimentConfig {
                 .collect(),
             eval_episodes: 1,
             out,
+            actions: ActionOptions::default(),
         }
     }
 
@@ -115,6 +120,7 @@ impl ExperimentConfig {
                 .collect(),
             eval_episodes: 1,
             out,
+            actions: ActionOptions::default(),
         }
     }
 }
@@ -254,7 +260,7 @@ fn run_one(
 /// Run the experiment (in parallel over all controllers; deterministic in its seeds).
 pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
     let t0 = Instant::now();
-    let plant = cfg.domain.plant();
+    let plant = cfg.actions.apply(cfg.domain.plant())?;
     let jobs: Vec<(usize, usize, usize)> = (0..cfg.methods.len())
         .flat_map(|m| {
             (0..cfg.points.len()).flat_map(move |p| (0..cfg.reps).map(move |r| (m, p, r)))
@@ -353,10 +359,18 @@ fn write(
     points: &[Point],
     reference: &(String, f64),
 ) -> Result<Vec<PathBuf>> {
-    let name = match cfg.axis {
+    let mut name = match cfg.axis {
         Axis::Episodes => cfg.domain.plant().name().to_string(),
         Axis::Steps => format!("online-{}", cfg.domain.plant().name()),
     };
+    // Another action grid writes other files: `pendulum-levels-1000`, `bicycle-interleaved`.
+    if !cfg.actions.levels.is_empty() {
+        let l: Vec<String> = cfg.actions.levels.iter().map(u32::to_string).collect();
+        name.push_str(&format!("-levels-{}", l.join("x")));
+    }
+    if cfg.actions.schedule != Schedule::Sequential {
+        name.push_str("-interleaved");
+    }
     let dir = &cfg.out;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let (x_name, x_label) = cfg.axis.names();

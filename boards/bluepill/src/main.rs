@@ -118,7 +118,7 @@ fn main() -> ! {
             controller.state_len(),
             dim.min,
             dim.max,
-            dim.codes(),
+            dim.levels,
             top,
             PERIOD_MS
         );

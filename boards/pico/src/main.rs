@@ -140,7 +140,7 @@ fn main() -> ! {
             controller.state_len(),
             dim.min,
             dim.max,
-            dim.codes(),
+            dim.levels,
             top,
             PERIOD_MS
         );
