@@ -194,12 +194,16 @@ pub(crate) fn gaussian_q22(t: u32) -> u32 {
     let f = ((y >> 3) & 0x3FFF) as i32;
     // |b - a| < 2^15, so the product fits an i32.
     let v = a.wrapping_add(b.wrapping_sub(a).wrapping_mul(f) >> 14) as u32;
-    // Shifts of 32 or more give 0, by a mask (the difference opaque on ARMv6-M: seen
-    // through, "n < 32" becomes a compare and a branch).
+    // Shifts of 32 or more give 0, by a mask. On ARMv6-M both the difference and the mask
+    // are opaque: seen through, "n < 32" becomes a compare and a branch, and a mask known
+    // to be all ones or zero becomes a select that skips the interpolation when the kernel
+    // underflows (a shorter decision for far-off states: found under QEMU).
     let below = n.wrapping_sub(32);
     #[cfg(any(armv6m, armv8m_base))]
     let below = core::hint::black_box(below);
     let keep = (below as i32 >> 31) as u32;
+    #[cfg(any(armv6m, armv8m_base))]
+    let keep = core::hint::black_box(keep);
     (v >> (n & 31)) & keep
 }
 

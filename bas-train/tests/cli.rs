@@ -41,7 +41,7 @@ fn train_export_inspect_act() {
     let text = ok(bin().arg("inspect").arg(&blob));
     for want in [
         "CRC-32 ok",
-        "8 bits = 256 codes",
+        "256 levels (codes 0 to 255)",
         "8 comparisons per decision",
         "31 features",
         "V-value",
@@ -373,4 +373,103 @@ fn exploring_answers_and_several_logs() {
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("nope.csv"));
     assert!(!m3.exists());
+}
+
+/// `--levels` and `--schedule`: the grid reaches the blob and every tool's answer; bad
+/// counts are refused with the option named, nothing written.
+#[test]
+fn levels_and_schedules_on_the_command_line() {
+    let dir = tmp("levels");
+    let model = dir.join("p1000.model.json");
+    let blob = dir.join("p1000.bas");
+    ok(bin()
+        .args([
+            "train",
+            "--domain",
+            "pendulum",
+            "--episodes",
+            "100",
+            "--levels",
+            "1000",
+            "--out",
+        ])
+        .arg(&model));
+    ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
+    let text = ok(bin().arg("inspect").arg(&blob));
+    for want in [
+        "1000 levels (codes 0 to 999)",
+        "10 comparisons per decision",
+    ] {
+        assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
+    }
+    let (fine, lines) = act(&blob, "0.05 0.1\n-0.3 0.2\n0 0\nnan inf\n");
+    assert!(fine);
+    for l in &lines {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        let k: u16 = f[0].parse().unwrap();
+        let v: f64 = f[1].parse().unwrap();
+        assert!(
+            k <= 999 && (v - (-50.0 + 100.0 * f64::from(k) / 999.0)).abs() < 1e-5,
+            "{l}"
+        );
+    }
+
+    let bike = dir.join("bike.model.json");
+    ok(bin()
+        .args([
+            "train",
+            "--domain",
+            "bicycle",
+            "--episodes",
+            "5",
+            "--levels",
+            "3600,256",
+        ])
+        .args(["--schedule", "interleaved", "--out"])
+        .arg(&bike));
+    let bike_blob = dir.join("bike.bas");
+    ok(bin().arg("export").arg(&bike).arg("--out").arg(&bike_blob));
+    let text = ok(bin().arg("inspect").arg(&bike_blob));
+    for want in [
+        "3600 levels",
+        "256 levels",
+        "20 comparisons per decision, schedule Interleaved",
+    ] {
+        assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
+    }
+
+    for (args, want) in [
+        (
+            vec!["--levels", "1"],
+            "--levels: expected 2 to 65536, found 1",
+        ),
+        (
+            vec!["--levels", "65537"],
+            "--levels: expected 2 to 65536, found 65537",
+        ),
+        (
+            vec!["--levels", "5,5"],
+            "2 counts for the pendulum plant's 1 action variables",
+        ),
+        (
+            vec!["--schedule", "zigzag"],
+            "expected `sequential` or `interleaved`",
+        ),
+    ] {
+        let out_path = dir.join("bad.model.json");
+        let out = bin()
+            .args(["train", "--domain", "pendulum", "--episodes", "5"])
+            .args(&args)
+            .arg("--out")
+            .arg(&out_path)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains(want),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!out_path.exists());
+    }
 }

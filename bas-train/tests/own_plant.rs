@@ -289,12 +289,18 @@ fn malformed_spec_is_located_and_writes_nothing() {
         p
     };
 
-    let err = train_fails(&csv, &bad(text.replace("bits = 8", "bits = 0")), &out);
+    let err = train_fails(&csv, &bad(text.replace("levels = 256", "levels = 1")), &out);
     assert!(
         err.contains(&format!(
-            "bad.toml:{}:8: action \"force [N]\": bits: expected 1 to 16, found 0",
-            line_of("bits")
+            "bad.toml:{}:10: action \"force [N]\": levels: expected 2 to 65536, found 1",
+            line_of("levels")
         )),
+        "{err}"
+    );
+    // The older spelling still reads, and is checked.
+    let err = train_fails(&csv, &bad(text.replace("levels = 256", "bits = 0")), &out);
+    assert!(
+        err.contains("action \"force [N]\": bits: expected 1 to 16, found 0"),
         "{err}"
     );
     let err = train_fails(&csv, &bad(text.replace("min = -50.0", "min = 50.0")), &out);

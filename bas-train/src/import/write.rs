@@ -207,8 +207,7 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
 }
 
 /// The header and rows of a CSV of transitions of a built-in plant.
-pub fn transitions_csv(domain: Domain, data: &[Transition]) -> String {
-    let plant = domain.plant();
+pub fn transitions_csv(plant: &dyn Plant, data: &[Transition]) -> String {
     let states: Vec<String> = plant.state_names().iter().map(|n| column_name(n)).collect();
     let vars = plant.action_variables();
     let mut header = vec!["episode".to_string(), "step".to_string()];
@@ -290,7 +289,7 @@ pub fn sample_to_csv(
         Some((controller, eps)) => collect_exploring(plant, controller, eps, episodes, seed)?,
     };
     let spec = spec_for_domain(domain, plant, &data)?;
-    let csv = transitions_csv(domain, &data);
+    let csv = transitions_csv(plant, &data);
     let spec_existed = spec_path.exists();
     crate::write_atomic(&spec_path, spec.as_bytes())?;
     if let Err(e) = crate::write_atomic(out, csv.as_bytes()) {
@@ -336,6 +335,29 @@ mod tests {
         }
     }
 
+    /// Another action grid (levels, interleaved schedule): the spec says it, and the log
+    /// reads back on its codes.
+    #[test]
+    fn other_grids_round_trip_through_spec_and_csv() {
+        use crate::plant::Relevelled;
+        let d = Domain::Bicycle;
+        let plant = Relevelled::new(d.plant(), vec![3600, 5], Schedule::Interleaved).unwrap();
+        let data = collect_random(&plant, 10, 4);
+        assert!(data.iter().any(|t| t.codes[0] > 255));
+        let text = spec_for_domain(d, &plant, &data).unwrap();
+        assert!(
+            text.contains("levels = 3600") && text.contains("levels = 5"),
+            "{text}"
+        );
+        let spec = PlantSpec::parse(&text, Path::new("b.toml")).unwrap();
+        assert_eq!(spec.schedule, Schedule::Interleaved);
+        assert_eq!(spec.action_variables(), plant.action_variables());
+        let csv = transitions_csv(&plant, &data);
+        let (back, report) = read_transitions(&csv, Path::new("b.csv"), &spec).unwrap();
+        assert_eq!(back, data);
+        assert!(report.snapped.iter().all(|s| s.off_grid == 0));
+    }
+
     #[test]
     fn csv_round_trips_the_transitions() {
         let d = Domain::Bicycle;
@@ -345,7 +367,7 @@ mod tests {
             Path::new("b.toml"),
         )
         .unwrap();
-        let csv = transitions_csv(d, &data);
+        let csv = transitions_csv(d.plant().as_ref(), &data);
         let (back, report) =
             read_transitions(&format!("\u{feff}{csv}"), Path::new("b.csv"), &spec).unwrap();
         assert_eq!(back, data);

@@ -446,7 +446,7 @@ mod tests {
         assert_eq!(av.len(), 1);
         assert_eq!(
             (av[0].name.as_str(), av[0].min, av[0].max, av[0].levels),
-            ("acceleration", -1.0, 1.0, 8)
+            ("acceleration", -1.0, 1.0, 256)
         );
         assert_eq!(plant.gamma(), 0.98);
         assert_eq!((plant.training_horizon(), plant.test_horizon()), (200, 200));
