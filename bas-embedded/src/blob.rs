@@ -26,9 +26,11 @@ pub const MAGIC: [u8; 4] = *b"BASC";
 /// action dimension a number of levels (2 to 65,536) instead of resolution bits, and the
 /// action space a schedule.
 pub const FORMAT_VERSION: u16 = 2;
-/// The oldest format version this build reads: blobs of version 1 (resolution bits, the
-/// dimensions searched one after the other) load and decide exactly as they did.
-pub const OLDEST_FORMAT_VERSION: u16 = 1;
+/// The oldest format version this build reads: with the cargo feature `format-v1` (a
+/// default), blobs of version 1 (resolution bits, the dimensions searched one after the
+/// other) load and decide exactly as they did; without it only the current version (a
+/// firmware's build script rewrites an older blob it embeds, [`embed::current`](crate)).
+pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "format-v1") { 1 } else { 2 };
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 16;
 /// Checksum size in bytes.

@@ -155,6 +155,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     fn read_payload(&mut self, r: &mut Reader<'_>, version: u16) -> Option<()> {
         for _ in 0..r.len()? {
             let (min, max) = (r.f32()?, r.f32()?);
+            #[cfg(feature = "format-v1")]
             let levels = if version == 1 {
                 // Format 1: resolution bits, 2^bits levels (1 to 16 bits; anything else
                 // reads as no levels, which validation refuses).
@@ -167,10 +168,12 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             } else {
                 r.u32()?
             };
+            #[cfg(not(feature = "format-v1"))]
+            let levels = r.u32()?;
             push(&mut self.action.dims, Dimension { min, max, levels })?;
         }
         // Format 1 searched the dimensions one after the other.
-        self.action.schedule = if version == 1 {
+        self.action.schedule = if cfg!(feature = "format-v1") && version == 1 {
             Schedule::Sequential
         } else {
             match r.u32()? {

@@ -7,6 +7,28 @@ use core::fmt;
 use crate::controller::DecisionPath;
 use crate::error::Error;
 
+/// `blob` in the current format version, for a firmware built without the feature
+/// `format-v1`: the blob itself when it is current, else the same policy and its tables
+/// written again into `buf` (it decides exactly as the older blob: tested on version-1
+/// fixtures). A build script calls it before [`Embedding::of`] and embeds what it returns.
+///
+/// ```
+/// # let blob: &[u8] = &[];
+/// let mut buf = vec![0u8; 64 * 1024];
+/// match bas_embedded::embed::current(blob, &mut buf) {
+///     Ok(current) => println!("embed {} bytes", current.len()),
+///     Err(e) => println!("not a policy: {e}"),
+/// }
+/// ```
+pub fn current<'b>(blob: &'b [u8], buf: &'b mut [u8]) -> Result<&'b [u8], Error> {
+    if crate::blob::Header::read(blob)?.version == crate::blob::FORMAT_VERSION {
+        return Ok(blob);
+    }
+    let policy = crate::AnyPolicy::from_blob(blob)?;
+    let n = policy.to_blob_with_tables(buf)?;
+    buf.get(..n).ok_or(Error::BufferTooSmall)
+}
+
 /// A blob as a firmware build sees it.
 ///
 /// ```

@@ -9,8 +9,9 @@ use crate::features::{cells, grid_sums, Features, MAX_AXES, MAX_CELLS, MAX_CENTR
 use crate::kernel::Kernel;
 use crate::num::{Arith, MAX_WEIGHTS};
 
-/// Most joint actions an exhaustive search may enumerate.
-pub const EXHAUSTIVE_MAX_ACTIONS: u32 = 1 << 16;
+/// Most comparisons (⌈log2 levels⌉ summed over the dimensions) of an action space an
+/// exhaustive search may enumerate: at most 2^16 joint actions.
+pub const EXHAUSTIVE_MAX_COMPARISONS: u32 = 16;
 
 /// How values steer the search (thesis chapter 5, appendix A, and the baselines).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -399,18 +400,15 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 }
             }
         }
-        // The exhaustive search enumerates every joint action: bound it (2^16 evaluations), so
-        // no blob can make a decision that never returns.
-        let joint = self
-            .action
-            .dims
-            .iter()
-            .fold(1u64, |n, d| n.saturating_mul(u64::from(d.levels)));
-        if self.search == Search::Exhaustive && joint > u64::from(EXHAUSTIVE_MAX_ACTIONS) {
+        // The exhaustive search enumerates every joint action: bound it (at most 2^16
+        // evaluations, as the product of the levels is at most 2^(Σ ⌈log2 levels⌉)), so no
+        // blob can make a decision that never returns.
+        let comparisons = self.action.comparisons();
+        if self.search == Search::Exhaustive && comparisons > EXHAUSTIVE_MAX_COMPARISONS {
             return Err(Error::Capacity {
-                what: "joint actions of an exhaustively searched action space",
-                needed: joint as usize,
-                capacity: EXHAUSTIVE_MAX_ACTIONS as usize,
+                what: "comparisons (⌈log2 levels⌉ summed) of an exhaustively searched action space",
+                needed: comparisons as usize,
+                capacity: EXHAUSTIVE_MAX_COMPARISONS as usize,
             });
         }
         let want = self.feature_len().saturating_mul(self.search.blocks());

@@ -66,6 +66,12 @@ fn main() {
     println!("cargo:rerun-if-changed={}", path.display());
     let blob =
         fs::read(&path).unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));
+    // An older format version is written again in the current one (the firmware reads only
+    // that one: no decoder of older layouts in its flash).
+    let mut buf = vec![0u8; 64 * 1024];
+    let blob = bas_embedded::embed::current(&blob, &mut buf)
+        .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())))
+        .to_vec();
     // The blob's sizes, decision path and features, read by bas-embedded itself.
     let e = bas_embedded::embed::Embedding::of(&blob)
         .unwrap_or_else(|e| fail(&format!("BAS_POLICY={}: {e}", path.display())));

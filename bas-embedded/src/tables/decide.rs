@@ -197,15 +197,22 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             Features::Poly { .. } => &[],
         };
         let mut k = [I8F24::ZERO; MAX_CELLS];
-        let m = match (coords.get(..n_coords), centres.first()) {
-            // One state coordinate (the thesis's shape): its cells are its centres, distance
-            // and kernel in one pass.
+        // The cells' squared distances, then the kernel. One state coordinate (the thesis's
+        // shape): its cells are its centres, distance and kernel in one pass; except on
+        // ARMv6-M, where the kernel is applied in one pass for both shapes (one copy of it
+        // in flash: the Cortex-M0 firmware of the largest map is at its 16 KiB).
+        let gaussian =
+            |t: I8F24| I8F24::from_bits(Fixed::kernel(Kernel::Gaussian, t).to_bits() >> 8);
+        let fused = cfg!(not(any(armv6m, armv8m_base)));
+        let (m, done) = match (coords.get(..n_coords), centres.first()) {
             (Some([x]), Some(cs)) => {
                 for (ki, c) in k.iter_mut().zip(cs) {
-                    let g = Fixed::kernel(Kernel::Gaussian, Fixed::sq_dist(*x, *c)).to_bits() >> 8;
-                    *ki = I8F24::from_bits(g);
+                    *ki = Fixed::sq_dist(*x, *c);
+                    if fused {
+                        *ki = gaussian(*ki);
+                    }
                 }
-                cs.len()
+                (cs.len(), fused)
             }
             _ => {
                 let m = grid_sums::<Fixed>(
@@ -213,13 +220,14 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                     centres.get(..n_coords).unwrap_or(&[]),
                     &mut k,
                 );
-                for ki in k.iter_mut().take(m) {
-                    let g = Fixed::kernel(Kernel::Gaussian, *ki).to_bits() >> 8;
-                    *ki = I8F24::from_bits(g);
-                }
-                m
+                (m, false)
             }
         };
+        if !done {
+            for ki in k.iter_mut().take(m) {
+                *ki = gaussian(*ki);
+            }
+        }
         let k = k.get(..m).unwrap_or(&[]);
         for _ in 0..lat.node_levels {
             (here, index) = descend(here, index, lat.node_diff(index, k));

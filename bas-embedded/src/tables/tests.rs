@@ -626,6 +626,7 @@ fn any_levels_and_schedules_decide_through_the_tables_as_in_f64() {
                 }
             }
         }
+        assert!(tabled >= 1, "{levels:?}: tables in none of the 3 blobs");
         assert!(
             distinct.len() >= 3,
             "{levels:?}: {} distinct actions",
