@@ -251,56 +251,51 @@ impl<const D: usize> ActionSpace<D> {
             *x = d.depth();
             rounds = rounds.max(*x);
         }
+        let dims = self.dims.len().min(D) as u32;
+        let interleaved = self.schedule == Schedule::Interleaved;
         Steps {
             depth,
-            dims: self.dims.len().min(D),
-            interleaved: self.schedule == Schedule::Interleaved,
-            rounds,
-            dim: 0,
-            level: 0,
+            interleaved,
+            outer_count: if interleaved { rounds } else { dims },
+            inner_count: if interleaved { dims } else { rounds },
+            outer: 0,
+            inner: 0,
         }
     }
 }
 
-/// The comparisons of a decision in schedule order ([`ActionSpace::steps`]).
+/// The comparisons of a decision in schedule order ([`ActionSpace::steps`]): a cursor over
+/// (dimension, level) pairs, dimensions outside and levels inside (sequential) or the other
+/// way round (interleaved), that skips the levels a dimension does not have.
 #[derive(Clone, Debug)]
 pub struct Steps<const D: usize> {
     depth: [u32; D],
-    dims: usize,
     interleaved: bool,
-    rounds: u32,
-    /// The dimension to look at next.
-    dim: usize,
-    /// Levels done: of `dim` (sequential) or rounds done (interleaved).
-    level: u32,
+    outer_count: u32,
+    inner_count: u32,
+    outer: u32,
+    inner: u32,
 }
 
 impl<const D: usize> Iterator for Steps<D> {
     type Item = (usize, u32);
     fn next(&mut self) -> Option<(usize, u32)> {
-        loop {
-            if self.dim >= self.dims {
-                if !self.interleaved || self.level.wrapping_add(1) >= self.rounds {
-                    return None;
-                }
-                self.dim = 0;
-                self.level = self.level.wrapping_add(1);
-            }
-            let depth = self.depth.get(self.dim).copied().unwrap_or(0);
-            let j = self.dim;
-            if self.interleaved {
-                self.dim = self.dim.wrapping_add(1);
-                if self.level < depth {
-                    return Some((j, self.level.wrapping_add(1)));
-                }
-            } else if self.level < depth {
-                self.level = self.level.wrapping_add(1);
-                return Some((j, self.level));
+        while self.outer < self.outer_count {
+            let (j, level) = if self.interleaved {
+                (self.inner, self.outer)
             } else {
-                self.dim = self.dim.wrapping_add(1);
-                self.level = 0;
+                (self.outer, self.inner)
+            };
+            self.inner = self.inner.wrapping_add(1);
+            if self.inner >= self.inner_count {
+                self.inner = 0;
+                self.outer = self.outer.wrapping_add(1);
+            }
+            if level < self.depth.get(j as usize).copied().unwrap_or(0) {
+                return Some((j as usize, level.wrapping_add(1)));
             }
         }
+        None
     }
 }
 
