@@ -4,10 +4,11 @@
 //! and CRC-32, and the tables of its decision path). A [`Controller`] loads it once, in
 //! place and without allocating ([`Controller::load`], into a `static` on a
 //! microcontroller), and [`Controller::decide`] walks the action tree of Pazis & Lagoudakis —
-//! one comparison per resolution bit — by the path the blob says ([`DecisionPath`]), and
-//! returns one integer code per action dimension, what a PWM compare register takes. Every
-//! decision executes the same instructions whatever the state. It is the one way to decide:
-//! the firmware and every host tool go through it, so they agree bit for bit.
+//! ⌈log2 levels⌉ comparisons per action dimension — by the path the blob says
+//! ([`DecisionPath`]), and returns one integer code per action dimension, what a PWM compare
+//! register takes. Every decision executes the same instructions whatever the state. It is
+//! the one way to decide: the firmware and every host tool go through it, so they agree bit
+//! for bit.
 //!
 //! ```
 //! use bas_embedded::{num::input_from_f32, PendulumController};
