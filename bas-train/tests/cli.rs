@@ -12,20 +12,18 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn train_export(dir: &Path) -> PathBuf {
-    let model = dir.join("pendulum.model.json");
-    let blob = dir.join("pendulum.bas");
-    ok(bin()
-        .args([
-            "train",
-            "--domain",
-            "pendulum",
-            "--episodes",
-            "1000",
-            "--seed",
-            "1",
-            "--out",
-        ])
-        .arg(&model));
+    train_export_with(
+        dir,
+        "pendulum",
+        &["--domain", "pendulum", "--episodes", "1000", "--seed", "1"],
+    )
+}
+
+/// `train ARGS --out DIR/NAME.model.json`, then `export` to `DIR/NAME.bas`; the blob.
+fn train_export_with(dir: &Path, name: &str, args: &[&str]) -> PathBuf {
+    let model = dir.join(format!("{name}.model.json"));
+    let blob = dir.join(format!("{name}.bas"));
+    ok(bin().arg("train").args(args).arg("--out").arg(&model));
     let out = ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
     assert!(
         out.contains("bytes") && out.contains("training states"),
@@ -380,21 +378,15 @@ fn exploring_answers_and_several_logs() {
 #[test]
 fn levels_and_schedules_on_the_command_line() {
     let dir = tmp("levels");
-    let model = dir.join("p1000.model.json");
-    let blob = dir.join("p1000.bas");
-    ok(bin()
-        .args([
-            "train",
-            "--domain",
-            "pendulum",
-            "--episodes",
-            "100",
-            "--levels",
-            "1000",
-            "--out",
-        ])
-        .arg(&model));
-    ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
+    let grid = [
+        "--domain",
+        "pendulum",
+        "--episodes",
+        "100",
+        "--levels",
+        "1000",
+    ];
+    let blob = train_export_with(&dir, "p1000", &grid);
     let text = ok(bin().arg("inspect").arg(&blob));
     for want in [
         "1000 levels (codes 0 to 999)",
@@ -414,21 +406,19 @@ fn levels_and_schedules_on_the_command_line() {
         );
     }
 
-    let bike = dir.join("bike.model.json");
-    ok(bin()
-        .args([
-            "train",
-            "--domain",
-            "bicycle",
-            "--episodes",
-            "5",
-            "--levels",
-            "3600,256",
-        ])
-        .args(["--schedule", "interleaved", "--out"])
-        .arg(&bike));
-    let bike_blob = dir.join("bike.bas");
-    ok(bin().arg("export").arg(&bike).arg("--out").arg(&bike_blob));
+    let bike = [
+        "--domain",
+        "bicycle",
+        "--episodes",
+        "5",
+        "--levels",
+        "3600,256",
+    ];
+    let bike_blob = train_export_with(
+        &dir,
+        "bike",
+        &[&bike[..], &["--schedule", "interleaved"]].concat(),
+    );
     let text = ok(bin().arg("inspect").arg(&bike_blob));
     for want in [
         "3600 levels",
