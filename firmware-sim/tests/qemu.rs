@@ -114,6 +114,8 @@ blobs! {
         Domain::Pendulum, Kernel::Thesis, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
     pendulum_gaussian_1000_levels => blob_grid(
         Domain::Pendulum, Kernel::Gaussian, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
+    pendulum_gaussian_1001_levels => blob_grid(
+        Domain::Pendulum, Kernel::Gaussian, FeatureSet::Thesis, 300, &[1001], Schedule::Sequential);
     bicycle_interleaved_3600_by_256 => blob_grid(
         Domain::Bicycle, Kernel::Thesis, FeatureSet::Thesis, 50, &[3600, 256], Schedule::Interleaved);
 }
@@ -132,6 +134,12 @@ fn check(r: &QemuReport) {
         r.kernel == "gaussian",
         "{r:?}"
     );
+    check_any_path(r);
+}
+
+/// [`check`] without the exporter's rule for the path (a Gaussian grid whose tables cannot
+/// be made decides by the general search).
+fn check_any_path(r: &QemuReport) {
     assert_eq!(r.decisions, STATES, "{r:?}");
     assert_eq!(r.mismatches, 0, "decisions differ from the host: {r:?}");
     assert_eq!(r.pwm_mismatches, 0, "PWM duty differs from the host: {r:?}");
@@ -194,9 +202,22 @@ on_both_cores! {
     /// 1,000 levels: 10 comparisons, shallow leaves compare with themselves.
     pendulum_with_1000_levels_matches_the_host_in_constant_time =>
         |t| check(&run(pendulum_1000_levels(), t));
-    /// 1,000 levels through the tables: the top levels tabled, the rest factored.
+    /// 1,001 levels through the tables (the action centres on the lattice): the top levels
+    /// from node tables, the rest factored.
+    gaussian_pendulum_with_1001_levels_matches_the_host_in_constant_time =>
+        |t| {
+            let r = run(pendulum_gaussian_1001_levels(), t);
+            assert_eq!(r.decision_path, "Factored", "{r:?}");
+            check(&r);
+        };
+    /// 1,000 levels put the centres off the lattice and every level's node tables do not
+    /// fit: the general Gaussian search, in constant time on both cores too.
     gaussian_pendulum_with_1000_levels_matches_the_host_in_constant_time =>
-        |t| check(&run(pendulum_gaussian_1000_levels(), t));
+        |t| {
+            let r = run(pendulum_gaussian_1000_levels(), t);
+            assert_eq!(r.decision_path, "General", "{r:?}");
+            check_any_path(&r);
+        };
     /// 3,600 × 256 levels (a 20 kHz timer's compare values), interleaved: 20 comparisons.
     interleaved_bicycle_matches_the_host_in_constant_time =>
         |t| check(&run(bicycle_interleaved_3600_by_256(), t));
