@@ -192,9 +192,22 @@ pub enum Schedule {
     Interleaved,
 }
 
+impl Schedule {
+    /// Every schedule.
+    pub const ALL: [Schedule; 2] = [Schedule::Sequential, Schedule::Interleaved];
+
+    /// The schedule's name on a command line and in a spec: `sequential`, `interleaved`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Schedule::Sequential => "sequential",
+            Schedule::Interleaved => "interleaved",
+        }
+    }
+}
+
 impl core::str::FromStr for Schedule {
     type Err = &'static str;
-    /// `sequential` or `interleaved`.
+    /// A [`name`](Schedule::name).
     ///
     /// ```
     /// use bas_embedded::action::Schedule;
@@ -202,11 +215,10 @@ impl core::str::FromStr for Schedule {
     /// assert!("zigzag".parse::<Schedule>().is_err());
     /// ```
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "sequential" => Ok(Schedule::Sequential),
-            "interleaved" => Ok(Schedule::Interleaved),
-            _ => Err("expected `sequential` or `interleaved`"),
-        }
+        Schedule::ALL
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or("expected `sequential` or `interleaved`")
     }
 }
 
@@ -220,13 +232,6 @@ pub struct ActionSpace<const D: usize> {
 }
 
 impl<const D: usize> ActionSpace<D> {
-    /// The dimensions searched one after the other.
-    pub fn sequential(dims: Vec<Dimension, D>) -> Self {
-        ActionSpace {
-            dims,
-            schedule: Schedule::Sequential,
-        }
-    }
     /// Total comparisons per decision, the sum of the dimensions' depths.
     pub fn comparisons(&self) -> u32 {
         self.dims.iter().map(|d| d.depth()).sum()
@@ -237,7 +242,8 @@ impl<const D: usize> ActionSpace<D> {
     /// ```
     /// use bas_embedded::action::{ActionSpace, Dimension, Schedule};
     /// let d = |levels| Dimension { min: -1.0, max: 1.0, levels };
-    /// let mut space = ActionSpace::<2>::sequential([d(4), d(8)].into_iter().collect());
+    /// let dims = [d(4), d(8)].into_iter().collect();
+    /// let mut space = ActionSpace::<2> { dims, schedule: Schedule::Sequential };
     /// let order: Vec<_> = space.steps().collect();
     /// assert_eq!(order, [(0, 1), (0, 2), (1, 1), (1, 2), (1, 3)]);
     /// space.schedule = Schedule::Interleaved;
@@ -327,9 +333,9 @@ pub fn path_to_code(dim: &Dimension, code: u16) -> impl Iterator<Item = (u32, bo
         if node.is_leaf() {
             return None;
         }
-        let (_, r) = node.children();
+        let (l, r) = node.children();
         let right = code >= r.lo;
-        node = if right { r } else { node.children().0 };
+        node = if right { r } else { l };
         Some((node.point(), right))
     })
 }

@@ -29,7 +29,7 @@ pub const FORMAT_VERSION: u16 = 2;
 /// The oldest format version this build reads: with the cargo feature `format-v1` (a
 /// default), blobs of version 1 (resolution bits, the dimensions searched one after the
 /// other) load and decide exactly as they did; without it only the current version (a
-/// firmware's build script rewrites an older blob it embeds, [`embed::current`](crate)).
+/// firmware's build script rewrites an older blob it embeds with `embed::current`).
 pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "format-v1") { 1 } else { 2 };
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 16;

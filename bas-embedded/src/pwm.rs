@@ -3,9 +3,10 @@
 //! A code k of a dimension with n levels becomes the duty `⌊k · max / (n - 1)⌋` of a timer
 //! whose full scale is `max = max_duty_cycle()`: code 0 is 0 % and the largest code is
 //! exactly 100 %. A dimension with `max + 1` levels (a 20 kHz PWM at 72 MHz: ARR = 3,599,
-//! 3,600 levels) maps every code to itself, the compare value, with no rounding. The ratio is turned into one 48-bit multiplier when the channel is set up, so the
-//! hot path is a multiply and a shift, no division (`SetDutyCycle::set_duty_cycle_fraction`
-//! divides, and a division by a runtime value is a panic path).
+//! 3,600 levels) maps every code to itself, the compare value, with no rounding. The ratio
+//! is turned into one 48-bit multiplier when the channel is set up, so the hot path is a
+//! multiply and a shift, no division (`SetDutyCycle::set_duty_cycle_fraction` divides, and
+//! a division by a runtime value is a panic path).
 //!
 //! ```
 //! use bas_embedded::{action::Dimension, pwm::DutyScale};

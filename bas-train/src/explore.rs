@@ -4,13 +4,14 @@
 //! the firmware's decision (its code's bits, where the firmware's code is given); below it
 //! the search goes on from the random child, each level again exploring with probability ε.
 use anyhow::{anyhow, Result};
-use bas_embedded::action::{ActionSpace, Node};
+use bas_embedded::action::ActionSpace;
 use bas_embedded::num::{input_from_f64, Arith};
 use bas_embedded::{AnyController, Policy, Search};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::eval::decide_codes;
+use crate::tree::walk;
 
 /// One exploring search over the action space `space`, in its schedule. `greedy`: the
 /// firmware's codes, used for every comparison above the first random one;
@@ -25,27 +26,19 @@ pub fn explore_search<const D: usize>(
     rng: &mut ChaCha8Rng,
     mut left_better: impl FnMut(&[u32], usize, u32, u32) -> Result<bool>,
 ) -> Result<(Vec<u16>, bool)> {
-    let mut nodes: Vec<Node> = space.dims.iter().map(Node::root).collect();
-    let mut h: Vec<u32> = nodes.iter().map(|n| n.point()).collect();
     let mut explored = false;
-    for (j, _) in space.steps() {
-        if nodes[j].is_leaf() {
-            continue;
-        }
-        let (l, r) = nodes[j].children();
-        let left = if rng.gen::<f64>() < eps {
+    let leaves = walk(space, |h, j, l, r| {
+        Ok(if rng.gen::<f64>() < eps {
             explored = true;
             rng.gen::<bool>()
         } else if let (false, Some(g)) = (explored, greedy) {
             // The firmware's leaf lies under the left child.
             g[j] < r.code()
         } else {
-            left_better(&h, j, l.point(), r.point())?
-        };
-        nodes[j] = if left { l } else { r };
-        h[j] = nodes[j].point();
-    }
-    Ok((nodes.iter().map(|n| n.code()).collect(), explored))
+            left_better(h, j, l.point(), r.point())?
+        })
+    })?;
+    Ok((leaves.iter().map(|n| n.code()).collect(), explored))
 }
 
 /// The search's own choice at one comparison, in the policy's arithmetic: V(left) >

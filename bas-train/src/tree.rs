@@ -50,45 +50,52 @@ pub fn root(policy: &AnyPolicyF64) -> Vec<u32> {
     policy.action().dims.iter().map(|d| d.middle()).collect()
 }
 
-/// The real comparisons on the path from the root to the leaf of `codes`, in schedule
-/// order (a comparison below a dimension's leaf is skipped). With `codes = None` the path
-/// stops after the first comparison, whose children are the root's.
-fn walk<const D: usize>(space: &ActionSpace<D>, codes: Option<&[u16]>) -> Vec<Comparison> {
+/// The search's walk over `space` in schedule order, as the firmware searches (a
+/// comparison below a dimension's leaf is skipped: it changes nothing):
+/// `go_left(h, j, left, right)` chooses between dimension `j`'s children at search points
+/// `h` (half-codes, before the choice). Returns each dimension's leaf. The one walk of the
+/// trainer: the tree samples and the exploring search both take it.
+pub fn walk<const D: usize>(
+    space: &ActionSpace<D>,
+    mut go_left: impl FnMut(&[u32], usize, Node, Node) -> Result<bool>,
+) -> Result<Vec<Node>> {
     let mut nodes: Vec<Node> = space.dims.iter().map(Node::root).collect();
     let mut h: Vec<u32> = nodes.iter().map(|n| n.point()).collect();
-    let mut out = Vec::new();
-    for (dim, _) in space.steps() {
-        let node = nodes[dim];
-        if node.is_leaf() {
+    for (j, _) in space.steps() {
+        if nodes[j].is_leaf() {
             continue;
         }
-        let (l, r) = node.children();
-        let (mut left, mut right) = (h.clone(), h.clone());
-        left[dim] = l.point();
-        right[dim] = r.point();
-        let choice = codes.is_some_and(|c| c[dim] >= r.code());
-        out.push(Comparison {
-            before: h.clone(),
-            left,
-            right,
-            choice,
-        });
-        let Some(_) = codes else { break };
-        nodes[dim] = if choice { r } else { l };
-        h[dim] = nodes[dim].point();
+        let (l, r) = nodes[j].children();
+        nodes[j] = if go_left(&h, j, l, r)? { l } else { r };
+        h[j] = nodes[j].point();
     }
-    out
+    Ok(nodes)
 }
 
 /// The comparisons on the path to the leaf of `codes` (one per real comparison: the sum of
 /// the leaves' depths).
 pub fn path(policy: &AnyPolicyF64, codes: &[u16]) -> Vec<Comparison> {
-    walk(policy.action(), Some(codes))
+    let mut out = Vec::new();
+    let _ = walk(policy.action(), |h, j, l, r| {
+        let (mut left, mut right) = (h.to_vec(), h.to_vec());
+        left[j] = l.point();
+        right[j] = r.point();
+        let choice = codes[j] >= r.code();
+        out.push(Comparison {
+            before: h.to_vec(),
+            left,
+            right,
+            choice,
+        });
+        Ok(!choice)
+    });
+    out
 }
 
-/// The first comparison of a decision, at the root.
+/// The first comparison of a decision, at the root (its children are the root's).
 pub fn first(policy: &AnyPolicyF64) -> Comparison {
-    walk(policy.action(), None).remove(0)
+    let zeros = vec![0; policy.action().dims.len()];
+    path(policy, &zeros).remove(0)
 }
 
 fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<()> {

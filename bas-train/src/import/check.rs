@@ -6,6 +6,7 @@ use anyhow::{anyhow, Context, Result};
 
 use super::monomials::monomials;
 use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
+use crate::plant::{levels_of, LevelsError};
 
 /// Most state variables a spec may have (the host tools' capacity).
 pub const MAX_STATES: usize = 8;
@@ -78,33 +79,15 @@ impl PlantSpec {
             ));
         }
         for a in actions {
-            match (&a.levels, &a.bits) {
-                (Some(l), None) => {
-                    if let Err(e) = crate::plant::check_levels(*l.get_ref()) {
-                        return Err(at(l.span(), format!("action {:?}: {e}", a.name)));
-                    }
-                }
-                (None, Some(b)) => {
-                    let bits = *b.get_ref();
-                    if !(1..=16).contains(&bits) {
-                        return Err(at(
-                            b.span(),
-                            format!("action {:?}: bits: expected 1 to 16, found {bits}", a.name),
-                        ));
-                    }
-                }
-                (Some(l), Some(_)) => {
-                    return Err(at(
-                        l.span(),
-                        format!("action {:?}: give `levels` or `bits`, not both", a.name),
-                    ))
-                }
-                (None, None) => {
-                    return Err(at(
-                        a.max.span(),
-                        format!("action {:?}: missing `levels = N` (2 to 65536)", a.name),
-                    ))
-                }
+            let (levels, bits) = (a.levels.as_ref(), a.bits.as_ref());
+            if let Err(e) = levels_of(levels.map(|l| *l.get_ref()), bits.map(|b| *b.get_ref())) {
+                let span = match (&e, levels, bits) {
+                    (LevelsError::Bits(_), _, Some(b)) => b.span(),
+                    (LevelsError::Missing, _, _) => a.max.span(),
+                    (_, Some(l), _) => l.span(),
+                    _ => a.max.span(),
+                };
+                return Err(at(span, format!("action {:?}: {e}", a.name)));
             }
             let (min, max) = (*a.min.get_ref(), *a.max.get_ref());
             if !(min.is_finite() && max.is_finite() && min < max) {

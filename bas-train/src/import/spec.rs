@@ -229,13 +229,11 @@ pub struct ActionSpec {
 }
 
 impl ActionSpec {
-    /// The number of levels: `levels`, or 2^`bits` (checked by the spec's check).
+    /// The number of levels: `levels`, or 2^`bits` (0 where the spec's check refuses
+    /// them).
     pub fn level_count(&self) -> u32 {
-        match (&self.levels, &self.bits) {
-            (Some(l), _) => *l.get_ref(),
-            (None, Some(b)) => 1u32.checked_shl(u32::from(*b.get_ref())).unwrap_or(0),
-            (None, None) => 0,
-        }
+        let levels = self.levels.as_ref().map(|l| *l.get_ref());
+        crate::plant::levels_of(levels, self.bits.as_ref().map(|b| *b.get_ref())).unwrap_or(0)
     }
 }
 

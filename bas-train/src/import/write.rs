@@ -69,7 +69,7 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
     if plant.schedule() != Schedule::Sequential {
         t.push_str(&format!(
             "schedule = \"{}\"   # sequential | interleaved\n",
-            schedule_name(plant.schedule())
+            plant.schedule().name()
         ));
     }
     t.push_str("method = \"bas-lspi\"        # bas-lspi | bas-fqi\n");
@@ -302,14 +302,6 @@ pub fn sample_to_csv(
         transitions: data.len(),
         spec: spec_path,
     })
-}
-
-/// The spec's spelling of a schedule.
-fn schedule_name(s: Schedule) -> &'static str {
-    match s {
-        Schedule::Interleaved => "interleaved",
-        _ => "sequential",
-    }
 }
 
 #[cfg(test)]

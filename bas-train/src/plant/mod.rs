@@ -55,30 +55,50 @@ struct ActionVariableRecord {
 impl TryFrom<ActionVariableRecord> for ActionVariable {
     type Error = String;
     fn try_from(r: ActionVariableRecord) -> Result<Self, String> {
-        let levels = match (r.levels, r.bits) {
-            (Some(n), None) => n,
-            (None, Some(b)) if (1..=16).contains(&b) => 1u32 << b,
-            (None, Some(b)) => {
-                return Err(format!(
-                    "action {:?}: bits: expected 1 to 16, found {b}",
-                    r.name
-                ))
-            }
-            (None, None) => return Err(format!("action {:?}: missing field `levels`", r.name)),
-            (Some(_), Some(_)) => {
-                return Err(format!(
-                    "action {:?}: give `levels` or `bits`, not both",
-                    r.name
-                ))
-            }
-        };
-        check_levels(levels).map_err(|e| format!("action {:?}: {e}", r.name))?;
+        let levels =
+            levels_of(r.levels, r.bits).map_err(|e| format!("action {:?}: {e}", r.name))?;
         Ok(ActionVariable {
             name: r.name,
             min: r.min,
             max: r.max,
             levels,
         })
+    }
+}
+
+/// Why an action variable's `levels` (or older `bits`) do not give a number of levels.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum LevelsError {
+    /// `levels` out of range (the message says how).
+    Levels(String),
+    /// `bits` out of 1 to 16.
+    Bits(u8),
+    /// Both given.
+    Both,
+    /// Neither given.
+    Missing,
+}
+
+impl std::fmt::Display for LevelsError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LevelsError::Levels(e) => f.write_str(e),
+            LevelsError::Bits(b) => write!(f, "bits: expected 1 to 16, found {b}"),
+            LevelsError::Both => f.write_str("give `levels` or `bits`, not both"),
+            LevelsError::Missing => f.write_str("missing `levels = N` (2 to 65536)"),
+        }
+    }
+}
+
+/// The number of levels an action variable's `levels` or older `bits` (2^bits) give: the
+/// one rule of model files and plant specs.
+pub fn levels_of(levels: Option<u32>, bits: Option<u8>) -> Result<u32, LevelsError> {
+    match (levels, bits) {
+        (Some(n), None) => check_levels(n).map(|()| n).map_err(LevelsError::Levels),
+        (None, Some(b)) if (1..=16).contains(&b) => Ok(1u32 << b),
+        (None, Some(b)) => Err(LevelsError::Bits(b)),
+        (Some(_), Some(_)) => Err(LevelsError::Both),
+        (None, None) => Err(LevelsError::Missing),
     }
 }
 
