@@ -27,15 +27,107 @@ pub const MAX_LEVELS: u32 = 1 << 16;
 /// Most comparisons one dimension takes, ⌈log2 MAX_LEVELS⌉.
 pub const MAX_DEPTH: u32 = 16;
 
-/// One control variable: physical range and number of levels.
+/// How a dimension's values lie over its range (thesis 5.3 leaves the set open; the issue
+/// of real actuators is that they rarely are even).
+///
+/// The search and the value function work on a code's *place* in the set whatever the
+/// spacing: a node's search point is its middle code (half-codes, as for even spacing), and
+/// the feature map sees that place spread evenly over `[min, max]`. Only the plant, the log
+/// and the actuator see the values. So a set dense near zero gives the learner as many
+/// distinctions there as it has codes, and a decision costs the same for every spacing: the
+/// firmware never computes a value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
+pub enum Spacing {
+    /// Evenly spaced: code k is `min + k (max - min) / (n - 1)`.
+    #[default]
+    Even,
+    /// Fine near the middle of the range, coarse near the ends:
+    /// `c + r (s + s³) / 2` for the evenly spaced `s` in `[-1, 1]` (c the middle, r half the
+    /// range), so the steps at the ends are 4 times those at the middle.
+    Cubic,
+    /// Steps that grow geometrically from the middle of the range to its ends, 10 times
+    /// larger there: `c + r sinh(λ s) / sinh(λ)` with `cosh λ = 10`.
+    Logarithmic,
+    /// Listed values, strictly increasing, `min` the first and `max` the last (gears, valve
+    /// positions, an uneven set a designer chose). The blob carries them after the policy;
+    /// [`Controller::action_value`](crate::Controller::action_value) reads them.
+    Listed,
+}
+
+impl Spacing {
+    /// The computed spacings, those a name gives ([`Listed`](Self::Listed) has none).
+    pub const NAMED: [Spacing; 3] = [Spacing::Even, Spacing::Cubic, Spacing::Logarithmic];
+
+    /// The spacing's name on a command line and in a spec: `even`, `cubic`, `logarithmic`,
+    /// `listed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Spacing::Even => "even",
+            Spacing::Cubic => "cubic",
+            Spacing::Logarithmic => "logarithmic",
+            Spacing::Listed => "listed",
+        }
+    }
+
+    /// The value of the place `t` in `[0, 1]` of a computed spacing on `[min, max]`
+    /// (`None` for listed values). `t = 0` gives `min` and `t = 1` gives `max`, to the bit.
+    ///
+    /// ```
+    /// use bas_embedded::action::Spacing;
+    /// assert_eq!(Spacing::Even.value(-50.0, 50.0, 0.25), Some(-25.0));
+    /// assert_eq!(Spacing::Cubic.value(-50.0, 50.0, 0.5), Some(0.0));
+    /// assert_eq!(Spacing::Cubic.value(-50.0, 50.0, 1.0), Some(50.0));
+    /// assert!(Spacing::Logarithmic.value(-50.0, 50.0, 0.75).unwrap() < 25.0 / 2.0);
+    /// assert_eq!(Spacing::Listed.value(-50.0, 50.0, 0.5), None);
+    /// ```
+    pub fn value(self, min: f64, max: f64, t: f64) -> Option<f64> {
+        let s = 2.0 * t - 1.0;
+        // g maps [-1, 1] onto itself, odd and increasing; the value is min + (max - min) u
+        // with u = (g + 1) / 2, so both ends are exact.
+        let g = match self {
+            Spacing::Even => return Some(min + (max - min) * t),
+            Spacing::Cubic => (s + s * s * s) / 2.0,
+            Spacing::Logarithmic => libm::sinh(LOG_LAMBDA * s) / libm::sinh(LOG_LAMBDA),
+            Spacing::Listed => return None,
+        };
+        let u = if t >= 1.0 { 1.0 } else { (g + 1.0) / 2.0 };
+        Some(min + (max - min) * u)
+    }
+}
+
+/// λ of [`Spacing::Logarithmic`]: `acosh 10 = ln(10 + √99)`.
+const LOG_LAMBDA: f64 = 2.993_222_846_126_380_7;
+
+impl core::str::FromStr for Spacing {
+    type Err = &'static str;
+    /// A [`name`](Spacing::name) of a computed spacing (listed values are given as values).
+    ///
+    /// ```
+    /// use bas_embedded::action::Spacing;
+    /// assert_eq!("cubic".parse(), Ok(Spacing::Cubic));
+    /// assert!("listed".parse::<Spacing>().is_err());
+    /// ```
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Spacing::NAMED
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or("expected `even`, `cubic` or `logarithmic`")
+    }
+}
+
+/// One control variable: physical range, number of levels and their spacing.
 ///
 /// ```
-/// use bas_embedded::action::Dimension;
-/// let force = Dimension { min: -50.0, max: 50.0, levels: 256 };
+/// use bas_embedded::action::{Dimension, Spacing};
+/// let force = Dimension::even(-50.0, 50.0, 256);
 /// assert_eq!((force.depth(), force.max_code()), (8, 255));
-/// assert_eq!((force.value(0), force.value(255)), (-50.0, 50.0));
-/// let timer = Dimension { min: 0.0, max: 1.0, levels: 3600 };
+/// assert_eq!((force.value(0), force.value(255)), (Some(-50.0), Some(50.0)));
+/// let timer = Dimension::even(0.0, 1.0, 3600);
 /// assert_eq!(timer.depth(), 12);
+/// let fine = Dimension { spacing: Spacing::Cubic, ..force };
+/// assert!(fine.value(128).unwrap() - fine.value(127).unwrap() < 0.2);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Dimension {
@@ -45,9 +137,20 @@ pub struct Dimension {
     pub max: f32,
     /// Number of codes, [`MIN_LEVELS`] to [`MAX_LEVELS`].
     pub levels: u32,
+    /// How the values lie between `min` and `max`.
+    pub spacing: Spacing,
 }
 
 impl Dimension {
+    /// `levels` evenly spaced values from `min` to `max`.
+    pub const fn even(min: f32, max: f32, levels: u32) -> Dimension {
+        Dimension {
+            min,
+            max,
+            levels,
+            spacing: Spacing::Even,
+        }
+    }
     /// Largest code, `levels - 1`.
     pub fn max_code(&self) -> u16 {
         (self.levels.wrapping_sub(1) & 0xFFFF) as u16
@@ -66,15 +169,23 @@ impl Dimension {
         }
         d
     }
-    /// Physical value of a code (a convenience; the controller hands out codes).
-    pub fn value(&self, code: u16) -> f64 {
+    /// Physical value of a code, for a computed spacing (listed values are in the blob:
+    /// [`Controller::action_value`](crate::Controller::action_value) reads any spacing).
+    pub fn value(&self, code: u16) -> Option<f64> {
         self.value_at(u32::from(code).wrapping_mul(2))
     }
-    /// Physical value of a search point in half-codes.
-    pub fn value_at(&self, h: u32) -> f64 {
-        point_value(f64::from(self.min), f64::from(self.max), self.max_code(), h)
+    /// Physical value of a search point in half-codes, for a computed spacing.
+    pub fn value_at(&self, h: u32) -> Option<f64> {
+        spaced_value(
+            self.spacing,
+            f64::from(self.min),
+            f64::from(self.max),
+            self.max_code(),
+            h,
+        )
     }
-    /// The nearest code to a physical value (clamped to the range; NaN gives code 0).
+    /// The nearest code to a physical value (clamped to the range; NaN gives code 0), for
+    /// an evenly spaced dimension (the place, for another spacing).
     pub fn nearest_code(&self, value: f64) -> u16 {
         let span = f64::from(self.max) - f64::from(self.min);
         let k = (value - f64::from(self.min)) / span * f64::from(self.max_code());
@@ -102,16 +213,35 @@ pub fn point_value(min: f64, max: f64, max_code: u16, h: u32) -> f64 {
     min + (max - min) * f64::from(h) / (2.0 * f64::from(max_code.max(1)))
 }
 
+/// The physical value of the search point `h` (half-codes) of a dimension with a computed
+/// `spacing` on `[min, max]` whose largest code is `max_code` ([`point_value`] when even;
+/// `None` for listed values). The one definition for the policy's dimensions and the
+/// trainer's action variables alike.
+///
+/// ```
+/// use bas_embedded::action::{spaced_value, Spacing};
+/// assert_eq!(spaced_value(Spacing::Cubic, -50.0, 50.0, 4, 0), Some(-50.0));
+/// assert_eq!(spaced_value(Spacing::Cubic, -50.0, 50.0, 4, 6), Some(50.0 * (0.5 + 0.125) / 2.0));
+/// ```
+pub fn spaced_value(spacing: Spacing, min: f64, max: f64, max_code: u16, h: u32) -> Option<f64> {
+    match spacing {
+        // The even grid keeps its own formula (the same bits as before spacings).
+        Spacing::Even => Some(point_value(min, max, max_code, h)),
+        s => s.value(min, max, f64::from(h) / (2.0 * f64::from(max_code.max(1)))),
+    }
+}
+
 /// A node of one dimension's search tree: the codes `lo … lo + size − 1`.
 ///
 /// ```
 /// use bas_embedded::action::{Dimension, Node};
 /// // Three levels: the root holds 0..=2 (point 1.0), its left child code 0, its right
 /// // child 1..=2 (point 1.5, between codes 1 and 2).
-/// let d = Dimension { min: 0.0, max: 2.0, levels: 3 };
+/// let d = Dimension::even(0.0, 2.0, 3);
 /// let root = Node::root(&d);
 /// let (l, r) = root.children();
-/// assert_eq!((d.value_at(root.point()), d.value_at(l.point()), d.value_at(r.point())), (1.0, 0.0, 1.5));
+/// let v = |n: Node| d.value_at(n.point()).unwrap();
+/// assert_eq!((v(root), v(l), v(r)), (1.0, 0.0, 1.5));
 /// // A leaf's children are the leaf itself: a comparison below it changes nothing.
 /// assert_eq!(l.children(), (l, l));
 /// assert_eq!(root.choose(u32::MAX), l);
@@ -241,7 +371,7 @@ impl<const D: usize> ActionSpace<D> {
     ///
     /// ```
     /// use bas_embedded::action::{ActionSpace, Dimension, Schedule};
-    /// let d = |levels| Dimension { min: -1.0, max: 1.0, levels };
+    /// let d = |levels| Dimension::even(-1.0, 1.0, levels);
     /// let dims = [d(4), d(8)].into_iter().collect();
     /// let mut space = ActionSpace::<2> { dims, schedule: Schedule::Sequential };
     /// let order: Vec<_> = space.steps().collect();
@@ -320,9 +450,9 @@ pub struct Action<const D: usize> {
 /// ```
 /// use bas_embedded::action::{path_to_code, Dimension};
 /// // Appendix A: 8 levels on [1, 8], choices -, -, + give 2.0 (code 1).
-/// let d = Dimension { min: 1.0, max: 8.0, levels: 8 };
+/// let d = Dimension::even(1.0, 8.0, 8);
 /// let path: Vec<(u32, bool)> = path_to_code(&d, 1).collect();
-/// let values: Vec<f64> = path.iter().map(|&(h, _)| d.value_at(h)).collect();
+/// let values: Vec<f64> = path.iter().map(|&(h, _)| d.value_at(h).unwrap()).collect();
 /// assert_eq!(values, [2.5, 1.5, 2.0]);
 /// assert_eq!(path.iter().map(|p| p.1).collect::<Vec<_>>(), [false, false, true]);
 /// ```
@@ -345,11 +475,7 @@ mod tests {
     use super::*;
 
     fn dim(levels: u32) -> Dimension {
-        Dimension {
-            min: -50.0,
-            max: 50.0,
-            levels,
-        }
+        Dimension::even(-50.0, 50.0, levels)
     }
 
     /// Every code of every level count is reached by its path and by the masked search
@@ -369,7 +495,7 @@ mod tests {
                 let (h, _) = *path.last().unwrap();
                 assert_eq!(h, 2 * u32::from(code), "{n} levels, code {code}");
                 let want = -50.0 + f64::from(code) * 100.0 / max;
-                assert!((d.value_at(h) - want).abs() < 1e-9);
+                assert!((d.value_at(h).unwrap() - want).abs() < 1e-9);
                 assert_eq!(d.nearest_code(want), code);
                 // The search: depth comparisons, the path's choices then anything.
                 let mut node = Node::root(&d);
@@ -405,18 +531,14 @@ mod tests {
     #[test]
     fn four_levels_on_zero_to_three() {
         // algorithm note: N = 2 on [0, 3]: first level probes 1.5 ± 1, leaves 0, 1, 2, 3.
-        let d = Dimension {
-            min: 0.0,
-            max: 3.0,
-            levels: 4,
-        };
-        assert_eq!(d.value_at(d.middle()), 1.5);
+        let d = Dimension::even(0.0, 3.0, 4);
+        assert_eq!(d.value_at(d.middle()), Some(1.5));
         let firsts: std::vec::Vec<f64> = (0..4)
-            .map(|c| d.value_at(path_to_code(&d, c).next().unwrap().0))
+            .map(|c| d.value_at(path_to_code(&d, c).next().unwrap().0).unwrap())
             .collect();
         assert_eq!(firsts, [0.5, 0.5, 2.5, 2.5]);
         let leaves: std::vec::Vec<f64> = (0..4)
-            .map(|c| d.value_at(path_to_code(&d, c).last().unwrap().0))
+            .map(|c| d.value_at(path_to_code(&d, c).last().unwrap().0).unwrap())
             .collect();
         assert_eq!(leaves, [0.0, 1.0, 2.0, 3.0]);
     }
@@ -449,5 +571,35 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The computed spacings: strictly increasing over every code, exact ends, odd about the
+    /// middle of a symmetric range, and the step ratios their documentation states.
+    #[test]
+    fn computed_spacings() {
+        for spacing in [Spacing::Cubic, Spacing::Logarithmic] {
+            for n in [2u32, 3, 5, 256, 1000, 3600, 65_536] {
+                let d = Dimension { spacing, ..dim(n) };
+                let v: std::vec::Vec<f64> = (0..n).map(|k| d.value(k as u16).unwrap()).collect();
+                assert_eq!((v[0], v[n as usize - 1]), (-50.0, 50.0), "{spacing:?} {n}");
+                assert!(v.windows(2).all(|w| w[0] < w[1]), "{spacing:?} {n}");
+                for k in 0..n as usize {
+                    assert!((v[k] + v[n as usize - 1 - k]).abs() < 1e-9, "{spacing:?} {n} {k}");
+                }
+                if n == 1000 {
+                    let (mid, end) = (v[500] - v[499], v[999] - v[998]);
+                    let want = if spacing == Spacing::Cubic { 4.0 } else { 10.0 };
+                    assert!((end / mid / want - 1.0).abs() < 0.02, "{spacing:?} {}", end / mid);
+                }
+            }
+        }
+        // Even spacing through the rule is the grid's own formula.
+        let d = dim(1000);
+        for k in 0..1000u16 {
+            let t = f64::from(k) / 999.0;
+            let rule = Spacing::Even.value(-50.0, 50.0, t).unwrap();
+            assert!((rule - d.value(k).unwrap()).abs() < 1e-9);
+        }
+        assert_eq!(Dimension { spacing: Spacing::Listed, ..d }.value(3), None);
     }
 }

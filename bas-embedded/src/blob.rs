@@ -9,13 +9,15 @@
 //!  8     2    weights
 //! 10     2    trailer length t, little endian (0: no trailer)
 //! 12     4    payload length n, little endian
-//! 16     n    payload: the policy, postcard
+//! 16     n    payload: the policy, postcard, then the values of every listed dimension
+//!             (`Spacing::Listed`, in dimension order): `levels` × f32, little endian
 //! 16+n   t    trailer: optional tables read in place from the blob (see `tables`)
 //! 16+n+t 4    CRC-32 (ISO-HDLC) of bytes 0..16+n+t, little endian
 //! ```
 //! The header's counts are checked against the build's capacities *before* decoding, so a
 //! blob for another board says which capacity it exceeds. Loading never allocates and never
 //! panics; every single-bit flip is caught by the CRC.
+use crate::action::{ActionSpace, Spacing};
 use crate::error::Error;
 use crate::num::Fixed;
 use crate::policy::Policy;
@@ -24,13 +26,82 @@ use crate::policy::Policy;
 pub const MAGIC: [u8; 4] = *b"BASC";
 /// The format version this build writes (and the newest it reads). Version 2 gave each
 /// action dimension a number of levels (2 to 65,536) instead of resolution bits, and the
-/// action space a schedule.
-pub const FORMAT_VERSION: u16 = 2;
+/// action space a schedule; version 3 gave each dimension a spacing (listed values follow
+/// the policy). Versions 2 and 3 are always read (a version-2 blob is evenly spaced).
+pub const FORMAT_VERSION: u16 = 3;
 /// The oldest format version this build reads: with the cargo feature `format-v1` (a
 /// default), blobs of version 1 (resolution bits, the dimensions searched one after the
 /// other) load and decide exactly as they did; without it only the current version (a
 /// firmware's build script rewrites an older blob it embeds with `embed::current`).
 pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "format-v1") { 1 } else { 2 };
+
+/// Bytes of listed values that follow the policy in the payload: 4 per level of every
+/// listed dimension.
+pub(crate) fn listed_len<const D: usize>(action: &ActionSpace<D>) -> usize {
+    action
+        .dims
+        .iter()
+        .filter(|d| d.spacing == Spacing::Listed)
+        .map(|d| d.levels as usize)
+        .sum::<usize>()
+        .saturating_mul(4)
+}
+
+/// Refuse listed values that are not `levels` finite f32 per listed dimension, strictly
+/// increasing from the dimension's `min` to its `max` (`values` is exactly what follows the
+/// policy in the payload).
+pub(crate) fn check_listed<const D: usize>(
+    action: &ActionSpace<D>,
+    values: &[u8],
+) -> Result<(), Error> {
+    if values.len() != listed_len(action) {
+        return Err(Error::Invalid(
+            "payload: not the listed values of the dimensions after the policy",
+        ));
+    }
+    let mut at = 0usize;
+    for d in action.dims.iter().filter(|d| d.spacing == Spacing::Listed) {
+        let mut last = f32::NEG_INFINITY;
+        for k in 0..d.levels {
+            let v = f32::from_bits(le32(values, at));
+            at = at.saturating_add(4);
+            let end_ok = (k != 0 || v == d.min) && (k != d.levels.wrapping_sub(1) || v == d.max);
+            if !v.is_finite() || v <= last || !end_ok {
+                return Err(Error::Invalid(
+                    "action: listed values not finite and strictly increasing from min to max",
+                ));
+            }
+            last = v;
+        }
+    }
+    Ok(())
+}
+
+/// The listed values of a loaded blob: the last [`listed_len`] bytes of its payload.
+pub(crate) fn listed_values<'a, const D: usize>(blob: &'a [u8], action: &ActionSpace<D>) -> &'a [u8] {
+    let end = Header::read(blob).map_or(0, |h| HEADER_LEN.saturating_add(h.payload_len as usize));
+    blob.get(end.saturating_sub(listed_len(action))..end)
+        .unwrap_or(&[])
+}
+
+/// Value `code` of listed dimension `dim` of `action`, from its `values`.
+pub(crate) fn listed_value<const D: usize>(
+    action: &ActionSpace<D>,
+    values: &[u8],
+    dim: usize,
+    code: u16,
+) -> f32 {
+    let before: usize = action
+        .dims
+        .iter()
+        .take(dim)
+        .filter(|d| d.spacing == Spacing::Listed)
+        .map(|d| d.levels as usize)
+        .sum();
+    let max = action.dims.get(dim).map_or(0, |d| d.max_code());
+    let at = before.saturating_add(usize::from(code.min(max))).saturating_mul(4);
+    f32::from_bits(le32(values, at))
+}
 /// Header size in bytes.
 pub const HEADER_LEN: usize = 16;
 /// Checksum size in bytes.
@@ -248,9 +319,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
         let (policy, rest): (Self, &[u8]) =
             postcard::take_from_bytes(payload).map_err(|_| Error::Decode)?;
-        if !rest.is_empty() {
-            return Err(Error::Invalid("payload: bytes after the policy"));
-        }
+        check_listed(&policy.action, rest)?;
         if usize::from(policy.state_len) != usize::from(header.state_len)
             || policy.action.dims.len() != usize::from(header.action_dims)
             || policy.weights.len() != usize::from(header.weights)
@@ -261,15 +330,22 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         Ok(policy)
     }
 
-    /// Write the policy as a blob into `buf`; returns the number of bytes used.
+    /// Write the policy as a blob into `buf`; returns the number of bytes used (a policy
+    /// with listed dimensions needs their values: [`to_blob_parts`](Self::to_blob_parts)).
     pub fn to_blob(&self, buf: &mut [u8]) -> Result<usize, Error> {
-        self.to_blob_with_trailer(&[], buf)
+        self.to_blob_parts(&[], &[], buf)
     }
 
-    /// [`to_blob`](Self::to_blob) with `trailer` after the payload (its length in the header,
-    /// covered by the CRC). A trailer holds tables a decision reads in place from the blob,
-    /// such as the tables of the Gaussian fast path.
-    pub fn to_blob_with_trailer(&self, trailer: &[u8], buf: &mut [u8]) -> Result<usize, Error> {
+    /// [`to_blob`](Self::to_blob) with the values of every listed dimension (one list per
+    /// listed dimension, in dimension order) after the policy, and `trailer` after the
+    /// payload (its length in the header, covered by the CRC). A trailer holds tables a
+    /// decision reads in place from the blob, such as the tables of the Gaussian fast path.
+    pub fn to_blob_parts(
+        &self,
+        listed: &[&[f32]],
+        trailer: &[u8],
+        buf: &mut [u8],
+    ) -> Result<usize, Error> {
         self.validate()?;
         let t16 =
             u16::try_from(trailer.len()).map_err(|_| Error::Invalid("trailer: over 64 KiB"))?;
@@ -278,9 +354,19 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         }
         let (head, rest) = buf.split_at_mut(HEADER_LEN);
         let room = rest.len().saturating_sub(CRC_LEN);
-        let n = postcard::to_slice(self, rest.get_mut(..room).ok_or(Error::BufferTooSmall)?)
+        let mut n = postcard::to_slice(self, rest.get_mut(..room).ok_or(Error::BufferTooSmall)?)
             .map_err(|_| Error::BufferTooSmall)?
             .len();
+        let policy_end = n;
+        for v in listed.iter().flat_map(|l| l.iter()) {
+            let at = n.saturating_add(4);
+            rest.get_mut(n..at)
+                .filter(|_| at <= room)
+                .ok_or(Error::BufferTooSmall)?
+                .copy_from_slice(&v.to_le_bytes());
+            n = at;
+        }
+        check_listed(&self.action, rest.get(policy_end..n).unwrap_or(&[]))?;
         head.copy_from_slice(&[0u8; HEADER_LEN]);
         head.get_mut(0..4)
             .ok_or(Error::BufferTooSmall)?

@@ -81,6 +81,8 @@ pub struct Controller<'a, const S: usize, const D: usize, const F: usize, A: Ari
     policy: Policy<A, S, D, F>,
     /// The blob's tables (fixed point only: empty in an f32 controller).
     tables: Tables<'a>,
+    /// The listed values of the blob's dimensions (in place, in the blob).
+    values: &'a [u8],
     path: DecisionPath,
 }
 
@@ -104,6 +106,25 @@ impl<const S: usize, const D: usize, const F: usize, A: Arith> Controller<'_, S,
     pub fn policy(&self) -> &Policy<A, S, D, F> {
         &self.policy
     }
+
+    /// Physical value of `code` of action dimension `dim`, whatever its spacing (listed
+    /// values are read from the blob): what a log records and an actuator is driven to.
+    /// A code past the largest reads as the largest; NaN for a dimension the blob does not
+    /// have. Decisions never need it: the search works on codes.
+    ///
+    /// ```
+    /// use bas_embedded::AnyController;
+    /// let c = AnyController::new();
+    /// assert!(c.action_value(0, 3).is_nan());
+    /// ```
+    pub fn action_value(&self, dim: usize, code: u16) -> f64 {
+        match self.policy.action.dims.get(dim) {
+            Some(d) if d.spacing == crate::action::Spacing::Listed => f64::from(
+                crate::blob::listed_value(&self.policy.action, self.values, dim, code),
+            ),
+            _ => self.policy.action_value(dim, code),
+        }
+    }
 }
 
 impl<const S: usize, const D: usize, const F: usize> Default for Controller<'_, S, D, F> {
@@ -119,6 +140,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         Controller {
             policy: Policy::<Fixed, S, D, F>::EMPTY,
             tables: Tables::EMPTY,
+            values: &[],
             path: DecisionPath::Unloaded,
         }
     }
@@ -140,8 +162,10 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         let loaded = self.policy.load_blob(blob);
         if loaded.is_err() {
             self.tables.clear();
+            self.values = &[];
             return loaded;
         }
+        self.values = crate::blob::listed_values(blob, &self.policy.action);
         let read = self.read_tables(blob);
         if read.is_err() {
             self.path = DecisionPath::Unloaded;
@@ -368,6 +392,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F,
         Controller {
             policy: Policy::<F32, S, D, F>::EMPTY,
             tables: Tables::EMPTY,
+            values: &[],
             path: DecisionPath::Unloaded,
         }
     }
@@ -395,6 +420,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F,
             ));
         }
         fixed.to_f32_into(&mut self.policy);
+        self.values = crate::blob::listed_values(blob, &self.policy.action);
         self.path = DecisionPath::General;
         Ok(())
     }

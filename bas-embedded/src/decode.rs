@@ -12,7 +12,7 @@
 use fixed::types::{I12F20, I24F40, I8F24};
 use heapless::Vec;
 
-use crate::action::{Dimension, Schedule};
+use crate::action::{Dimension, Schedule, Spacing};
 use crate::blob::{check_blob, HEADER_LEN};
 use crate::error::Error;
 use crate::features::Features;
@@ -137,9 +137,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         // (a `?` on a whole error, at every step, was a fifth of the loader's code).
         self.read_payload(&mut r, header.version)
             .ok_or(Error::Decode)?;
-        if !r.bytes.is_empty() {
-            return Err(Error::Invalid("payload: bytes after the policy"));
-        }
+        crate::blob::check_listed(&self.action, r.bytes)?;
 
         if usize::from(self.state_len) != usize::from(header.state_len)
             || self.action.dims.len() != usize::from(header.action_dims)
@@ -170,7 +168,27 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             };
             #[cfg(not(feature = "format-v1"))]
             let levels = r.u32()?;
-            push(&mut self.action.dims, Dimension { min, max, levels })?;
+            // Format 2 had even spacing only.
+            let spacing = if version < 3 {
+                Spacing::Even
+            } else {
+                match r.u32()? {
+                    0 => Spacing::Even,
+                    1 => Spacing::Cubic,
+                    2 => Spacing::Logarithmic,
+                    3 => Spacing::Listed,
+                    _ => return None,
+                }
+            };
+            push(
+                &mut self.action.dims,
+                Dimension {
+                    min,
+                    max,
+                    levels,
+                    spacing,
+                },
+            )?;
         }
         // Format 1 searched the dimensions one after the other.
         self.action.schedule = if cfg!(feature = "format-v1") && version == 1 {
@@ -272,15 +290,10 @@ mod tests {
         let rbf: Policy<Fixed, 8, 4, 512> = Policy {
             action: ActionSpace {
                 dims: [
+                    Dimension::even(-50.0, 50.0, 256),
                     Dimension {
-                        min: -50.0,
-                        max: 50.0,
-                        levels: 256,
-                    },
-                    Dimension {
-                        min: -0.02,
-                        max: 0.02,
-                        levels: 8,
+                        spacing: Spacing::Cubic,
+                        ..Dimension::even(-0.02, 0.02, 8)
                     },
                 ]
                 .into_iter()

@@ -25,7 +25,8 @@ pub fn current<'b>(blob: &'b [u8], buf: &'b mut [u8]) -> Result<&'b [u8], Error>
         return Ok(blob);
     }
     let policy = crate::AnyPolicy::from_blob(blob)?;
-    let n = policy.to_blob_with_tables(buf)?;
+    // (Older formats have no listed values.)
+    let n = policy.to_blob_with_tables(&[], buf)?;
     buf.get(..n).ok_or(Error::BufferTooSmall)
 }
 

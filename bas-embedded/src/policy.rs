@@ -269,9 +269,10 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         self.features.len()
     }
 
-    /// Physical value of `code` in action dimension `dim` (a convenience: the controller
-    /// hands out codes). For [`Search::Discrete`] the code is the action's index.
-    pub fn action_value(&self, dim: usize, code: u16) -> f64 {
+    /// Physical value of `code` in action dimension `dim` for a computed spacing (NaN for
+    /// listed values, which only the blob holds: [`Controller::action_value`](crate::Controller::action_value)).
+    /// For [`Search::Discrete`] the code is the action's index.
+    pub(crate) fn action_value(&self, dim: usize, code: u16) -> f64 {
         let Some(d) = self.action.dims.get(dim) else {
             return f64::NAN;
         };
@@ -283,7 +284,7 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 u16::from(count.saturating_sub(1)),
                 u32::from(code).wrapping_mul(2),
             ),
-            _ => d.value(code),
+            _ => d.value(code).unwrap_or(f64::NAN),
         }
     }
 
@@ -349,9 +350,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         }
         let action_feature_axes = match self.search {
             Search::Discrete { count } => {
-                if dims != 1 || !(2..=16).contains(&count) {
+                let even = self
+                    .action
+                    .dims
+                    .first()
+                    .is_some_and(|d| d.spacing == crate::action::Spacing::Even);
+                if dims != 1 || !(2..=16).contains(&count) || !even {
                     return Err(Error::Invalid(
-                        "search.discrete: one action dimension and 2 to 16 actions",
+                        "search.discrete: one evenly spaced action dimension and 2 to 16 actions",
                     ));
                 }
                 0

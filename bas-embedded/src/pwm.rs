@@ -10,10 +10,10 @@
 //!
 //! ```
 //! use bas_embedded::{action::Dimension, pwm::DutyScale};
-//! let force = Dimension { min: -50.0, max: 50.0, levels: 256 };
+//! let force = Dimension::even(-50.0, 50.0, 256);
 //! let scale = DutyScale::new(1000, &force);
 //! assert_eq!((scale.duty(0), scale.duty(128), scale.duty(255)), (0, 501, 1000));
-//! let timer = Dimension { min: -50.0, max: 50.0, levels: 3600 };
+//! let timer = Dimension::even(-50.0, 50.0, 3600);
 //! let scale = DutyScale::new(3599, &timer);
 //! assert_eq!((scale.duty(0), scale.duty(1234), scale.duty(3599)), (0, 1234, 3599));
 //! ```
@@ -144,11 +144,7 @@ mod tests {
     }
 
     fn levels(levels: u32) -> Dimension {
-        Dimension {
-            min: -50.0,
-            max: 50.0,
-            levels,
-        }
+        Dimension::even(-50.0, 50.0, levels)
     }
 
     /// Levels that are not powers of two; with `max + 1` levels the duty is the code.

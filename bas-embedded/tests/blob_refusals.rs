@@ -23,11 +23,7 @@ fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {
             dims: (0..dims)
-                .map(|_| Dimension {
-                    min: -1.0,
-                    max: 1.0,
-                    levels: 256,
-                })
+                .map(|_| Dimension::even(-1.0, 1.0, 256))
                 .collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
         },

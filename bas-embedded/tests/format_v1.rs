@@ -67,7 +67,7 @@ fn version_one_policies_rewrite_as_version_two() {
         let (blob, cases) = fixture(name);
         let policy = AnyPolicy::from_blob(&blob).unwrap();
         let mut buf = vec![0u8; 64 * 1024];
-        let n = policy.to_blob_with_tables(&mut buf).unwrap();
+        let n = policy.to_blob_with_tables(&[], &mut buf).unwrap();
         assert_eq!(Header::read(&buf[..n]).unwrap().version, FORMAT_VERSION);
         let again = AnyController::from_blob(&buf[..n]).unwrap();
         assert_eq!(again.policy(), &policy, "{name}");

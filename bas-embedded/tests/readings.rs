@@ -50,11 +50,7 @@ fn dims(spec: &[(f32, f32, u8)]) -> ActionSpace<4> {
     ActionSpace {
         dims: spec
             .iter()
-            .map(|&(min, max, bits)| Dimension {
-                min,
-                max,
-                levels: 1 << bits,
-            })
+            .map(|&(min, max, bits)| Dimension::even(min, max, 1 << bits))
             .collect(),
         schedule: bas_embedded::action::Schedule::Sequential,
     }

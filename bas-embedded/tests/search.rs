@@ -33,11 +33,7 @@ fn peaked(levels: u32, t: f64, search: Search) -> P64 {
     };
     Policy::from_parts(PolicyParts {
         action: ActionSpace {
-            dims: [Dimension {
-                min: -1.0,
-                max: 1.0,
-                levels,
-            }]
+            dims: [Dimension::even(-1.0, 1.0, levels)]
             .into_iter()
             .collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
@@ -79,7 +75,7 @@ fn every_code_is_reachable_in_f64_and_fixed_point() {
             let got_x = fixed.decide_general(&[I16F16::ZERO]).unwrap().codes[0];
             assert_eq!(u32::from(got_f), code, "f64, {levels} levels");
             assert_eq!(u32::from(got_x), code, "fixed, {levels} levels");
-            let value = float.action_value(0, got_f);
+            let value = float.action().dims[0].value(got_f).unwrap();
             assert!(
                 (value - t).abs() < 1e-12,
                 "code {code} lands on {value}, not {t}"

@@ -19,11 +19,7 @@ fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
     let n = features.len();
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {
-            dims: [Dimension {
-                min: -1.0,
-                max: 1.0,
-                levels: 256,
-            }]
+            dims: [Dimension::even(-1.0, 1.0, 256)]
             .into_iter()
             .collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
@@ -56,7 +52,7 @@ fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
     buf
 }
 
-/// 99, 222 and 336 bytes: what was in the idle slot, the running policy, the update.
+/// What was in the idle slot, the running policy, the update (337 bytes).
 fn stale() -> Vec<u8> {
     blob(&[2, 2], 3)
 }
@@ -326,26 +322,26 @@ fn sequence_numbers_wrap_past_u32_max() {
 
 #[test]
 fn a_too_large_blob_is_refused_cleanly_and_the_old_policy_stays() {
-    // 384-byte slots hold 352 bytes of blob: the 336-byte one fits, a 372-byte one does not.
+    // 384-byte slots hold 352 bytes of blob: the 337-byte one fits, a 373-byte one does not.
     let layout = Layout::new(0, 384);
     let mut f = SimFlash::<1024, 1, 1, 128>::new();
     let mut s = PolicyStore::new(&mut f, layout).unwrap();
     s.update(&old()).unwrap();
     s.update(&new()).unwrap();
     let big = blob(&[8, 8], 0);
-    assert_eq!(big.len(), 372);
+    assert_eq!(big.len(), 373);
     let erases = s.flash().stats().erases;
     assert_eq!(
         s.update(&big),
         Err(StoreError::TooLarge {
-            len: 372,
+            len: 373,
             capacity: 352
         })
     );
     assert_eq!(
         s.begin(big.len(), 0),
         Err(StoreError::TooLarge {
-            len: 372,
+            len: 373,
             capacity: 352
         })
     );
@@ -356,7 +352,7 @@ fn a_too_large_blob_is_refused_cleanly_and_the_old_policy_stays() {
     assert_eq!(
         s.active(&mut buf[..300]),
         Err(StoreError::BufferTooSmall {
-            needed: 336,
+            needed: 337,
             got: 300
         })
     );
@@ -454,7 +450,7 @@ fn chunks_of_any_size_write_the_same_slot() {
     let base = with_old::<4, 8, 1024>(false);
     let mut reference = base.clone();
     store(&mut reference).update(&new).unwrap();
-    for size in (1..=70).chain([127, 128, 335, 336]) {
+    for size in (1..=70).chain([127, 128, 336, 337]) {
         let mut f = base.clone();
         let mut s = store(&mut f);
         s.begin(new.len(), crc).unwrap();

@@ -273,6 +273,7 @@ impl Model {
                 min: a.min as f32,
                 max: a.max as f32,
                 levels: a.levels,
+                spacing: a.spacing,
             }),
             "action variables",
         )?;

@@ -172,7 +172,7 @@ struct Pending {
 /// # fn blob() -> Vec<u8> {
 /// #     use bas_embedded::{*, policy::*, features::Features};
 /// #     let p: AnyPolicyF64 = Policy::from_parts(PolicyParts {
-/// #         action: ActionSpace { dims: [Dimension { min: -1.0, max: 1.0, levels: 256 }].into_iter().collect(), schedule: bas_embedded::action::Schedule::Sequential },
+/// #         action: ActionSpace { dims: [Dimension::even(-1.0, 1.0, 256)].into_iter().collect(), schedule: bas_embedded::action::Schedule::Sequential },
 /// #         search: Search::BinaryV, state_len: 1,
 /// #         state_axes: [StateAxis { row: [1.0].into_iter().collect(), offset: 0.0, limit: 8.0 }].into_iter().collect(),
 /// #         action_axes: [ActionAxis { origin: -1.0, step: 2.0 / 510.0 }].into_iter().collect(),

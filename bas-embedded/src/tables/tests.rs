@@ -42,11 +42,7 @@ fn policy_levels(seed: u64, dims: usize, amplitude: f64, levels: u32) -> AnyPoli
     AnyPolicy {
         action: ActionSpace {
             dims: (0..dims)
-                .map(|_| Dimension {
-                    min: -50.0,
-                    max: 50.0,
-                    levels,
-                })
+                .map(|_| Dimension::even(-50.0, 50.0, levels))
                 .collect(),
             schedule: crate::action::Schedule::Sequential,
         },
@@ -102,7 +98,7 @@ fn blob(p: &AnyPolicy) -> std::vec::Vec<u8> {
 /// A blob with at most `node_bytes` of node tables.
 fn blob_with(p: &AnyPolicy, node_bytes: usize) -> std::vec::Vec<u8> {
     let mut buf = vec![0u8; 64 * 1024];
-    let n = p.to_blob_with_node_bytes(node_bytes, &mut buf).unwrap();
+    let n = p.to_blob_with_node_bytes(&[], node_bytes, &mut buf).unwrap();
     buf.truncate(n);
     buf
 }
@@ -159,7 +155,7 @@ fn tables_travel_in_the_blob() {
     // One entry off by one (with a valid CRC): the layout reads, the values do not verify.
     let mut wrong = trailer.clone();
     wrong[node_at + 3 * 77] ^= 1;
-    let n = p.to_blob_with_trailer(&wrong, &mut buf).unwrap();
+    let n = p.to_blob_parts(&[], &wrong, &mut buf).unwrap();
     let mut l = Tables::EMPTY;
     assert_eq!(l.read(&buf[..n], &p), Ok(true));
     assert_eq!(
@@ -170,7 +166,7 @@ fn tables_travel_in_the_blob() {
     // The previous layout (tag 0 after the level count) is named as such.
     let mut old = trailer.clone();
     old[node_at - 14] = 1;
-    let n = p.to_blob_with_trailer(&old, &mut buf).unwrap();
+    let n = p.to_blob_parts(&[], &old, &mut buf).unwrap();
     assert_eq!(
         Tables::from_blob(&buf[..n], &p),
         Err(Error::Invalid(
@@ -182,7 +178,7 @@ fn tables_travel_in_the_blob() {
     short[node_at - 16] = 7;
     short.remove(node_at - 1);
     short.truncate(node_at - 1 + 127 * 5 * 3);
-    let n = p.to_blob_with_trailer(&short, &mut buf).unwrap();
+    let n = p.to_blob_parts(&[], &short, &mut buf).unwrap();
     assert!(Tables::from_blob(&buf[..n], &p).is_err());
     let mut plain = vec![0u8; 4096];
     let n = p.to_blob(&mut plain).unwrap();

@@ -104,22 +104,23 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// a Gaussian RBF grid, binary V search and every action centre on its dimension's
     /// search lattice (and the tables take at most 16 KiB); otherwise the
     /// same blob as `to_blob`. The tables are computed from the fixed-point policy.
-    pub fn to_blob_with_tables(&self, buf: &mut [u8]) -> Result<usize, Error> {
-        self.to_blob_with_node_bytes(MAX_NODE_TABLE_BYTES, buf)
+    /// `listed` holds the values of every listed dimension, as for
+    /// [`to_blob_parts`](Self::to_blob_parts).
+    pub fn to_blob_with_tables(&self, listed: &[&[f32]], buf: &mut [u8]) -> Result<usize, Error> {
+        self.to_blob_with_node_bytes(listed, MAX_NODE_TABLE_BYTES, buf)
     }
 
     /// [`to_blob_with_tables`](Self::to_blob_with_tables) with at most `node_bytes` of node
     /// tables (the tests also make blobs with fewer tabled levels).
     pub(super) fn to_blob_with_node_bytes(
         &self,
+        listed: &[&[f32]],
         node_bytes: usize,
         buf: &mut [u8],
     ) -> Result<usize, Error> {
         let mut trailer = [0u8; MAX_TABLE_BYTES];
-        match self.tables_trailer(node_bytes, &mut trailer) {
-            Some(n) => self.to_blob_with_trailer(trailer.get(..n).unwrap_or(&[]), buf),
-            None => self.to_blob(buf),
-        }
+        let n = self.tables_trailer(node_bytes, &mut trailer).unwrap_or(0);
+        self.to_blob_parts(listed, trailer.get(..n).unwrap_or(&[]), buf)
     }
 
     /// Write the lattice trailer into `out`; its length, or `None` when it does not apply.
