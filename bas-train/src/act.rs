@@ -115,7 +115,7 @@ pub fn read_states(path: &Path, expected: usize) -> Result<Vec<Vec<f64>>> {
 /// The answer line of a decision: the codes, then their physical values with 6 decimals.
 pub fn answer_line(controller: &AnyController<'_>, codes: &[u16]) -> String {
     let codes_text: Vec<String> = codes.iter().map(u16::to_string).collect();
-    let values: Vec<String> = codes_to_values(controller.policy(), codes)
+    let values: Vec<String> = codes_to_values(controller, codes)
         .iter()
         .map(|v| format!("{v:.6}"))
         .collect();

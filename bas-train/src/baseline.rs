@@ -91,12 +91,10 @@ pub fn coarse_actions(domain: Domain) -> Result<Vec<Vec<f64>>> {
 }
 
 /// The coarse controller's action variable: the range of its actions, which are equally
-/// spaced over it with both ends included ([`Search::Discrete`]), one level each.
+/// spaced over it with both ends included ([`Search::Discrete`]), one level each (whatever
+/// the plant's own spacing).
 pub fn coarse_action_variable(var: &ActionVariable, count: usize) -> ActionVariable {
-    ActionVariable {
-        levels: count.max(2) as u32,
-        ..var.clone()
-    }
+    ActionVariable::new(&var.name, var.min, var.max, count.max(2) as u32)
 }
 
 /// The coarse controller's state features: the LSPI paper's per action, a constant and 9

@@ -27,7 +27,7 @@ pub struct Transition {
 
 /// Physical value of code `k` of an action variable.
 pub fn code_value(var: &ActionVariable, code: u16) -> f64 {
-    bas_embedded::action::point_value(var.min, var.max, var.max_code(), 2 * u32::from(code))
+    var.value(code)
 }
 
 /// One uniformly random code per action variable (the random policy's action).

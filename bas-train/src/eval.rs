@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::plant::Plant;
+use crate::plant::{ActionVariable, Plant};
 
 /// Results of a set of test episodes.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -161,15 +161,13 @@ pub fn evaluate(
     }
 }
 
-/// Physical action values of a decision's codes.
-pub fn codes_to_values<A: bas_embedded::Arith, const S: usize, const D: usize, const F: usize>(
-    policy: &bas_embedded::Policy<A, S, D, F>,
-    codes: &[u16],
-) -> Vec<f64> {
+/// Physical action values of a decision's codes, whatever the dimensions' spacing (listed
+/// values are read from the blob).
+pub fn codes_to_values(controller: &AnyController<'_>, codes: &[u16]) -> Vec<f64> {
     codes
         .iter()
         .enumerate()
-        .map(|(j, &k)| policy.action_value(j, k))
+        .map(|(j, &k)| controller.action_value(j, k))
         .collect()
 }
 
@@ -188,7 +186,7 @@ pub fn blob_controller<'a>(
     controller: &'a AnyController<'a>,
 ) -> impl Fn(&[f64]) -> Vec<f64> + Sync + 'a {
     move |s: &[f64]| match decide_codes(controller, s) {
-        Ok(codes) => codes_to_values(controller.policy(), &codes),
+        Ok(codes) => codes_to_values(controller, &codes),
         Err(_) => vec![f64::NAN; controller.action_space().dims.len()],
     }
 }
@@ -201,10 +199,13 @@ pub fn decide_codes(controller: &AnyController<'_>, s: &[f64]) -> Result<Vec<u16
     Ok(a.codes.to_vec())
 }
 
-/// The f64 controller of a compiled model.
-pub fn f64_controller(policy: &AnyPolicyF64) -> impl Fn(&[f64]) -> Vec<f64> + Sync + '_ {
+/// The f64 controller of a compiled model whose action variables are `actions`.
+pub fn f64_controller<'a>(
+    policy: &'a AnyPolicyF64,
+    actions: &'a [ActionVariable],
+) -> impl Fn(&[f64]) -> Vec<f64> + Sync + 'a {
     move |s: &[f64]| match policy.decide(s) {
-        Ok(a) => codes_to_values(policy, &a.codes),
+        Ok(a) => crate::data::code_values(actions, &a.codes),
         Err(_) => vec![f64::NAN; policy.action().dims.len()],
     }
 }

@@ -1,6 +1,6 @@
 //! Quantise a model to the blob bas-embedded loads, and say what the rounding cost.
 use anyhow::{anyhow, Result};
-use bas_embedded::action::Node;
+use bas_embedded::action::{Node, Spacing};
 use bas_embedded::{AnyController, AnyPolicy, AnyPolicyF64, DecisionPath, Features, Search};
 use clap::ValueEnum as _;
 use rand::{Rng, SeedableRng};
@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use crate::eval::{both_codes, closed_loop_states, load_controller, readings};
 use crate::model::{FeatureSpec, Model};
-use crate::plant::Domain;
+use crate::plant::{ActionVariable, Domain};
 
 /// What quantisation did, and how faithfully the blob decides (the JSON object
 /// `bas-train export --json` prints as its last line).
@@ -60,18 +60,30 @@ pub struct ExportReport {
 /// How many closed-loop states the report decides on.
 pub const CLOSED_LOOP_STATES: usize = 10_000;
 
+/// The blob of a fixed-point policy whose action variables are `actions`: a Gaussian grid
+/// gets its node (or factor) tables as the trailer, listed values follow the policy. The
+/// one writer of every tool's blobs.
+pub fn blob_bytes(fixed: &AnyPolicy, actions: &[ActionVariable]) -> Result<Vec<u8>> {
+    let listed: Vec<Vec<f32>> = actions
+        .iter()
+        .filter(|a| a.spacing == Spacing::Listed)
+        .map(|a| a.values.iter().map(|&v| v as f32).collect())
+        .collect();
+    let listed: Vec<&[f32]> = listed.iter().map(Vec::as_slice).collect();
+    let mut buf = vec![0u8; 64 * 1024 + listed.iter().map(|l| 4 * l.len()).sum::<usize>()];
+    let n = fixed
+        .to_blob_with_tables(&listed, &mut buf)
+        .map_err(|e| anyhow!("cannot write the blob: {e}"))?;
+    buf.truncate(n);
+    Ok(buf)
+}
+
 /// Quantise `model` into blob bytes, and report how faithfully they decide.
 pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
     let float = model.compile()?;
     let fixed =
         AnyPolicy::quantise(&float).map_err(|e| anyhow!("cannot quantise the model: {e}"))?;
-    let mut buf = vec![0u8; 64 * 1024];
-    // A Gaussian grid gets its node (or factor) tables as the blob's trailer; any other
-    // policy, the plain blob.
-    let n = fixed
-        .to_blob_with_tables(&mut buf)
-        .map_err(|e| anyhow!("cannot write the blob: {e}"))?;
-    buf.truncate(n);
+    let buf = blob_bytes(&fixed, &model.actions)?;
     // The blob as the microcontroller will load it (its tables checked against the weights).
     let controller =
         load_controller(&buf).map_err(|e| anyhow!("the blob does not read back: {e}"))?;
@@ -131,7 +143,7 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
         Err(_) => None,
     };
     let report = ExportReport {
-        blob_bytes: n,
+        blob_bytes: buf.len(),
         weights: fixed.weights().len(),
         weight_exp: fixed.weight_exp(),
         decision_path: format!("{:?}", controller.path()),

@@ -443,12 +443,7 @@ mod tests {
             let model = Model {
                 format: MODEL_FORMAT.into(),
                 state_names: vec!["a".into(), "b".into()],
-                actions: vec![ActionVariable {
-                    name: "u".into(),
-                    min: -50.0,
-                    max: 50.0,
-                    levels: 256,
-                }],
+                actions: vec![ActionVariable::new("u", -50.0, 50.0, 256)],
                 schedule: Schedule::Sequential,
                 gamma: 0.9,
                 search: Search::BinaryV,

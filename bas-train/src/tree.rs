@@ -285,12 +285,7 @@ mod tests {
         Model {
             format: MODEL_FORMAT.into(),
             state_names: vec!["s".into()],
-            actions: vec![ActionVariable {
-                name: "a".into(),
-                min: 1.0,
-                max: 8.0,
-                levels: 8,
-            }],
+            actions: vec![ActionVariable::new("a", 1.0, 8.0, 8)],
             schedule: Schedule::Sequential,
             gamma: 0.9,
             search,

@@ -44,40 +44,37 @@ fn blob(domain: Domain, kernel: Kernel, episodes: usize) -> PathBuf {
 
 /// [`blob`] with a feature set.
 fn blob_with(domain: Domain, kernel: Kernel, features: FeatureSet, episodes: usize) -> PathBuf {
-    blob_grid(
-        domain,
-        kernel,
-        features,
-        episodes,
-        &[],
-        Schedule::Sequential,
-    )
+    blob_grid(domain, kernel, features, episodes, ActionOptions::default())
 }
 
-/// [`blob_with`] on another action grid: `levels` per action variable (none: the thesis's
-/// 256), searched in `schedule`.
+/// `levels` per action variable (none: the thesis's 256), searched in `schedule`.
+fn levels(levels: &[u32], schedule: Schedule) -> ActionOptions {
+    ActionOptions {
+        levels: levels.to_vec(),
+        schedule,
+        ..ActionOptions::default()
+    }
+}
+
+/// [`blob_with`] on another action grid.
 fn blob_grid(
     domain: Domain,
     kernel: Kernel,
     features: FeatureSet,
     episodes: usize,
-    levels: &[u32],
-    schedule: Schedule,
+    grid: ActionOptions,
 ) -> PathBuf {
     let dir = qemu::firmware_target_dir().join("test-blobs");
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join(format!(
-        "{:?}-{:?}-{:?}-{episodes}-{levels:?}-{schedule:?}-{}.bas",
+        "{:?}-{:?}-{:?}-{episodes}{}-{}.bas",
         domain,
         kernel,
         features,
+        grid.file_suffix(),
         std::process::id()
     ));
     if !path.exists() {
-        let grid = ActionOptions {
-            levels: levels.to_vec(),
-            schedule,
-        };
         let plant = grid.apply(domain.plant()).unwrap();
         let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
         cfg.kernel = kernel;
@@ -110,14 +107,17 @@ blobs! {
     bicycle => blob(Domain::Bicycle, Kernel::Thesis, 50);
     // Action spaces that are not 2^N codes: leaves at two depths, and the interleaved
     // schedule.
-    pendulum_1000_levels => blob_grid(
-        Domain::Pendulum, Kernel::Thesis, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
-    pendulum_gaussian_1000_levels => blob_grid(
-        Domain::Pendulum, Kernel::Gaussian, FeatureSet::Thesis, 300, &[1000], Schedule::Sequential);
-    pendulum_gaussian_1001_levels => blob_grid(
-        Domain::Pendulum, Kernel::Gaussian, FeatureSet::Thesis, 300, &[1001], Schedule::Sequential);
-    bicycle_interleaved_3600_by_256 => blob_grid(
-        Domain::Bicycle, Kernel::Thesis, FeatureSet::Thesis, 50, &[3600, 256], Schedule::Interleaved);
+    pendulum_1000_levels => blob_grid(Domain::Pendulum, Kernel::Thesis, FeatureSet::Thesis, 300,
+        levels(&[1000], Schedule::Sequential));
+    pendulum_gaussian_1000_levels => blob_grid(Domain::Pendulum, Kernel::Gaussian,
+        FeatureSet::Thesis, 300, levels(&[1000], Schedule::Sequential));
+    pendulum_gaussian_1001_levels => blob_grid(Domain::Pendulum, Kernel::Gaussian,
+        FeatureSet::Thesis, 300, levels(&[1001], Schedule::Sequential));
+    bicycle_interleaved_3600_by_256 => blob_grid(Domain::Bicycle, Kernel::Thesis,
+        FeatureSet::Thesis, 50, levels(&[3600, 256], Schedule::Interleaved));
+    // Listed values: the blob carries them after the policy.
+    pendulum_five_values => blob_grid(Domain::Pendulum, Kernel::Thesis, FeatureSet::Thesis, 300,
+        ActionOptions { values: Some("-50,-12,0,12,50".into()), ..ActionOptions::default() });
 }
 
 fn run(blob: &PathBuf, target: Target) -> QemuReport {
@@ -221,6 +221,19 @@ on_both_cores! {
     /// 3,600 × 256 levels (a 20 kHz timer's compare values), interleaved: 20 comparisons.
     interleaved_bicycle_matches_the_host_in_constant_time =>
         |t| check(&run(bicycle_interleaved_3600_by_256(), t));
+    /// Five listed values (−50, −12, 0, 12, 50 N): the firmware loads the values section
+    /// and `act`'s answers (codes and values) are the firmware's, line for line.
+    pendulum_with_five_listed_values_matches_act_and_the_host =>
+        |t| {
+            let blob = pendulum_five_values();
+            check(&run(blob, t));
+            act_equals_firmware(blob, Domain::Pendulum, t);
+            let act = act_output(blob, &trace_file(blob, Domain::Pendulum));
+            for line in act.lines() {
+                let v: f64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
+                assert!([-50.0, -12.0, 0.0, 12.0, 50.0].contains(&v), "{line}");
+            }
+        };
 }
 
 #[test]

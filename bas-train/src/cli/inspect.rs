@@ -2,6 +2,7 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
+use bas_embedded::action::Spacing;
 use bas_embedded::blob::Header;
 use bas_embedded::{Features, Search};
 use bas_train::eval;
@@ -24,15 +25,30 @@ pub fn run(args: &InspectArgs) -> Result<()> {
         h.version
     );
     println!("state variables: {}", policy.state_len());
+    // (Listed values are read through a controller; a blob whose tables do not load says so
+    // below, and shows NaN here.)
+    let controller = bas_embedded::AnyController::from_blob(&bytes).ok();
     for (j, d) in policy.action().dims.iter().enumerate() {
+        let values: Vec<f64> = (0..d.levels)
+            .map(|k| controller.as_ref().map_or(f64::NAN, |c| c.action_value(j, k as u16)))
+            .collect();
+        let steps = values.windows(2).map(|w| w[1] - w[0]);
+        let (small, large) = steps.fold((f64::INFINITY, 0.0f64), |(a, b), s| (a.min(s), b.max(s)));
+        let grid = match d.spacing {
+            Spacing::Even => format!("step {}", (d.max - d.min) / f32::from(d.max_code())),
+            Spacing::Listed if values.len() <= 16 => format!(
+                "listed values {}",
+                values.iter().map(|v| format!("{v}")).collect::<Vec<_>>().join(", ")
+            ),
+            s => format!("{} spacing, steps {small:.6} to {large:.6}", s.name()),
+        };
         println!(
-            "action dimension {j}: [{}, {}], {} levels (codes 0 to {}), {} comparisons, step {}",
+            "action dimension {j}: [{}, {}], {} levels (codes 0 to {}), {} comparisons, {grid}",
             d.min,
             d.max,
             d.levels,
             d.max_code(),
             d.depth(),
-            (d.max - d.min) / f32::from(d.max_code())
         );
     }
     let search = match policy.search() {

@@ -6,7 +6,7 @@ use anyhow::{anyhow, Context, Result};
 
 use super::monomials::monomials;
 use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
-use crate::plant::{levels_of, LevelsError};
+use crate::plant::{check_values, levels_of, LevelsError};
 
 /// Most state variables a spec may have (the host tools' capacity).
 pub const MAX_STATES: usize = 8;
@@ -79,32 +79,67 @@ impl PlantSpec {
             ));
         }
         for a in actions {
+            let fail = |span: std::ops::Range<usize>, e: &dyn fmt::Display| {
+                Err(at(span, format!("action {:?}: {e}", a.name)))
+            };
+            if let Some(values) = &a.values {
+                let given = [
+                    ("min", a.min.as_ref().map(|x| x.span())),
+                    ("max", a.max.as_ref().map(|x| x.span())),
+                    ("levels", a.levels.as_ref().map(|x| x.span())),
+                    ("bits", a.bits.as_ref().map(|x| x.span())),
+                    ("spacing", a.spacing.as_ref().map(|x| x.span())),
+                ];
+                if let Some((field, Some(span))) = given.into_iter().find(|g| g.1.is_some()) {
+                    return fail(
+                        span,
+                        &format!("`values` lists every level: give no `{field}` with it"),
+                    );
+                }
+                let entries = values.get_ref();
+                let v: Vec<f64> = entries.iter().map(|x| *x.get_ref()).collect();
+                if let Err(e) = check_values(&v) {
+                    let span = e
+                        .entry
+                        .and_then(|i| entries.get(i))
+                        .map_or(values.span(), |x| x.span());
+                    return fail(span, &e);
+                }
+                continue;
+            }
             let (levels, bits) = (a.levels.as_ref(), a.bits.as_ref());
+            let (Some(min), Some(max)) = (a.min.as_ref(), a.max.as_ref()) else {
+                let missing = if a.min.is_none() { "min" } else { "max" };
+                return fail(
+                    self.action.span(),
+                    &format!("missing `{missing}` (or give the levels as `values = [...]`)"),
+                );
+            };
             if let Err(e) = levels_of(levels.map(|l| *l.get_ref()), bits.map(|b| *b.get_ref())) {
                 let span = match (&e, levels, bits) {
                     (LevelsError::Bits(_), _, Some(b)) => b.span(),
-                    (LevelsError::Missing, _, _) => a.max.span(),
+                    (LevelsError::Missing, _, _) => max.span(),
                     (_, Some(l), _) => l.span(),
-                    _ => a.max.span(),
+                    _ => max.span(),
                 };
-                return Err(at(span, format!("action {:?}: {e}", a.name)));
+                return fail(span, &e);
             }
-            let (min, max) = (*a.min.get_ref(), *a.max.get_ref());
+            if let (Some(s), Err(e)) = (&a.spacing, a.spacing()) {
+                return fail(s.span(), &format!("spacing: {e}, found {:?}", s.get_ref()));
+            }
+            let (min, max) = (*min.get_ref(), *max.get_ref());
             if !(min.is_finite() && max.is_finite() && min < max) {
-                return Err(at(
-                    a.max.span(),
-                    format!(
-                        "action {:?}: expected finite min < max, found min = {min}, max = {max}",
-                        a.name
-                    ),
-                ));
+                return fail(
+                    a.max.as_ref().map_or(0..0, |m| m.span()),
+                    &format!("expected finite min < max, found min = {min}, max = {max}"),
+                );
             }
             // bas-embedded keeps the range in f32.
             if min.abs() > 1e30 || max.abs() > 1e30 {
-                return Err(at(
-                    a.min.span(),
-                    format!("action {:?}: min and max must be within ±1e30", a.name),
-                ));
+                return fail(
+                    a.min.as_ref().map_or(0..0, |m| m.span()),
+                    &"min and max must be within ±1e30",
+                );
             }
         }
         // Every CSV column named once.

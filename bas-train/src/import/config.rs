@@ -17,12 +17,7 @@ impl PlantSpec {
         self.action
             .get_ref()
             .iter()
-            .map(|a| ActionVariable {
-                name: a.name.clone(),
-                min: *a.min.get_ref(),
-                max: *a.max.get_ref(),
-                levels: a.level_count(),
-            })
+            .map(|a| a.variable())
             .collect()
     }
 
@@ -61,6 +56,7 @@ impl PlantSpec {
         let n = self.state.get_ref().len();
         let coords = self.coordinates();
         let actions = self.action.get_ref();
+        let vars = self.action_variables();
         let c = self.features.get_ref().coordinates();
         let limit = c.limit;
         let projection = match c.projection {
@@ -74,10 +70,7 @@ impl PlantSpec {
         let state_norm = expand(c.state_norm, coords);
         let action_norm = match c.action_norm {
             Some(a) => expand(a, actions.len()),
-            None => actions
-                .iter()
-                .map(|a| (a.max.get_ref() - a.min.get_ref()) / 2.0)
-                .collect(),
+            None => vars.iter().map(|a| (a.max - a.min) / 2.0).collect(),
         };
         Ok(match self.features.get_ref() {
             FeaturesSpec::Rbf {
@@ -90,11 +83,8 @@ impl PlantSpec {
                 projection,
                 state_centres: centres_of(state_centres, coords, |_| (-1.0, 1.0)),
                 action_centres: centres_of(action_centres, actions.len(), |j| {
-                    let a = &actions[j];
-                    (
-                        a.min.get_ref() / action_norm[j],
-                        a.max.get_ref() / action_norm[j],
-                    )
+                    let a = &vars[j];
+                    (a.min / action_norm[j], a.max / action_norm[j])
                 }),
                 state_norm,
                 action_norm,

@@ -1,6 +1,7 @@
 //! Logged actions onto the code grid: the nearest code, and how far off the values were.
 use crate::data::code_value;
 use crate::plant::ActionVariable;
+use bas_embedded::action::Spacing;
 
 /// A logged action within this fraction of a code step of a grid point counts as on the grid.
 pub const ON_GRID: f64 = 1e-6;
@@ -31,20 +32,34 @@ pub(super) struct Snap {
 }
 
 /// The nearest code of `x` on the grid of `v`, or `None` if `x` is outside the range by
-/// more than half a code step.
+/// more than half a code step (NaN). A code step is the distance to the neighbouring code
+/// on `x`'s side (on an uneven grid steps differ).
 pub(super) fn snap(v: &ActionVariable, x: f64) -> Option<Snap> {
-    let max_code = f64::from(v.max_code());
-    let step = (v.max - v.min) / max_code;
-    let k = ((x - v.min) / step).round();
-    if k < 0.0 || k > max_code {
+    let code = if v.spacing == Spacing::Even {
+        // The even grid's own rounding (ties away from zero, as logs were always read).
+        let max_code = f64::from(v.max_code());
+        let k = ((x - v.min) / ((v.max - v.min) / max_code)).round();
+        if !(0.0..=max_code).contains(&k) {
+            return None;
+        }
+        k as u16
+    } else {
+        v.nearest_code(x)?
+    };
+    let value = code_value(v, code);
+    let up = (code < v.max_code()).then(|| code + 1);
+    let down = code.checked_sub(1);
+    let neighbour = if x >= value { up.or(down) } else { down.or(up) }?;
+    let step = (code_value(v, neighbour) - value).abs();
+    let distance = (x - value).abs();
+    let steps = distance / step;
+    if steps > 0.5 + ON_GRID {
         return None;
     }
-    let code = k as u16;
-    let distance = (x - code_value(v, code)).abs();
     Some(Snap {
         code,
         distance,
-        steps: distance / step,
+        steps,
     })
 }
 

@@ -208,7 +208,8 @@ impl StateSpec {
     }
 }
 
-/// One action dimension of the spec.
+/// One action dimension of the spec: `min`, `max` and `levels` (with an optional named
+/// `spacing`), or the listed `values`.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActionSpec {
@@ -217,23 +218,52 @@ pub struct ActionSpec {
     /// CSV column.
     pub column: String,
     /// Value of code 0.
-    pub min: Spanned<f64>,
+    #[serde(default)]
+    pub min: Option<Spanned<f64>>,
     /// Value of the largest code.
-    pub max: Spanned<f64>,
-    /// Number of evenly spaced values, 2 to 65,536 (codes 0 … levels − 1).
+    #[serde(default)]
+    pub max: Option<Spanned<f64>>,
+    /// Number of values, 2 to 65,536 (codes 0 … levels − 1).
     #[serde(default)]
     pub levels: Option<Spanned<u32>>,
     /// The older spelling: 2^bits levels, bits 1 to 16.
     #[serde(default)]
     pub bits: Option<Spanned<u8>>,
+    /// How the levels lie between `min` and `max`: `even` (the default), `cubic`,
+    /// `logarithmic`.
+    #[serde(default)]
+    pub spacing: Option<Spanned<String>>,
+    /// The values themselves, strictly increasing (instead of min, max and levels).
+    #[serde(default)]
+    pub values: Option<Spanned<Vec<Spanned<f64>>>>,
 }
 
 impl ActionSpec {
-    /// The number of levels: `levels`, or 2^`bits` (0 where the spec's check refuses
-    /// them).
-    pub fn level_count(&self) -> u32 {
+    /// The action variable the spec describes (what its check accepted: a checked spec
+    /// gives a valid one).
+    pub fn variable(&self) -> crate::plant::ActionVariable {
+        use crate::plant::ActionVariable;
+        if let Some(values) = &self.values {
+            let v: Vec<f64> = values.get_ref().iter().map(|x| *x.get_ref()).collect();
+            if let Ok(var) = ActionVariable::listed(&self.name, v) {
+                return var;
+            }
+        }
         let levels = self.levels.as_ref().map(|l| *l.get_ref());
-        crate::plant::levels_of(levels, self.bits.as_ref().map(|b| *b.get_ref())).unwrap_or(0)
+        let levels = crate::plant::levels_of(levels, self.bits.as_ref().map(|b| *b.get_ref()))
+            .unwrap_or(0);
+        let get = |x: &Option<Spanned<f64>>| x.as_ref().map_or(f64::NAN, |x| *x.get_ref());
+        ActionVariable {
+            spacing: self.spacing().unwrap_or_default(),
+            ..ActionVariable::new(&self.name, get(&self.min), get(&self.max), levels)
+        }
+    }
+
+    /// The named spacing (`Even` when none is given).
+    pub fn spacing(&self) -> Result<bas_embedded::action::Spacing, &'static str> {
+        self.spacing
+            .as_ref()
+            .map_or(Ok(bas_embedded::action::Spacing::Even), |s| s.get_ref().parse())
     }
 }
 

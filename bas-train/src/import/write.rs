@@ -2,7 +2,7 @@
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use bas_embedded::action::Schedule;
+use bas_embedded::action::{Schedule, Spacing};
 use bas_embedded::{AnyController, Kernel};
 
 use super::config::spread;
@@ -95,13 +95,22 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
     let vars = plant.action_variables();
     for v in &vars {
         t.push_str(&format!(
-            "[[action]]\nname = {}\ncolumn = {}\nmin = {:?}\nmax = {:?}\nlevels = {}\n\n",
+            "[[action]]\nname = {}\ncolumn = {}\n",
             toml_str(&v.name),
             toml_str(&column_name(&v.name)),
-            v.min,
-            v.max,
-            v.levels
         ));
+        if v.spacing == Spacing::Listed {
+            t.push_str(&format!("values = {}\n\n", toml_list(&v.values)));
+            continue;
+        }
+        t.push_str(&format!(
+            "min = {:?}\nmax = {:?}\nlevels = {}\n",
+            v.min, v.max, v.levels
+        ));
+        if v.spacing != Spacing::Even {
+            t.push_str(&format!("spacing = {}\n", toml_str(v.spacing.name())));
+        }
+        t.push('\n');
     }
     t.push_str("[features]\n");
     match &features {
@@ -331,9 +340,14 @@ mod tests {
     /// reads back on its codes.
     #[test]
     fn other_grids_round_trip_through_spec_and_csv() {
-        use crate::plant::Relevelled;
+        use crate::plant::options::ActionOptions;
         let d = Domain::Bicycle;
-        let plant = Relevelled::new(d.plant(), vec![3600, 5], Schedule::Interleaved).unwrap();
+        let grid = ActionOptions {
+            levels: vec![3600, 5],
+            schedule: Schedule::Interleaved,
+            ..ActionOptions::default()
+        };
+        let plant = grid.apply(d.plant()).unwrap();
         let data = collect_random(&plant, 10, 4);
         assert!(data.iter().any(|t| t.codes[0] > 255));
         let text = spec_for_domain(d, &plant, &data).unwrap();

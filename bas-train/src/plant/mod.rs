@@ -15,120 +15,15 @@ macro_rules! plant_choice {
     };
 }
 
+mod action;
 pub mod bicycle;
 pub mod double_integrator;
 pub mod options;
 pub mod pendulum;
 
+pub use action::{check_levels, check_values, levels_of, ActionVariable, LevelsError, ValuesError};
 use bas_embedded::action::Schedule;
 use rand_chacha::ChaCha8Rng;
-
-/// One action variable of a plant: its name, physical range and number of levels.
-///
-/// Models written before levels existed give `bits` (2^bits levels); they still read.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(try_from = "ActionVariableRecord")]
-pub struct ActionVariable {
-    /// Name with unit, e.g. `"force \[N\]"`.
-    pub name: String,
-    /// Smallest value (code 0).
-    pub min: f64,
-    /// Largest value (code `levels - 1`).
-    pub max: f64,
-    /// Number of evenly spaced values, codes 0 … levels − 1 (the thesis uses 256).
-    pub levels: u32,
-}
-
-/// An action variable as a model file spells it: `levels`, or the older `bits`.
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ActionVariableRecord {
-    name: String,
-    min: f64,
-    max: f64,
-    #[serde(default)]
-    levels: Option<u32>,
-    #[serde(default)]
-    bits: Option<u8>,
-}
-
-impl TryFrom<ActionVariableRecord> for ActionVariable {
-    type Error = String;
-    fn try_from(r: ActionVariableRecord) -> Result<Self, String> {
-        let levels =
-            levels_of(r.levels, r.bits).map_err(|e| format!("action {:?}: {e}", r.name))?;
-        Ok(ActionVariable {
-            name: r.name,
-            min: r.min,
-            max: r.max,
-            levels,
-        })
-    }
-}
-
-/// Why an action variable's `levels` (or older `bits`) do not give a number of levels.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum LevelsError {
-    /// `levels` out of range (the message says how).
-    Levels(String),
-    /// `bits` out of 1 to 16.
-    Bits(u8),
-    /// Both given.
-    Both,
-    /// Neither given.
-    Missing,
-}
-
-impl std::fmt::Display for LevelsError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            LevelsError::Levels(e) => f.write_str(e),
-            LevelsError::Bits(b) => write!(f, "bits: expected 1 to 16, found {b}"),
-            LevelsError::Both => f.write_str("give `levels` or `bits`, not both"),
-            LevelsError::Missing => f.write_str("missing `levels = N` (2 to 65536)"),
-        }
-    }
-}
-
-/// The number of levels an action variable's `levels` or older `bits` (2^bits) give: the
-/// one rule of model files and plant specs.
-pub fn levels_of(levels: Option<u32>, bits: Option<u8>) -> Result<u32, LevelsError> {
-    match (levels, bits) {
-        (Some(n), None) => check_levels(n).map(|()| n).map_err(LevelsError::Levels),
-        (None, Some(b)) if (1..=16).contains(&b) => Ok(1u32 << b),
-        (None, Some(b)) => Err(LevelsError::Bits(b)),
-        (Some(_), Some(_)) => Err(LevelsError::Both),
-        (None, None) => Err(LevelsError::Missing),
-    }
-}
-
-/// Refuse a number of levels the search cannot take (2 to 65,536).
-pub fn check_levels(levels: u32) -> Result<(), String> {
-    use bas_embedded::action::{MAX_LEVELS, MIN_LEVELS};
-    if (MIN_LEVELS..=MAX_LEVELS).contains(&levels) {
-        Ok(())
-    } else {
-        Err(format!(
-            "levels: expected {MIN_LEVELS} to {MAX_LEVELS}, found {levels}"
-        ))
-    }
-}
-
-impl ActionVariable {
-    /// A variable named `name` on `[min, max]` with `levels` evenly spaced values.
-    pub fn new(name: &str, min: f64, max: f64, levels: u32) -> ActionVariable {
-        ActionVariable {
-            name: name.into(),
-            min,
-            max,
-            levels,
-        }
-    }
-    /// Largest code, `levels - 1`.
-    pub fn max_code(&self) -> u16 {
-        (self.levels - 1) as u16
-    }
-}
 
 /// The outcome of one control interval.
 #[derive(Clone, Debug, PartialEq)]
@@ -232,44 +127,16 @@ impl Domain {
     }
 }
 
-/// A plant with its action variables' number of levels or its schedule changed
-/// (`--levels`, `--schedule`): the same dynamics, a finer or coarser action grid over the
-/// same ranges, searched in the given order.
+/// A plant with its action grid or its schedule changed (`--levels`, `--spacing`,
+/// `--values`, `--schedule`: [`options::ActionOptions::apply`]): the same dynamics, other
+/// action variables, searched in the given order.
 pub struct Relevelled {
     /// The plant.
     pub inner: Box<dyn Plant>,
-    /// Levels of each action variable; one entry serves every variable, none keeps the
-    /// plant's.
-    pub levels: Vec<u32>,
+    /// The action variables, one per variable of the plant's.
+    pub actions: Vec<ActionVariable>,
     /// The search's schedule.
     pub schedule: Schedule,
-}
-
-impl Relevelled {
-    /// `inner` with `levels` (one count, or one per action variable; none keeps the
-    /// plant's) and `schedule`, checked.
-    pub fn new(
-        inner: Box<dyn Plant>,
-        levels: Vec<u32>,
-        schedule: Schedule,
-    ) -> Result<Relevelled, String> {
-        let n = inner.action_variables().len();
-        if levels.len() > 1 && levels.len() != n {
-            return Err(format!(
-                "--levels: {} counts for the {} plant's {n} action variables (give one, or one per variable)",
-                levels.len(),
-                inner.name()
-            ));
-        }
-        for &l in &levels {
-            check_levels(l).map_err(|e| format!("--{e}"))?;
-        }
-        Ok(Relevelled {
-            inner,
-            levels,
-            schedule,
-        })
-    }
 }
 
 impl Plant for Relevelled {
@@ -280,16 +147,7 @@ impl Plant for Relevelled {
         self.inner.state_names()
     }
     fn action_variables(&self) -> Vec<ActionVariable> {
-        let one = self.levels.first().copied();
-        self.inner
-            .action_variables()
-            .into_iter()
-            .enumerate()
-            .map(|(j, v)| ActionVariable {
-                levels: self.levels.get(j).copied().or(one).unwrap_or(v.levels),
-                ..v
-            })
-            .collect()
+        self.actions.clone()
     }
     fn schedule(&self) -> Schedule {
         self.schedule

@@ -3,8 +3,8 @@
 use super::bicycle::{Bicycle, BicycleIntegrator, BicycleStart};
 use super::double_integrator::{Discretisation, DoubleIntegrator, RewardConvention, ViolationRule};
 use super::pendulum::{Pendulum, PendulumNoise};
-use super::{Domain, Plant, Relevelled};
-use bas_embedded::action::Schedule;
+use super::{check_levels, ActionVariable, Domain, Plant, Relevelled};
+use bas_embedded::action::{Schedule, Spacing};
 
 /// How the double integrator treats a next state outside |p| ≤ 1, |v| ≤ 1.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -55,6 +55,15 @@ pub struct ActionOptions {
     /// Default: the thesis's 256.
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub levels: Vec<u32>,
+    /// How the levels lie over the range: even, cubic (4x finer at the middle than at the
+    /// ends) or logarithmic (10x); one for every variable, or one per variable.
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub spacing: Vec<Spacing>,
+    /// The levels as values, strictly increasing, comma-separated; one list per action
+    /// variable, the lists separated by `;` (e.g. `--values=-50,-12,0,12,50`). Instead of
+    /// `--levels` and `--spacing`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub values: Option<String>,
     /// The order of the search's comparisons over several action variables: sequential
     /// (every level of the first, then the next) or interleaved (one level of each in turn).
     #[arg(long, default_value = "sequential")]
@@ -62,14 +71,102 @@ pub struct ActionOptions {
 }
 
 impl ActionOptions {
-    /// `plant` with these levels and schedule (itself when they are the defaults).
+    /// `plant` with this grid and schedule (itself when they are the defaults).
     pub fn apply(&self, plant: Box<dyn Plant>) -> anyhow::Result<Box<dyn Plant>> {
-        if self.levels.is_empty() && self.schedule == Schedule::Sequential {
+        if *self == ActionOptions::default() {
             return Ok(plant);
         }
-        let p = Relevelled::new(plant, self.levels.clone(), self.schedule)
-            .map_err(anyhow::Error::msg)?;
-        Ok(Box::new(p))
+        let actions = self.variables(plant.as_ref()).map_err(anyhow::Error::msg)?;
+        Ok(Box::new(Relevelled {
+            inner: plant,
+            actions,
+            schedule: self.schedule,
+        }))
+    }
+
+    /// The plant's action variables on this grid, checked.
+    pub fn variables(&self, plant: &dyn Plant) -> Result<Vec<ActionVariable>, String> {
+        let vars = plant.action_variables();
+        let n = vars.len();
+        let per = |what: &str, given: usize| -> Result<(), String> {
+            if given > 1 && given != n {
+                return Err(format!(
+                    "--{what}: {given} given for the {} plant's {n} action variables (give one, or one per variable)",
+                    plant.name()
+                ));
+            }
+            Ok(())
+        };
+        per("levels", self.levels.len())?;
+        per("spacing", self.spacing.len())?;
+        for &l in &self.levels {
+            check_levels(l).map_err(|e| format!("--{e}"))?;
+        }
+        if let Some(text) = &self.values {
+            if !self.levels.is_empty() || !self.spacing.is_empty() {
+                return Err("--values lists every level: give no --levels or --spacing with it".into());
+            }
+            let lists: Vec<&str> = text.split(';').collect();
+            if lists.len() != n {
+                return Err(format!(
+                    "--values: {} list(s) for the {} plant's {n} action variables (one per variable, separated by `;`)",
+                    lists.len(),
+                    plant.name()
+                ));
+            }
+            return vars
+                .iter()
+                .zip(lists)
+                .enumerate()
+                .map(|(j, (v, list))| {
+                    let values = list
+                        .split(',')
+                        .enumerate()
+                        .map(|(i, x)| {
+                            x.trim().parse::<f64>().map_err(|_| {
+                                format!("--values: list {}, entry {i}: {x:?} is not a number", j + 1)
+                            })
+                        })
+                        .collect::<Result<Vec<f64>, String>>()?;
+                    ActionVariable::listed(&v.name, values)
+                        .map_err(|e| format!("--values: list {}: {e}", j + 1))
+                })
+                .collect();
+        }
+        let pick = |xs: &[Spacing], j: usize| xs.get(j).or(xs.first()).copied();
+        Ok(vars
+            .into_iter()
+            .enumerate()
+            .map(|(j, v)| {
+                let levels = self.levels.get(j).or(self.levels.first()).copied();
+                ActionVariable {
+                    levels: levels.unwrap_or(v.levels),
+                    spacing: pick(&self.spacing, j).unwrap_or(v.spacing),
+                    ..v
+                }
+            })
+            .collect())
+    }
+
+    /// The grid in a file name: `-levels-1000`, `-cubic`, `-values-5`, `-interleaved`
+    /// (empty for the thesis's grid).
+    pub fn file_suffix(&self) -> String {
+        let mut name = String::new();
+        if !self.levels.is_empty() {
+            let l: Vec<String> = self.levels.iter().map(u32::to_string).collect();
+            name.push_str(&format!("-levels-{}", l.join("x")));
+        }
+        for s in &self.spacing {
+            name.push_str(&format!("-{}", s.name()));
+        }
+        if let Some(v) = &self.values {
+            let counts: Vec<String> = v.split(';').map(|l| l.split(',').count().to_string()).collect();
+            name.push_str(&format!("-values-{}", counts.join("x")));
+        }
+        if self.schedule != Schedule::Sequential {
+            name.push_str(&format!("-{}", self.schedule.name()));
+        }
+        name
     }
 }
 

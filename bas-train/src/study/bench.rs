@@ -9,16 +9,15 @@ use bas_embedded::num::input_from_f64;
 use bas_embedded::{AnyController, AnyPolicy};
 
 use crate::baseline::EXHAUSTIVE_MAX_ACTIONS;
-use crate::plant::{Domain, Relevelled};
+use crate::plant::options::ActionOptions;
+use crate::plant::Domain;
 use crate::train::{train_domain, Method, TrainConfig};
 
 /// Seconds per decision of `policy`'s blob through the controller (as a firmware decides).
 fn decision_seconds(policy: &AnyPolicy, states: &[Vec<f64>], budget_s: f64) -> Result<f64> {
-    let mut buf = vec![0u8; 64 * 1024];
-    let n = policy
-        .to_blob_with_tables(&mut buf)
-        .map_err(|e| anyhow!("blob: {e}"))?;
-    let controller = AnyController::from_blob(&buf[..n]).map_err(|e| anyhow!("{e}"))?;
+    // (The built-in plants' grids are even: no listed values.)
+    let buf = crate::export::blob_bytes(policy, &[])?;
+    let controller = AnyController::from_blob(&buf).map_err(|e| anyhow!("{e}"))?;
     let inputs: Vec<Vec<_>> = states
         .iter()
         .map(|s| s.iter().map(|&x| input_from_f64(x)).collect())
@@ -57,17 +56,17 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
     let base = Domain::Pendulum.plant();
     let states: Vec<Vec<f64>> = (0..64).map(|_| base.test_start(&mut probe_rng)).collect();
     for bits in [4u8, 6, 8, 10, 12, 14, 16] {
-        let plant = Relevelled {
-            inner: Domain::Pendulum.plant(),
+        let grid = ActionOptions {
             levels: vec![1 << bits],
-            schedule: bas_embedded::action::Schedule::Sequential,
+            ..ActionOptions::default()
         };
+        let plant = grid.apply(Domain::Pendulum.plant())?;
         let actions = 1usize << bits;
         let train = |method| {
             let cfg = TrainConfig::thesis(Domain::Pendulum, method);
             train_domain(
                 Domain::Pendulum,
-                &plant,
+                plant.as_ref(),
                 episodes,
                 seed,
                 &cfg,

@@ -3,7 +3,6 @@
 //! learned controller evaluated as the microcontroller runs it (bas-embedded's fixed point)
 //! and in f64.
 use crate::plant::options::ActionOptions;
-use bas_embedded::action::Schedule;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -231,11 +230,8 @@ fn run_one(
     let float = model.compile()?;
     // Exactly what the microcontroller runs: the exported blob, read back.
     let fixed = AnyPolicy::quantise(&float).map_err(|e| anyhow!("quantise: {e}"))?;
-    let mut buf = vec![0u8; 64 * 1024];
-    let n = fixed
-        .to_blob_with_tables(&mut buf)
-        .map_err(|e| anyhow!("blob: {e}"))?;
-    let controller = load_controller(&buf[..n])?;
+    let buf = crate::export::blob_bytes(&fixed, &model.actions)?;
+    let controller = load_controller(&buf)?;
     let test_seed = 7_000_000 + rep as u64;
     let rf = evaluate(
         plant,
@@ -243,7 +239,12 @@ fn run_one(
         cfg.eval_episodes,
         test_seed,
     );
-    let rd = evaluate(plant, &f64_controller(&float), cfg.eval_episodes, test_seed);
+    let rd = evaluate(
+        plant,
+        &f64_controller(&float, &model.actions),
+        cfg.eval_episodes,
+        test_seed,
+    );
     Ok(Run {
         method: tc.method.name().to_string(),
         episodes,
@@ -364,13 +365,7 @@ fn write(
         Axis::Steps => format!("online-{}", cfg.domain.plant().name()),
     };
     // Another action grid writes other files: `pendulum-levels-1000`, `bicycle-interleaved`.
-    if !cfg.actions.levels.is_empty() {
-        let l: Vec<String> = cfg.actions.levels.iter().map(u32::to_string).collect();
-        name.push_str(&format!("-levels-{}", l.join("x")));
-    }
-    if cfg.actions.schedule != Schedule::Sequential {
-        name.push_str("-interleaved");
-    }
+    name.push_str(&cfg.actions.file_suffix());
     let dir = &cfg.out;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let (x_name, x_label) = cfg.axis.names();
