@@ -176,7 +176,7 @@ fn f32_controller_agrees_with_f64_and_fixed_point_on_closed_loop_states() {
     let f32_ctl = |s: &[f64]| {
         let input: Vec<_> = s.iter().map(|&x| input_from_f64(x)).collect();
         let code = single.decide(&input).unwrap().codes[0];
-        vec![single.policy().action_value(0, code)]
+        vec![single.action_value(0, code)]
     };
     let report = evaluate(plant.as_ref(), &f32_ctl, 20, 7);
     println!("f32 controller: mean return {:.1}", report.mean_return);
