@@ -406,6 +406,34 @@ fn levels_and_schedules_on_the_command_line() {
         );
     }
 
+    // Listed values: `act` answers them, `inspect` lists them.
+    let five = ["--domain", "pendulum", "--episodes", "100", "--values=-50,-12,0,12,50"];
+    let blob = train_export_with(&dir, "p5", &five);
+    let text = ok(bin().arg("inspect").arg(&blob));
+    for want in ["5 levels (codes 0 to 4)", "3 comparisons", "listed values -50, -12, 0, 12, 50"] {
+        assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
+    }
+    let (fine, lines) = act(&blob, "0.05 0.1\n-0.3 0.2\n0 0\nnan inf\n0.4 2\n-0.4 -2\n");
+    assert!(fine);
+    for l in &lines {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        let k: usize = f[0].parse().unwrap();
+        let v: f64 = f[1].parse().unwrap();
+        assert_eq!(v, [-50.0, -12.0, 0.0, 12.0, 50.0][k], "{l}");
+    }
+    // A named spacing: the values are the rule's.
+    let cubic = ["--domain", "pendulum", "--episodes", "100", "--levels", "255", "--spacing", "cubic"];
+    let blob = train_export_with(&dir, "pcubic", &cubic);
+    assert!(ok(bin().arg("inspect").arg(&blob)).contains("cubic spacing"));
+    let (_, lines) = act(&blob, "0.05 0.1\n-0.3 0.2\n0 0\n");
+    for l in &lines {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        let k: f64 = f[0].parse().unwrap();
+        let v: f64 = f[1].parse().unwrap();
+        let s = 2.0 * k / 254.0 - 1.0;
+        assert!((v - 50.0 * (s + s * s * s) / 2.0).abs() < 1e-5, "{l}");
+    }
+
     let bike = [
         "--domain",
         "bicycle",
@@ -439,8 +467,27 @@ fn levels_and_schedules_on_the_command_line() {
         ),
         (
             vec!["--levels", "5,5"],
-            "2 counts for the pendulum plant's 1 action variables",
+            "--levels: 2 given for the pendulum plant's 1 action variables",
         ),
+        (
+            vec!["--values=-50,12,0,50"],
+            "--values: list 1: values: not strictly increasing: entry 2 (0) after 12",
+        ),
+        (
+            vec!["--values=-50,nan,50"],
+            "--values: list 1: values: entry 1 is NaN, not a finite number",
+        ),
+        (vec!["--values=7"], "--values: list 1: values: expected 2 to 65536 values, found 1"),
+        (vec!["--values=-1,x"], "--values: list 1, entry 1: \"x\" is not a number"),
+        (
+            vec!["--values=-1,1;-2,2"],
+            "--values: 2 list(s) for the pendulum plant's 1 action variables",
+        ),
+        (
+            vec!["--values=-1,1", "--levels", "5"],
+            "--values lists every level: give no --levels or --spacing with it",
+        ),
+        (vec!["--spacing", "zigzag"], "expected `even`, `cubic` or `logarithmic`"),
         (
             vec!["--schedule", "zigzag"],
             "expected `sequential` or `interleaved`",

@@ -342,26 +342,45 @@ mod tests {
     fn other_grids_round_trip_through_spec_and_csv() {
         use crate::plant::options::ActionOptions;
         let d = Domain::Bicycle;
-        let grid = ActionOptions {
-            levels: vec![3600, 5],
-            schedule: Schedule::Interleaved,
-            ..ActionOptions::default()
-        };
-        let plant = grid.apply(d.plant()).unwrap();
-        let data = collect_random(&plant, 10, 4);
-        assert!(data.iter().any(|t| t.codes[0] > 255));
-        let text = spec_for_domain(d, &plant, &data).unwrap();
-        assert!(
-            text.contains("levels = 3600") && text.contains("levels = 5"),
-            "{text}"
-        );
-        let spec = PlantSpec::parse(&text, Path::new("b.toml")).unwrap();
-        assert_eq!(spec.schedule, Schedule::Interleaved);
-        assert_eq!(spec.action_variables(), plant.action_variables());
-        let csv = transitions_csv(&plant, &data);
-        let (back, report) = read_transitions(&csv, Path::new("b.csv"), &spec).unwrap();
-        assert_eq!(back, data);
-        assert!(report.snapped.iter().all(|s| s.off_grid == 0));
+        let grids = [
+            (
+                ActionOptions {
+                    levels: vec![3600, 5],
+                    schedule: Schedule::Interleaved,
+                    ..ActionOptions::default()
+                },
+                ["levels = 3600", "levels = 5"],
+            ),
+            (
+                ActionOptions {
+                    values: Some("-2,-0.5,-0.1,0,0.1,0.5,2;-0.02,0,0.02".into()),
+                    ..ActionOptions::default()
+                },
+                ["values = [-2.0, -0.5, -0.1, 0.0, 0.1, 0.5, 2.0]", "values = [-0.02, 0.0, 0.02]"],
+            ),
+            (
+                ActionOptions {
+                    levels: vec![1000, 7],
+                    spacing: vec![Spacing::Logarithmic, Spacing::Cubic],
+                    ..ActionOptions::default()
+                },
+                ["spacing = \"logarithmic\"", "spacing = \"cubic\""],
+            ),
+        ];
+        for (grid, want) in grids {
+            let plant = grid.apply(d.plant()).unwrap();
+            let plant = plant.as_ref();
+            let data = collect_random(plant, 10, 4);
+            let text = spec_for_domain(d, plant, &data).unwrap();
+            assert!(want.iter().all(|w| text.contains(w)), "{text}");
+            let spec = PlantSpec::parse(&text, Path::new("b.toml")).unwrap();
+            assert_eq!(spec.schedule, grid.schedule);
+            assert_eq!(spec.action_variables(), plant.action_variables());
+            let csv = transitions_csv(plant, &data);
+            let (back, report) = read_transitions(&csv, Path::new("b.csv"), &spec).unwrap();
+            assert_eq!(back, data, "{grid:?}");
+            assert!(report.snapped.iter().all(|s| s.off_grid == 0));
+        }
     }
 
     #[test]
