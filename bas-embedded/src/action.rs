@@ -98,7 +98,7 @@ impl Spacing {
 }
 
 /// λ of [`Spacing::Logarithmic`]: `acosh 10 = ln(10 + √99)`.
-const LOG_LAMBDA: f64 = 2.993_222_846_126_380_7;
+const LOG_LAMBDA: f64 = 2.993_222_846_126_381;
 
 impl core::str::FromStr for Spacing {
     type Err = &'static str;
@@ -584,12 +584,19 @@ mod tests {
                 assert_eq!((v[0], v[n as usize - 1]), (-50.0, 50.0), "{spacing:?} {n}");
                 assert!(v.windows(2).all(|w| w[0] < w[1]), "{spacing:?} {n}");
                 for k in 0..n as usize {
-                    assert!((v[k] + v[n as usize - 1 - k]).abs() < 1e-9, "{spacing:?} {n} {k}");
+                    assert!(
+                        (v[k] + v[n as usize - 1 - k]).abs() < 1e-9,
+                        "{spacing:?} {n} {k}"
+                    );
                 }
                 if n == 1000 {
                     let (mid, end) = (v[500] - v[499], v[999] - v[998]);
                     let want = if spacing == Spacing::Cubic { 4.0 } else { 10.0 };
-                    assert!((end / mid / want - 1.0).abs() < 0.02, "{spacing:?} {}", end / mid);
+                    assert!(
+                        (end / mid / want - 1.0).abs() < 0.02,
+                        "{spacing:?} {}",
+                        end / mid
+                    );
                 }
             }
         }
@@ -600,6 +607,13 @@ mod tests {
             let rule = Spacing::Even.value(-50.0, 50.0, t).unwrap();
             assert!((rule - d.value(k).unwrap()).abs() < 1e-9);
         }
-        assert_eq!(Dimension { spacing: Spacing::Listed, ..d }.value(3), None);
+        assert_eq!(
+            Dimension {
+                spacing: Spacing::Listed,
+                ..d
+            }
+            .value(3),
+            None
+        );
     }
 }

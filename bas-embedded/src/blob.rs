@@ -78,7 +78,10 @@ pub(crate) fn check_listed<const D: usize>(
 }
 
 /// The listed values of a loaded blob: the last [`listed_len`] bytes of its payload.
-pub(crate) fn listed_values<'a, const D: usize>(blob: &'a [u8], action: &ActionSpace<D>) -> &'a [u8] {
+pub(crate) fn listed_values<'a, const D: usize>(
+    blob: &'a [u8],
+    action: &ActionSpace<D>,
+) -> &'a [u8] {
     let end = Header::read(blob).map_or(0, |h| HEADER_LEN.saturating_add(h.payload_len as usize));
     blob.get(end.saturating_sub(listed_len(action))..end)
         .unwrap_or(&[])
@@ -99,7 +102,9 @@ pub(crate) fn listed_value<const D: usize>(
         .map(|d| d.levels as usize)
         .sum();
     let max = action.dims.get(dim).map_or(0, |d| d.max_code());
-    let at = before.saturating_add(usize::from(code.min(max))).saturating_mul(4);
+    let at = before
+        .saturating_add(usize::from(code.min(max)))
+        .saturating_mul(4);
     f32::from_bits(le32(values, at))
 }
 /// Header size in bytes.

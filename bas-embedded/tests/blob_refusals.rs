@@ -22,9 +22,7 @@ fn blob(s: usize, dims: usize, centres: &[usize]) -> Vec<u8> {
     let n = features.len();
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {
-            dims: (0..dims)
-                .map(|_| Dimension::even(-1.0, 1.0, 256))
-                .collect(),
+            dims: (0..dims).map(|_| Dimension::even(-1.0, 1.0, 256)).collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
         },
         search: Search::BinaryV,

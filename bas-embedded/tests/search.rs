@@ -33,9 +33,7 @@ fn peaked(levels: u32, t: f64, search: Search) -> P64 {
     };
     Policy::from_parts(PolicyParts {
         action: ActionSpace {
-            dims: [Dimension::even(-1.0, 1.0, levels)]
-            .into_iter()
-            .collect(),
+            dims: [Dimension::even(-1.0, 1.0, levels)].into_iter().collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
         },
         search,

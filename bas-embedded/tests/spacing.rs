@@ -97,14 +97,21 @@ fn listed_values_read_back_and_change_no_decision() {
     let c = AnyController::from_blob(&blob).unwrap();
     let got: Vec<f64> = (0..5).map(|k| c.action_value(0, k)).collect();
     assert_eq!(got, [-50.0, -12.0, 0.0, 12.0, 50.0]);
-    assert_eq!(c.action_value(0, 9), 50.0, "past the largest code reads the largest");
+    assert_eq!(
+        c.action_value(0, 9),
+        50.0,
+        "past the largest code reads the largest"
+    );
     assert!(c.action_value(1, 0).is_nan());
     // Same weights, evenly spaced: the same codes for every state.
     let even = write(&policy(Dimension::even(-50.0, 50.0, 5)), &[]).unwrap();
     let e = AnyController::from_blob(&even).unwrap();
     let (a, b) = (codes(&c), codes(&e));
     assert_eq!(a, b);
-    assert!(a.iter().any(|&k| k != a[0]), "a policy that always says one code");
+    assert!(
+        a.iter().any(|&k| k != a[0]),
+        "a policy that always says one code"
+    );
     assert_eq!(e.action_value(0, 1), -25.0);
     // The owned loader reads the same policy.
     assert_eq!(AnyPolicy::from_blob(&blob).unwrap(), *c.policy());
@@ -131,14 +138,13 @@ fn named_spacings_are_computed_not_stored() {
 #[test]
 fn bad_listed_values_are_refused() {
     let p = policy(listed());
-    let values = Error::Invalid(
-        "action: listed values not finite and strictly increasing from min to max",
-    );
+    let values =
+        Error::Invalid("action: listed values not finite and strictly increasing from min to max");
     let count = Error::Invalid("payload: not the listed values of the dimensions after the policy");
     // At writing.
-    assert_eq!(write(&p, &[]), Err(count.clone()));
-    assert_eq!(write(&p, &[&FIVE[..4]]), Err(count.clone()));
-    assert_eq!(write(&p, &[&FIVE, &FIVE]), Err(count.clone()));
+    assert_eq!(write(&p, &[]), Err(count));
+    assert_eq!(write(&p, &[&FIVE[..4]]), Err(count));
+    assert_eq!(write(&p, &[&FIVE, &FIVE]), Err(count));
     for bad in [
         [-50.0, 12.0, 0.0, 12.0, 50.0],
         [-50.0, -12.0, -12.0, 12.0, 50.0],
@@ -146,7 +152,7 @@ fn bad_listed_values_are_refused() {
         [-49.0, -12.0, 0.0, 12.0, 50.0],
         [-50.0, -12.0, 0.0, 12.0, 51.0],
     ] {
-        assert_eq!(write(&p, &[&bad]), Err(values.clone()), "{bad:?}");
+        assert_eq!(write(&p, &[&bad]), Err(values), "{bad:?}");
     }
     // In a blob whose CRC was made to match: by both loaders.
     let good = write(&p, &[&FIVE]).unwrap();
@@ -155,8 +161,8 @@ fn bad_listed_values_are_refused() {
         let mut b = good.clone();
         b[at + 4 * k..at + 4 * k + 4].copy_from_slice(&v.to_le_bytes());
         reseal(&mut b);
-        assert_eq!(AnyController::from_blob(&b).err(), Some(values.clone()), "{k} {v}");
-        assert_eq!(AnyPolicy::from_blob(&b).err(), Some(values.clone()), "{k} {v}");
+        assert_eq!(AnyController::from_blob(&b).err(), Some(values), "{k} {v}");
+        assert_eq!(AnyPolicy::from_blob(&b).err(), Some(values), "{k} {v}");
     }
     // A policy that says "listed" with its values cut off (payload shortened, resealed).
     let mut b = good[..at].to_vec();
@@ -164,7 +170,7 @@ fn bad_listed_values_are_refused() {
     let n = u32::from_le_bytes(b[12..16].try_into().unwrap()) - 20;
     b[12..16].copy_from_slice(&n.to_le_bytes());
     reseal(&mut b);
-    assert_eq!(AnyController::from_blob(&b).err(), Some(count.clone()));
+    assert_eq!(AnyController::from_blob(&b).err(), Some(count));
     assert_eq!(AnyPolicy::from_blob(&b).err(), Some(count));
 }
 
@@ -190,5 +196,8 @@ fn version_2_blobs_load_evenly_spaced() {
     assert_eq!(old.action_space().dims[0].spacing, Spacing::Even);
     // And a firmware's build script rewrites it as the current version, byte for byte.
     let mut buf = vec![0u8; 8192];
-    assert_eq!(bas_embedded::embed::current(&v2, &mut buf).unwrap(), &v3[..]);
+    assert_eq!(
+        bas_embedded::embed::current(&v2, &mut buf).unwrap(),
+        &v3[..]
+    );
 }

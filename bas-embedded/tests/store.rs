@@ -19,9 +19,7 @@ fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
     let n = features.len();
     let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
         action: ActionSpace {
-            dims: [Dimension::even(-1.0, 1.0, 256)]
-            .into_iter()
-            .collect(),
+            dims: [Dimension::even(-1.0, 1.0, 256)].into_iter().collect(),
             schedule: bas_embedded::action::Schedule::Sequential,
         },
         search: Search::BinaryV,

@@ -407,10 +407,20 @@ fn levels_and_schedules_on_the_command_line() {
     }
 
     // Listed values: `act` answers them, `inspect` lists them.
-    let five = ["--domain", "pendulum", "--episodes", "100", "--values=-50,-12,0,12,50"];
+    let five = [
+        "--domain",
+        "pendulum",
+        "--episodes",
+        "100",
+        "--values=-50,-12,0,12,50",
+    ];
     let blob = train_export_with(&dir, "p5", &five);
     let text = ok(bin().arg("inspect").arg(&blob));
-    for want in ["5 levels (codes 0 to 4)", "3 comparisons", "listed values -50, -12, 0, 12, 50"] {
+    for want in [
+        "5 levels (codes 0 to 4)",
+        "3 comparisons",
+        "listed values -50, -12, 0, 12, 50",
+    ] {
         assert!(text.contains(want), "inspect lacks {want:?}:\n{text}");
     }
     let (fine, lines) = act(&blob, "0.05 0.1\n-0.3 0.2\n0 0\nnan inf\n0.4 2\n-0.4 -2\n");
@@ -422,7 +432,16 @@ fn levels_and_schedules_on_the_command_line() {
         assert_eq!(v, [-50.0, -12.0, 0.0, 12.0, 50.0][k], "{l}");
     }
     // A named spacing: the values are the rule's.
-    let cubic = ["--domain", "pendulum", "--episodes", "100", "--levels", "255", "--spacing", "cubic"];
+    let cubic = [
+        "--domain",
+        "pendulum",
+        "--episodes",
+        "100",
+        "--levels",
+        "255",
+        "--spacing",
+        "cubic",
+    ];
     let blob = train_export_with(&dir, "pcubic", &cubic);
     assert!(ok(bin().arg("inspect").arg(&blob)).contains("cubic spacing"));
     let (_, lines) = act(&blob, "0.05 0.1\n-0.3 0.2\n0 0\n");
@@ -477,8 +496,14 @@ fn levels_and_schedules_on_the_command_line() {
             vec!["--values=-50,nan,50"],
             "--values: list 1: values: entry 1 is NaN, not a finite number",
         ),
-        (vec!["--values=7"], "--values: list 1: values: expected 2 to 65536 values, found 1"),
-        (vec!["--values=-1,x"], "--values: list 1, entry 1: \"x\" is not a number"),
+        (
+            vec!["--values=7"],
+            "--values: list 1: values: expected 2 to 65536 values, found 1",
+        ),
+        (
+            vec!["--values=-1,x"],
+            "--values: list 1, entry 1: \"x\" is not a number",
+        ),
         (
             vec!["--values=-1,1;-2,2"],
             "--values: 2 list(s) for the pendulum plant's 1 action variables",
@@ -487,7 +512,10 @@ fn levels_and_schedules_on_the_command_line() {
             vec!["--values=-1,1", "--levels", "5"],
             "--values lists every level: give no --levels or --spacing with it",
         ),
-        (vec!["--spacing", "zigzag"], "expected `even`, `cubic` or `logarithmic`"),
+        (
+            vec!["--spacing", "zigzag"],
+            "expected `even`, `cubic` or `logarithmic`",
+        ),
         (
             vec!["--schedule", "zigzag"],
             "expected `sequential` or `interleaved`",

@@ -98,7 +98,9 @@ fn blob(p: &AnyPolicy) -> std::vec::Vec<u8> {
 /// A blob with at most `node_bytes` of node tables.
 fn blob_with(p: &AnyPolicy, node_bytes: usize) -> std::vec::Vec<u8> {
     let mut buf = vec![0u8; 64 * 1024];
-    let n = p.to_blob_with_node_bytes(&[], node_bytes, &mut buf).unwrap();
+    let n = p
+        .to_blob_with_node_bytes(&[], node_bytes, &mut buf)
+        .unwrap();
     buf.truncate(n);
     buf
 }

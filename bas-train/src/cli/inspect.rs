@@ -30,7 +30,11 @@ pub fn run(args: &InspectArgs) -> Result<()> {
     let controller = bas_embedded::AnyController::from_blob(&bytes).ok();
     for (j, d) in policy.action().dims.iter().enumerate() {
         let values: Vec<f64> = (0..d.levels)
-            .map(|k| controller.as_ref().map_or(f64::NAN, |c| c.action_value(j, k as u16)))
+            .map(|k| {
+                controller
+                    .as_ref()
+                    .map_or(f64::NAN, |c| c.action_value(j, k as u16))
+            })
             .collect();
         let steps = values.windows(2).map(|w| w[1] - w[0]);
         let (small, large) = steps.fold((f64::INFINITY, 0.0f64), |(a, b), s| (a.min(s), b.max(s)));
@@ -38,7 +42,11 @@ pub fn run(args: &InspectArgs) -> Result<()> {
             Spacing::Even => format!("step {}", (d.max - d.min) / f32::from(d.max_code())),
             Spacing::Listed if values.len() <= 16 => format!(
                 "listed values {}",
-                values.iter().map(|v| format!("{v}")).collect::<Vec<_>>().join(", ")
+                values
+                    .iter()
+                    .map(|v| format!("{v}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
             s => format!("{} spacing, steps {small:.6} to {large:.6}", s.name()),
         };

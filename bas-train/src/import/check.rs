@@ -355,36 +355,73 @@ mod tests {
         let e = err(&good.replace("levels = 256\n", ""));
         assert!(e.contains("missing `levels = N`"), "{e}");
         // Listed values and spacings, each error at the offending entry or field.
-        let listed = good.replace("levels = 256\n", "").replace("min = -50.0\nmax = 50.0\n", "");
-        assert!(listed.len() < good.len() - 20, "the fixture's action table moved");
-        let with = |v: &str| listed.replace("column = \"force\"\n", &format!("column = \"force\"\n{v}\n"));
+        let listed = good
+            .replace("levels = 256\n", "")
+            .replace("min = -50.0\nmax = 50.0\n", "");
+        assert!(
+            listed.len() < good.len() - 20,
+            "the fixture's action table moved"
+        );
+        let with = |v: &str| {
+            listed.replace(
+                "column = \"force\"\n",
+                &format!("column = \"force\"\n{v}\n"),
+            )
+        };
         let ok = PlantSpec::parse(&with("values = [-50, -12, 0, 12, 50]"), Path::new("p.toml"));
         let vars = ok.unwrap().action_variables();
         assert_eq!(vars[0].values, [-50.0, -12.0, 0.0, 12.0, 50.0]);
         for (values, want, column) in [
-            ("values = [-50, 12, 0, 50]", "values: not strictly increasing: entry 2 (0) after 12", 20),
-            ("values = [-50, nan, 50]", "values: entry 1 is NaN, not a finite number", 16),
-            ("values = [-50, 12, inf]", "values: entry 2 is inf, not a finite number", 20),
-            ("values = [3]", "values: expected 2 to 65536 values, found 1", 10),
+            (
+                "values = [-50, 12, 0, 50]",
+                "values: not strictly increasing: entry 2 (0) after 12",
+                20,
+            ),
+            (
+                "values = [-50, nan, 50]",
+                "values: entry 1 is NaN, not a finite number",
+                16,
+            ),
+            (
+                "values = [-50, 12, inf]",
+                "values: entry 2 is inf, not a finite number",
+                20,
+            ),
+            (
+                "values = [3]",
+                "values: expected 2 to 65536 values, found 1",
+                10,
+            ),
         ] {
             let text = with(values);
             let e = err(&text);
             let line = text.lines().position(|l| l.starts_with("values")).unwrap() + 1;
             assert!(
-                e.starts_with(&format!("p.toml:{line}:{column}: action \"force [N]\": {want}")),
+                e.starts_with(&format!(
+                    "p.toml:{line}:{column}: action \"force [N]\": {want}"
+                )),
                 "{values}: {e}"
             );
         }
         let e = err(&with("values = [-1, 1]\nlevels = 2"));
-        assert!(e.contains("`values` lists every level: give no `levels` with it"), "{e}");
+        assert!(
+            e.contains("`values` lists every level: give no `levels` with it"),
+            "{e}"
+        );
         let e = err(&good.replace("levels = 256", "levels = 256\nspacing = \"zigzag\""));
-        assert!(e.contains("spacing: expected `even`, `cubic` or `logarithmic`"), "{e}");
+        assert!(
+            e.contains("spacing: expected `even`, `cubic` or `logarithmic`"),
+            "{e}"
+        );
         let cubic = PlantSpec::parse(
             &good.replace("levels = 256", "levels = 1000\nspacing = \"cubic\""),
             Path::new("p.toml"),
         );
         let var = &cubic.unwrap().action_variables()[0];
-        assert_eq!((var.levels, var.spacing), (1000, bas_embedded::action::Spacing::Cubic));
+        assert_eq!(
+            (var.levels, var.spacing),
+            (1000, bas_embedded::action::Spacing::Cubic)
+        );
         let e = err(&listed);
         assert!(e.contains("missing `min`"), "{e}");
         let e = err(&format!("schedule = \"zigzag\"\n{good}"));

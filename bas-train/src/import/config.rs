@@ -14,11 +14,7 @@ use crate::train::{Formulation, TrainConfig};
 impl PlantSpec {
     /// The action variables of the model.
     pub fn action_variables(&self) -> Vec<ActionVariable> {
-        self.action
-            .get_ref()
-            .iter()
-            .map(|a| a.variable())
-            .collect()
+        self.action.get_ref().iter().map(|a| a.variable()).collect()
     }
 
     /// The training configuration the spec describes.

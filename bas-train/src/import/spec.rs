@@ -250,8 +250,8 @@ impl ActionSpec {
             }
         }
         let levels = self.levels.as_ref().map(|l| *l.get_ref());
-        let levels = crate::plant::levels_of(levels, self.bits.as_ref().map(|b| *b.get_ref()))
-            .unwrap_or(0);
+        let levels =
+            crate::plant::levels_of(levels, self.bits.as_ref().map(|b| *b.get_ref())).unwrap_or(0);
         let get = |x: &Option<Spanned<f64>>| x.as_ref().map_or(f64::NAN, |x| *x.get_ref());
         ActionVariable {
             spacing: self.spacing().unwrap_or_default(),
@@ -263,7 +263,9 @@ impl ActionSpec {
     pub fn spacing(&self) -> Result<bas_embedded::action::Spacing, &'static str> {
         self.spacing
             .as_ref()
-            .map_or(Ok(bas_embedded::action::Spacing::Even), |s| s.get_ref().parse())
+            .map_or(Ok(bas_embedded::action::Spacing::Even), |s| {
+                s.get_ref().parse()
+            })
     }
 }
 

@@ -284,9 +284,18 @@ mod tests {
             e(&[0.0, 2.0, 1.0]),
             "values: not strictly increasing: entry 2 (1) after 2"
         );
-        assert_eq!(e(&[0.0, 0.0]), "values: not strictly increasing: entry 1 (0) after 0");
-        assert_eq!(e(&[0.0, f64::NAN]), "values: entry 1 is NaN, not a finite number within ±1e30");
-        assert_eq!(e(&[f64::INFINITY, 1.0]), "values: entry 0 is inf, not a finite number within ±1e30");
+        assert_eq!(
+            e(&[0.0, 0.0]),
+            "values: not strictly increasing: entry 1 (0) after 0"
+        );
+        assert_eq!(
+            e(&[0.0, f64::NAN]),
+            "values: entry 1 is NaN, not a finite number within ±1e30"
+        );
+        assert_eq!(
+            e(&[f64::INFINITY, 1.0]),
+            "values: entry 0 is inf, not a finite number within ±1e30"
+        );
         assert!(e(&[1.0, 1.0 + 1e-12]).contains("same in the blob's f32"));
         assert!(check_values(&[-50.0, -12.0, 0.0, 12.0, 50.0]).is_ok());
     }
@@ -299,10 +308,15 @@ mod tests {
         let json = serde_json::to_string(&v).unwrap();
         assert_eq!(serde_json::from_str::<ActionVariable>(&json).unwrap(), v);
         let bad = json.replace("\"max\":5.0", "\"max\":6.0");
-        let e = serde_json::from_str::<ActionVariable>(&bad).unwrap_err().to_string();
+        let e = serde_json::from_str::<ActionVariable>(&bad)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("disagree"), "{e}");
         let even = ActionVariable::new("u", -1.0, 1.0, 256);
         let json = serde_json::to_string(&even).unwrap();
-        assert!(!json.contains("spacing") && !json.contains("values"), "{json}");
+        assert!(
+            !json.contains("spacing") && !json.contains("values"),
+            "{json}"
+        );
     }
 }

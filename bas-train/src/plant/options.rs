@@ -104,7 +104,9 @@ impl ActionOptions {
         }
         if let Some(text) = &self.values {
             if !self.levels.is_empty() || !self.spacing.is_empty() {
-                return Err("--values lists every level: give no --levels or --spacing with it".into());
+                return Err(
+                    "--values lists every level: give no --levels or --spacing with it".into(),
+                );
             }
             let lists: Vec<&str> = text.split(';').collect();
             if lists.len() != n {
@@ -124,7 +126,10 @@ impl ActionOptions {
                         .enumerate()
                         .map(|(i, x)| {
                             x.trim().parse::<f64>().map_err(|_| {
-                                format!("--values: list {}, entry {i}: {x:?} is not a number", j + 1)
+                                format!(
+                                    "--values: list {}, entry {i}: {x:?} is not a number",
+                                    j + 1
+                                )
                             })
                         })
                         .collect::<Result<Vec<f64>, String>>()?;
@@ -160,7 +165,10 @@ impl ActionOptions {
             name.push_str(&format!("-{}", s.name()));
         }
         if let Some(v) = &self.values {
-            let counts: Vec<String> = v.split(';').map(|l| l.split(',').count().to_string()).collect();
+            let counts: Vec<String> = v
+                .split(';')
+                .map(|l| l.split(',').count().to_string())
+                .collect();
             name.push_str(&format!("-values-{}", counts.join("x")));
         }
         if self.schedule != Schedule::Sequential {
