@@ -8,6 +8,11 @@
 //! multiply and a shift, no division (`SetDutyCycle::set_duty_cycle_fraction` divides, and
 //! a division by a runtime value is a panic path).
 //!
+//! The scale maps a code's *place*: it is the actuator's value on an evenly spaced
+//! dimension only. For a cubic, logarithmic or listed dimension drive the actuator with the
+//! code's value ([`Controller::action_value`](crate::Controller::action_value)) or a table of
+//! your own.
+//!
 //! ```
 //! use bas_embedded::{action::Dimension, pwm::DutyScale};
 //! let force = Dimension::even(-50.0, 50.0, 256);
