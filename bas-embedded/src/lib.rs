@@ -84,6 +84,7 @@ pub mod policy;
 pub mod pwm;
 pub mod quantise;
 pub mod search;
+mod spacing;
 #[cfg(feature = "store")]
 pub mod store;
 // A build without the Gaussian, or without factor tables, leaves parts of the fast path unused.

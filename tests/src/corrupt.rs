@@ -6,7 +6,7 @@
 //! check's (the blob is then shorter or longer than its header says), anywhere else (the
 //! counts, the payload, the trailer, the CRC itself) the CRC's. A truncation is always the
 //! length check's.
-use bas_embedded::blob::{CRC_LEN, HEADER_LEN};
+use bas_embedded::blob::{CRC_LEN, FORMAT_VERSION, HEADER_LEN, OLDEST_FORMAT_VERSION};
 use bas_embedded::Error;
 
 /// The check that must refuse a corrupted blob.
@@ -44,7 +44,18 @@ impl Check {
     pub fn of_flip(blob: &[u8], byte: usize, bit: u8) -> Check {
         match byte {
             0..4 => Check::Magic,
-            4..6 => Check::Version,
+            4..6 => {
+                // A flip that lands on another version this build reads (3 → 2, say) is
+                // the CRC's to catch.
+                let mut c = blob.to_vec();
+                c[byte] ^= 1 << bit;
+                let v = u16::from_le_bytes([c[4], c[5]]);
+                if (OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&v) {
+                    Check::Crc
+                } else {
+                    Check::Version
+                }
+            }
             10..16 => {
                 let mut c = blob.to_vec();
                 c[byte] ^= 1 << bit;

@@ -5,6 +5,7 @@ use std::sync::OnceLock;
 
 use bas_e2e::corrupt::assert_every_corruption_refused;
 use bas_e2e::fuzz::{blob_case, Mutator, Stats};
+use bas_embedded::blob::{FORMAT_VERSION, OLDEST_FORMAT_VERSION};
 use bas_embedded::{AnyPolicy, BicyclePolicy, Error, Kernel, PendulumPolicy};
 use bas_train::export::export;
 use bas_train::plant::Domain;
@@ -85,8 +86,14 @@ fn walk(b: &[u8]) {
     let by_any = assert_every_corruption_refused(b, |c| AnyPolicy::from_blob(c).map(|_| ()));
     assert_eq!(by_bicycle, by_any);
     eprintln!("refused by magic, version, length, CRC: {by_any:?}");
-    // Every flip past the header's first six bytes that is not in a length is the CRC's.
-    assert_eq!(by_any[3], 8 * (b.len() - 6 - 6));
+    // Every flip past the header's first six bytes that is not in a length is the CRC's,
+    // and so is a version flip onto another readable version (3 → 2, 3 → 1).
+    let readable = (0..16)
+        .map(|bit| u16::from_le_bytes([b[4], b[5]]) ^ (1 << bit))
+        .filter(|v| (OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(v))
+        .count();
+    assert_eq!(by_any[3], 8 * (b.len() - 6 - 6) + readable);
+    assert_eq!(by_any[1], 16 - readable);
 }
 
 #[test]
