@@ -22,8 +22,10 @@ pub enum Spacing {
     /// `c + r (s + s³) / 2` for the evenly spaced `s` in `[-1, 1]` (c the middle, r half the
     /// range), so the steps at the ends are 4 times those at the middle.
     Cubic,
-    /// Steps that grow geometrically from the middle of the range to its ends, 10 times
-    /// larger there: `c + r sinh(λ s) / sinh(λ)` with `cosh λ = 10`.
+    /// Steps that grow geometrically from the middle of the range to its ends, 4 times
+    /// larger there: `c + r sinh(λ s) / sinh(λ)` with `cosh λ = 4`. (The learner sees a
+    /// code's place, so a spacing bends the value function it must learn: a gentle ratio,
+    /// the README shows what a steeper one does.)
     Logarithmic,
     /// Listed values, strictly increasing, `min` the first and `max` the last (gears, valve
     /// positions, an uneven set a designer chose). The blob carries them after the policy;
@@ -54,7 +56,7 @@ impl Spacing {
     /// assert_eq!(Spacing::Even.value(-50.0, 50.0, 0.25), Some(-25.0));
     /// assert_eq!(Spacing::Cubic.value(-50.0, 50.0, 0.5), Some(0.0));
     /// assert_eq!(Spacing::Cubic.value(-50.0, 50.0, 1.0), Some(50.0));
-    /// assert!(Spacing::Logarithmic.value(-50.0, 50.0, 0.75).unwrap() < 25.0 / 2.0);
+    /// assert!(Spacing::Logarithmic.value(-50.0, 50.0, 0.75).unwrap() < 16.0);
     /// assert_eq!(Spacing::Listed.value(-50.0, 50.0, 0.5), None);
     /// ```
     pub fn value(self, min: f64, max: f64, t: f64) -> Option<f64> {
@@ -72,8 +74,8 @@ impl Spacing {
     }
 }
 
-/// λ of [`Spacing::Logarithmic`]: `acosh 10 = ln(10 + √99)`.
-const LOG_LAMBDA: f64 = 2.993_222_846_126_381;
+/// λ of [`Spacing::Logarithmic`]: `acosh 4 = ln(4 + √15)`.
+const LOG_LAMBDA: f64 = 2.063_437_068_895_560_6;
 
 impl core::str::FromStr for Spacing {
     type Err = &'static str;
@@ -152,7 +154,7 @@ mod tests {
                 }
                 if n == 1000 {
                     let (mid, end) = (v[500] - v[499], v[999] - v[998]);
-                    let want = if spacing == Spacing::Cubic { 4.0 } else { 10.0 };
+                    let want = 4.0;
                     assert!(
                         (end / mid / want - 1.0).abs() < 0.02,
                         "{spacing:?} {}",

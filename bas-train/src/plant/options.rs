@@ -56,7 +56,8 @@ pub struct ActionOptions {
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub levels: Vec<u32>,
     /// How the levels lie over the range: even, cubic (4x finer at the middle than at the
-    /// ends) or logarithmic (10x); one for every variable, or one per variable.
+    /// ends; the steps grow with the square of the distance from the middle) or logarithmic
+    /// (4x, growing geometrically); one for every variable, or one per variable.
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub spacing: Vec<Spacing>,
     /// The levels as values, strictly increasing, comma-separated; one list per action
