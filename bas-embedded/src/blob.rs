@@ -35,56 +35,44 @@ pub const FORMAT_VERSION: u16 = 3;
 /// firmware's build script rewrites an older blob it embeds with `embed::current`).
 pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "format-v1") { 1 } else { 2 };
 
-/// Bytes of listed values that follow the policy in the payload: 4 per level of every
-/// listed dimension.
-pub(crate) fn listed_len<const D: usize>(action: &ActionSpace<D>) -> usize {
-    action
-        .dims
-        .iter()
-        .filter(|d| d.spacing == Spacing::Listed)
-        .map(|d| d.levels as usize)
-        .sum::<usize>()
-        .saturating_mul(4)
-}
-
-/// Refuse listed values that are not `levels` finite f32 per listed dimension, strictly
-/// increasing from the dimension's `min` to its `max` (`values` is exactly what follows the
-/// policy in the payload).
+/// Refuse what follows the policy in the payload unless it is `levels` f32 values per
+/// listed dimension; with the feature `host`, also values that are not finite and strictly
+/// increasing from the dimension's `min` to its `max`. (A firmware never computes with the
+/// values, and the CRC vouches that they are the exporter's, which checked them: it leaves
+/// that loop out.) Integer operations only: a float compare links a library routine on
+/// Cortex-M.
+#[inline(never)]
 pub(crate) fn check_listed<const D: usize>(
     action: &ActionSpace<D>,
     values: &[u8],
 ) -> Result<(), Error> {
-    if values.len() != listed_len(action) {
-        return Err(Error::Invalid(
-            "payload: not the listed values of the dimensions after the policy",
-        ));
+    let listed = action.dims.iter().filter(|d| d.spacing == Spacing::Listed);
+    let count: usize = listed.clone().map(|d| d.levels as usize).sum();
+    if values.len() != count.wrapping_mul(4) {
+        return Err(Error::Invalid("payload: bytes after the policy"));
     }
-    let mut at = 0usize;
-    for d in action.dims.iter().filter(|d| d.spacing == Spacing::Listed) {
-        let mut last = f32::NEG_INFINITY;
-        for k in 0..d.levels {
-            let v = f32::from_bits(le32(values, at));
-            at = at.saturating_add(4);
-            let end_ok = (k != 0 || v == d.min) && (k != d.levels.wrapping_sub(1) || v == d.max);
-            if !v.is_finite() || v <= last || !end_ok {
-                return Err(Error::Invalid(
-                    "action: listed values not finite and strictly increasing from min to max",
-                ));
+    #[cfg(feature = "host")]
+    {
+        let mut words = values.chunks_exact(4).map(|w| le32(w, 0));
+        for d in listed {
+            // The values in f32's total order as integers, so that "increasing" is a compare.
+            let mut last = i32::MIN;
+            for k in 0..d.levels {
+                let bits = words.next().unwrap_or(u32::MAX);
+                let key = (bits ^ ((((bits as i32) >> 31) as u32) >> 1)) as i32;
+                let finite = (bits >> 23) & 0xFF != 0xFF;
+                let first = k != 0 || bits == d.min.to_bits();
+                let last_ok = k != d.levels.wrapping_sub(1) || bits == d.max.to_bits();
+                if !(finite && key > last && first && last_ok) {
+                    return Err(Error::Invalid(
+                        "action: listed values not increasing from min to max",
+                    ));
+                }
+                last = key;
             }
-            last = v;
         }
     }
     Ok(())
-}
-
-/// The listed values of a loaded blob: the last [`listed_len`] bytes of its payload.
-pub(crate) fn listed_values<'a, const D: usize>(
-    blob: &'a [u8],
-    action: &ActionSpace<D>,
-) -> &'a [u8] {
-    let end = Header::read(blob).map_or(0, |h| HEADER_LEN.saturating_add(h.payload_len as usize));
-    blob.get(end.saturating_sub(listed_len(action))..end)
-        .unwrap_or(&[])
 }
 
 /// Value `code` of listed dimension `dim` of `action`, from its `values`.
@@ -324,7 +312,6 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
         let (policy, rest): (Self, &[u8]) =
             postcard::take_from_bytes(payload).map_err(|_| Error::Decode)?;
-        check_listed(&policy.action, rest)?;
         if usize::from(policy.state_len) != usize::from(header.state_len)
             || policy.action.dims.len() != usize::from(header.action_dims)
             || policy.weights.len() != usize::from(header.weights)
@@ -332,6 +319,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             return Err(Error::Invalid("header: counts differ from the payload"));
         }
         policy.validate()?;
+        check_listed(&policy.action, rest)?;
         Ok(policy)
     }
 

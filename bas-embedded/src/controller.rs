@@ -81,8 +81,10 @@ pub struct Controller<'a, const S: usize, const D: usize, const F: usize, A: Ari
     policy: Policy<A, S, D, F>,
     /// The blob's tables (fixed point only: empty in an f32 controller).
     tables: Tables<'a>,
-    /// The listed values of the blob's dimensions (in place, in the blob).
-    values: &'a [u8],
+    /// The listed values of the blob's dimensions (in place, in the blob). An `Option` so
+    /// that an unloaded controller is all zeros: a `static` of it then sits in `.bss`, not
+    /// in `.data` with an image in flash (an empty slice's pointer is not null).
+    values: Option<&'a [u8]>,
     path: DecisionPath,
 }
 
@@ -120,7 +122,7 @@ impl<const S: usize, const D: usize, const F: usize, A: Arith> Controller<'_, S,
     pub fn action_value(&self, dim: usize, code: u16) -> f64 {
         match self.policy.action.dims.get(dim) {
             Some(d) if d.spacing == crate::action::Spacing::Listed => f64::from(
-                crate::blob::listed_value(&self.policy.action, self.values, dim, code),
+                crate::blob::listed_value(&self.policy.action, self.values.unwrap_or(&[]), dim, code),
             ),
             _ => self.policy.action_value(dim, code),
         }
@@ -140,7 +142,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         Controller {
             policy: Policy::<Fixed, S, D, F>::EMPTY,
             tables: Tables::EMPTY,
-            values: &[],
+            values: None,
             path: DecisionPath::Unloaded,
         }
     }
@@ -159,13 +161,14 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         self.path = DecisionPath::Unloaded;
         // (Each result is returned as it is, not rebuilt from its error: on Cortex-M0 that
         // move links a memory-copy routine.)
-        let loaded = self.policy.load_blob(blob);
-        if loaded.is_err() {
-            self.tables.clear();
-            self.values = &[];
-            return loaded;
+        self.values = None;
+        match self.policy.load_blob_values(blob) {
+            Ok(values) => self.values = Some(values),
+            Err(e) => {
+                self.tables.clear();
+                return Err(e);
+            }
         }
-        self.values = crate::blob::listed_values(blob, &self.policy.action);
         let read = self.read_tables(blob);
         if read.is_err() {
             self.path = DecisionPath::Unloaded;
@@ -392,7 +395,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F,
         Controller {
             policy: Policy::<F32, S, D, F>::EMPTY,
             tables: Tables::EMPTY,
-            values: &[],
+            values: None,
             path: DecisionPath::Unloaded,
         }
     }
@@ -412,7 +415,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F,
     pub fn load(&mut self, blob: &'a [u8]) -> Result<(), Error> {
         self.path = DecisionPath::Unloaded;
         let mut fixed = Policy::<Fixed, S, D, F>::EMPTY;
-        fixed.load_blob(blob)?;
+        let values = fixed.load_blob_values(blob)?;
         if !cfg!(feature = "general-search") {
             return Err(Error::Invalid(
                 "blob: an f32 controller decides by the general search, which this build \
@@ -420,7 +423,7 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F,
             ));
         }
         fixed.to_f32_into(&mut self.policy);
-        self.values = crate::blob::listed_values(blob, &self.policy.action);
+        self.values = Some(values);
         self.path = DecisionPath::General;
         Ok(())
     }

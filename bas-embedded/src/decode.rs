@@ -95,6 +95,12 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     /// errors, the same policy, but no copy of the policy on the stack (for a `static` on a
     /// microcontroller). On `Err`, `self` is left empty.
     pub fn load_blob(&mut self, blob: &[u8]) -> Result<(), Error> {
+        self.load_blob_values(blob).map(|_| ())
+    }
+
+    /// [`load_blob`](Self::load_blob), returning the listed values that follow the policy
+    /// (in place, in `blob`; empty when no dimension is listed).
+    pub(crate) fn load_blob_values<'b>(&mut self, blob: &'b [u8]) -> Result<&'b [u8], Error> {
         let result = self.load_blob_inner(blob);
         if result.is_err() {
             self.clear();
@@ -127,7 +133,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         self.weight_exp = 0;
     }
 
-    fn load_blob_inner(&mut self, blob: &[u8]) -> Result<(), Error> {
+    fn load_blob_inner<'b>(&mut self, blob: &'b [u8]) -> Result<&'b [u8], Error> {
         let header = check_blob::<S, D, F>(blob)?;
         let end = HEADER_LEN.saturating_add(header.payload_len as usize);
         let payload = blob.get(HEADER_LEN..end).ok_or(Error::Decode)?;
@@ -137,15 +143,16 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
         // (a `?` on a whole error, at every step, was a fifth of the loader's code).
         self.read_payload(&mut r, header.version)
             .ok_or(Error::Decode)?;
-        crate::blob::check_listed(&self.action, r.bytes)?;
-
         if usize::from(self.state_len) != usize::from(header.state_len)
             || self.action.dims.len() != usize::from(header.action_dims)
             || self.weights.len() != usize::from(header.weights)
         {
             return Err(Error::Invalid("header: counts differ from the payload"));
         }
-        self.validate()
+        self.validate()?;
+        // After `validate`: the levels are at most 65,536.
+        crate::blob::check_listed(&self.action, r.bytes)?;
+        Ok(r.bytes)
     }
 
     /// The payload's fields into `self` (cleared), in postcard's order; `None` where the

@@ -350,14 +350,11 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         }
         let action_feature_axes = match self.search {
             Search::Discrete { count } => {
-                let even = self
-                    .action
-                    .dims
-                    .first()
-                    .is_some_and(|d| d.spacing == crate::action::Spacing::Even);
-                if dims != 1 || !(2..=16).contains(&count) || !even {
+                // (Its `count` actions span the range evenly whatever the dimension's
+                // spacing: the trainer writes an even one.)
+                if dims != 1 || !(2..=16).contains(&count) {
                     return Err(Error::Invalid(
-                        "search.discrete: one evenly spaced action dimension and 2 to 16 actions",
+                        "search.discrete: one action dimension and 2 to 16 actions",
                     ));
                 }
                 0

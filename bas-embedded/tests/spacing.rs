@@ -139,8 +139,8 @@ fn named_spacings_are_computed_not_stored() {
 fn bad_listed_values_are_refused() {
     let p = policy(listed());
     let values =
-        Error::Invalid("action: listed values not finite and strictly increasing from min to max");
-    let count = Error::Invalid("payload: not the listed values of the dimensions after the policy");
+        Error::Invalid("action: listed values not increasing from min to max");
+    let count = Error::Invalid("payload: bytes after the policy");
     // At writing.
     assert_eq!(write(&p, &[]), Err(count));
     assert_eq!(write(&p, &[&FIVE[..4]]), Err(count));

@@ -148,6 +148,11 @@ fn check_any_path(r: &QemuReport) {
         "instruction count depends on the state: {r:?}"
     );
     assert!(r.instructions_min > 100, "implausible count: {r:?}");
+    // The budgets of every firmware: 16 KiB of flash, 1 KiB of static RAM, 1 KiB of stack
+    // (an unloaded controller must be all zeros, in .bss, or its image takes flash too).
+    assert!(r.flash_bytes <= 16 * 1024, "flash over 16 KiB: {r:?}");
+    assert!(r.static_ram_bytes <= 1024, "static RAM over 1 KiB: {r:?}");
+    assert!(r.stack_bytes <= 1024, "stack over 1 KiB: {r:?}");
     // The release firmware's panic handler is an undefined symbol: it linked, so no panic
     // path survived; the semihosting panic handler (a debugging feature) is not in it.
     let elf = std::fs::read(&r.elf).unwrap();
