@@ -27,21 +27,25 @@ pub const MAGIC: [u8; 4] = *b"BASC";
 /// The format version this build writes (and the newest it reads). Version 2 gave each
 /// action dimension a number of levels (2 to 65,536) instead of resolution bits, and the
 /// action space a schedule; version 3 gave each dimension a spacing (listed values follow
-/// the policy). Versions 2 and 3 are always read (a version-2 blob is evenly spaced).
+/// the policy; a version-2 blob is evenly spaced).
 pub const FORMAT_VERSION: u16 = 3;
-/// The oldest format version this build reads: with the cargo feature `format-v1` (a
-/// default), blobs of version 1 (resolution bits, the dimensions searched one after the
-/// other) load and decide exactly as they did; without it only the current version (a
-/// firmware's build script rewrites an older blob it embeds with `embed::current`).
-pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "format-v1") { 1 } else { 2 };
+/// The oldest format version this build reads: with the cargo feature `older-formats` (a
+/// default), blobs of versions 1 and 2 load and decide exactly as they did; without it
+/// only the current version (a firmware's build script rewrites an older blob it embeds
+/// with `embed::current`).
+pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "older-formats") {
+    1
+} else {
+    FORMAT_VERSION
+};
 
 /// Refuse what follows the policy in the payload unless it is `levels` f32 values per
-/// listed dimension; with the feature `host`, also values that are not finite and strictly
+/// listed dimension (`Decode`: the payload is not a policy and its values); with the feature `host`, also values that are not finite and strictly
 /// increasing from the dimension's `min` to its `max`. (A firmware never computes with the
 /// values, and the CRC vouches that they are the exporter's, which checked them: it leaves
 /// that loop out.) Integer operations only: a float compare links a library routine on
 /// Cortex-M.
-#[inline(never)]
+#[cfg_attr(feature = "host", inline(never))]
 pub(crate) fn check_listed<const D: usize>(
     action: &ActionSpace<D>,
     values: &[u8],
@@ -49,7 +53,7 @@ pub(crate) fn check_listed<const D: usize>(
     let listed = action.dims.iter().filter(|d| d.spacing == Spacing::Listed);
     let count: usize = listed.clone().map(|d| d.levels as usize).sum();
     if values.len() != count.wrapping_mul(4) {
-        return Err(Error::Invalid("payload: bytes after the policy"));
+        return Err(Error::Decode);
     }
     #[cfg(feature = "host")]
     {

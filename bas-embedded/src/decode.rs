@@ -160,7 +160,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
     fn read_payload(&mut self, r: &mut Reader<'_>, version: u16) -> Option<()> {
         for _ in 0..r.len()? {
             let (min, max) = (r.f32()?, r.f32()?);
-            #[cfg(feature = "format-v1")]
+            #[cfg(feature = "older-formats")]
             let levels = if version == 1 {
                 // Format 1: resolution bits, 2^bits levels (1 to 16 bits; anything else
                 // reads as no levels, which validation refuses).
@@ -173,13 +173,14 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             } else {
                 r.u32()?
             };
-            #[cfg(not(feature = "format-v1"))]
+            #[cfg(not(feature = "older-formats"))]
             let levels = r.u32()?;
-            // Format 2 had even spacing only.
-            let spacing = if version < 3 {
+            // Formats 1 and 2 had even spacing only.
+            let spacing = if cfg!(feature = "older-formats") && version < 3 {
                 Spacing::Even
             } else {
-                match r.u32()? {
+                // A variant index below 128: one byte of varint.
+                match r.byte()? {
                     0 => Spacing::Even,
                     1 => Spacing::Cubic,
                     2 => Spacing::Logarithmic,
@@ -198,7 +199,7 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             )?;
         }
         // Format 1 searched the dimensions one after the other.
-        self.action.schedule = if cfg!(feature = "format-v1") && version == 1 {
+        self.action.schedule = if cfg!(feature = "older-formats") && version == 1 {
             Schedule::Sequential
         } else {
             match r.u32()? {

@@ -8,7 +8,7 @@ use crate::controller::DecisionPath;
 use crate::error::Error;
 
 /// `blob` in the current format version, for a firmware built without the feature
-/// `format-v1`: the blob itself when it is current, else the same policy and its tables
+/// `older-formats`: the blob itself when it is current, else the same policy and its tables
 /// written again into `buf` (it decides exactly as the older blob: tested on version-1
 /// fixtures). A build script calls it before [`Embedding::of`] and embeds what it returns.
 ///

@@ -295,30 +295,21 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         if dims == 0 {
             return Err(Error::Invalid("action.dims: none"));
         }
-        if self
-            .action
-            .dims
-            .iter()
-            .any(|d| d.levels < crate::action::MIN_LEVELS || d.levels > crate::action::MAX_LEVELS)
-        {
-            return Err(Error::Invalid("action.dims.levels: not in 2..=65536"));
-        }
-        if self
-            .action
-            .dims
-            .iter()
+        for d in self.action.dims.iter() {
+            if d.levels < crate::action::MIN_LEVELS || d.levels > crate::action::MAX_LEVELS {
+                return Err(Error::Invalid("action.dims.levels: not in 2..=65536"));
+            }
             // In integer operations (a float compare links a library routine on Cortex-M):
             // total order, and -0 vs +0 is no range either.
-            .any(|d| {
-                !d.min.is_finite()
-                    || !d.max.is_finite()
-                    || d.min.total_cmp(&d.max) != core::cmp::Ordering::Less
-                    || (d.min.to_bits() | d.max.to_bits()) << 1 == 0
-            })
-        {
-            return Err(Error::Invalid(
-                "action.dims: min must be below max, both finite",
-            ));
+            if !d.min.is_finite()
+                || !d.max.is_finite()
+                || d.min.total_cmp(&d.max) != core::cmp::Ordering::Less
+                || (d.min.to_bits() | d.max.to_bits()) << 1 == 0
+            {
+                return Err(Error::Invalid(
+                    "action.dims: min must be below max, both finite",
+                ));
+            }
         }
         if self.action_axes.len() != dims {
             return Err(Error::Invalid("action_axes: one per action dimension"));

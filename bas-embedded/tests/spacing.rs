@@ -140,7 +140,7 @@ fn bad_listed_values_are_refused() {
     let p = policy(listed());
     let values =
         Error::Invalid("action: listed values not increasing from min to max");
-    let count = Error::Invalid("payload: bytes after the policy");
+    let count = Error::Decode;
     // At writing.
     assert_eq!(write(&p, &[]), Err(count));
     assert_eq!(write(&p, &[&FIVE[..4]]), Err(count));
