@@ -121,9 +121,14 @@ impl<const S: usize, const D: usize, const F: usize, A: Arith> Controller<'_, S,
     /// ```
     pub fn action_value(&self, dim: usize, code: u16) -> f64 {
         match self.policy.action.dims.get(dim) {
-            Some(d) if d.spacing == crate::action::Spacing::Listed => f64::from(
-                crate::blob::listed_value(&self.policy.action, self.values.unwrap_or(&[]), dim, code),
-            ),
+            Some(d) if d.spacing == crate::action::Spacing::Listed => {
+                f64::from(crate::blob::listed_value(
+                    &self.policy.action,
+                    self.values.unwrap_or(&[]),
+                    dim,
+                    code,
+                ))
+            }
             _ => self.policy.action_value(dim, code),
         }
     }
@@ -202,8 +207,9 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
             return Ok(());
         }
         #[cfg(not(feature = "kernel-gaussian"))]
-        // (The header was checked by the policy's loader.)
-        if matches!(crate::blob::Header::read(blob), Ok(h) if h.trailer_len != 0) {
+        // (The header was checked by the policy's loader: its trailer length is bytes 10..12,
+        // read without checking the CRC a second time.)
+        if crate::blob::le16(blob, 10).unwrap_or(0) != 0 {
             return Err(Error::Invalid(
                 "trailer: this build leaves the tabled paths out (feature kernel-gaussian)",
             ));

@@ -69,13 +69,18 @@ impl DutyScale {
 /// Cortex-M a 64-bit division links about 1 KiB of library code for a set-up-time step).
 fn div_ceil(num: u64, d: u64) -> u64 {
     let (mut q, mut r) = (0u64, 0u64);
-    for i in (0..64u32).rev() {
+    // One bit of `num` a step, most significant first, by a mask shifted one place (a shift
+    // of a u64 by a variable amount links a library routine on Cortex-M0).
+    let mut bit = 1u64 << 63;
+    while bit != 0 {
         // r < d before the shift, so r < 2d ≤ 2^17 after it: no overflow.
-        r = (r << 1) | ((num >> i) & 1);
+        r = (r << 1) | u64::from(num & bit != 0);
+        q <<= 1;
         if r >= d {
             r = r.wrapping_sub(d);
-            q |= 1 << i;
+            q |= 1;
         }
+        bit >>= 1;
     }
     q.wrapping_add(u64::from(r != 0))
 }

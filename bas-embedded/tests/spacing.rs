@@ -138,8 +138,7 @@ fn named_spacings_are_computed_not_stored() {
 #[test]
 fn bad_listed_values_are_refused() {
     let p = policy(listed());
-    let values =
-        Error::Invalid("action: listed values not increasing from min to max");
+    let values = Error::Invalid("action: listed values not increasing from min to max");
     let count = Error::Decode;
     // At writing.
     assert_eq!(write(&p, &[]), Err(count));
