@@ -6,13 +6,10 @@
 #![allow(clippy::restriction)]
 
 mod common;
-use bas_embedded::action::{Schedule, Spacing};
+use bas_embedded::action::Spacing;
 use bas_embedded::blob::{CRC_LEN, HEADER_LEN};
 use bas_embedded::num::input_from_f64;
-use bas_embedded::policy::{ActionAxis, StateAxis};
-use bas_embedded::{
-    ActionSpace, AnyController, AnyPolicy, Dimension, Error, Policy, PolicyParts, Search, F64,
-};
+use bas_embedded::{AnyController, AnyPolicy, Dimension, Error};
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 const FIVE: [f32; 5] = [-50.0, -12.0, 0.0, 12.0, 50.0];
@@ -20,35 +17,7 @@ const FIVE: [f32; 5] = [-50.0, -12.0, 0.0, 12.0, 50.0];
 /// A two-state, one-action RBF policy over `dim` (its search points spread evenly over
 /// `[min, max]`, whatever the spacing), quantised.
 fn policy(dim: Dimension) -> AnyPolicy {
-    let features = common::thesis_rbf(&[5, 6]);
-    let n = features.len();
-    let half_codes = 2.0 * f64::from(dim.max_code());
-    let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
-        action: ActionSpace {
-            dims: [dim].into_iter().collect(),
-            schedule: Schedule::Sequential,
-        },
-        search: Search::BinaryV,
-        state_len: 2,
-        state_axes: [StateAxis {
-            row: [1.0, 0.5].into_iter().collect(),
-            offset: 0.0,
-            limit: 8.0,
-        }]
-        .into_iter()
-        .collect(),
-        action_axes: [ActionAxis {
-            origin: -1.0,
-            step: 2.0 / half_codes,
-        }]
-        .into_iter()
-        .collect(),
-        features,
-        weights: (0..n).map(|i| ((i * 37 % 11) as f64 - 5.0) / 5.0).collect(),
-        weight_exp: 0,
-    })
-    .unwrap();
-    AnyPolicy::quantise(&p).unwrap()
+    AnyPolicy::quantise(&common::two_state_policy(dim, &[5, 6], 0)).unwrap()
 }
 
 fn listed() -> Dimension {

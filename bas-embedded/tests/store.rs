@@ -5,45 +5,14 @@
 
 mod common;
 use bas_embedded::num::input_from_f32;
-use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::store::sim::{SimError, SimFlash};
 use bas_embedded::store::{Layout, PolicyStore, Slot, SlotHeader, StoreError, SLOT_HEADER_LEN};
-use bas_embedded::{
-    ActionSpace, AnyController, AnyPolicy, Dimension, Error, Policy, PolicyParts, Search, F64,
-};
+use bas_embedded::{AnyController, AnyPolicy, Dimension, Error};
 
 /// A thesis-kernel RBF policy with two state variables, one 8-bit action dimension and
 /// `centres` per axis, exported as a blob (as `blob_refusals.rs` makes them).
 fn blob(centres: &[usize], seed: usize) -> Vec<u8> {
-    let features = common::thesis_rbf(centres);
-    let n = features.len();
-    let p: Policy<F64, 8, 4, 512> = Policy::from_parts(PolicyParts {
-        action: ActionSpace {
-            dims: [Dimension::even(-1.0, 1.0, 256)].into_iter().collect(),
-            schedule: bas_embedded::action::Schedule::Sequential,
-        },
-        search: Search::BinaryV,
-        state_len: 2,
-        state_axes: [StateAxis {
-            row: [1.0, 0.5].into_iter().collect(),
-            offset: 0.0,
-            limit: 8.0,
-        }]
-        .into_iter()
-        .collect(),
-        action_axes: [ActionAxis {
-            origin: -1.0,
-            step: 2.0 / 510.0,
-        }]
-        .into_iter()
-        .collect(),
-        features,
-        weights: (0..n)
-            .map(|i| (((i + seed) * 37 % 11) as f64 - 5.0) / 5.0)
-            .collect(),
-        weight_exp: 0,
-    })
-    .unwrap();
+    let p = common::two_state_policy(Dimension::even(-1.0, 1.0, 256), centres, seed);
     let mut buf = vec![0u8; 8192];
     let len = AnyPolicy::quantise(&p).unwrap().to_blob(&mut buf).unwrap();
     buf.truncate(len);

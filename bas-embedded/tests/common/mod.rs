@@ -21,3 +21,44 @@ pub fn thesis_rbf(centres: &[usize]) -> bas_embedded::Features<bas_embedded::F64
         centres: centres.iter().map(|&n| grid(n)).collect(),
     }
 }
+
+/// A thesis-kernel RBF policy over two state variables (coordinate `s0 + s1 / 2`) and the
+/// one action dimension `dim` (its search points spread evenly over [-1, 1]), with
+/// `centres` per axis and weights `((i + seed) · 37 mod 11 − 5) / 5`.
+#[allow(dead_code)] // Not every test file builds policies by hand.
+pub fn two_state_policy(
+    dim: bas_embedded::Dimension,
+    centres: &[usize],
+    seed: usize,
+) -> bas_embedded::Policy<bas_embedded::F64, 8, 4, 512> {
+    use bas_embedded::policy::{ActionAxis, StateAxis};
+    let features = thesis_rbf(centres);
+    let n = features.len();
+    bas_embedded::Policy::from_parts(bas_embedded::PolicyParts {
+        action: bas_embedded::ActionSpace {
+            dims: [dim].into_iter().collect(),
+            schedule: bas_embedded::action::Schedule::Sequential,
+        },
+        search: bas_embedded::Search::BinaryV,
+        state_len: 2,
+        state_axes: [StateAxis {
+            row: [1.0, 0.5].into_iter().collect(),
+            offset: 0.0,
+            limit: 8.0,
+        }]
+        .into_iter()
+        .collect(),
+        action_axes: [ActionAxis {
+            origin: -1.0,
+            step: 2.0 / (2.0 * f64::from(dim.max_code())),
+        }]
+        .into_iter()
+        .collect(),
+        features,
+        weights: (0..n)
+            .map(|i| (((i + seed) * 37 % 11) as f64 - 5.0) / 5.0)
+            .collect(),
+        weight_exp: 0,
+    })
+    .unwrap()
+}

@@ -62,11 +62,12 @@ pub fn scaling(episodes: usize, seed: u64) -> Result<String> {
         };
         let plant = grid.apply(Domain::Pendulum.plant())?;
         let actions = 1usize << bits;
+        let plant = plant.as_ref();
         let train = |method| {
             let cfg = TrainConfig::thesis(Domain::Pendulum, method);
             train_domain(
                 Domain::Pendulum,
-                plant.as_ref(),
+                plant,
                 episodes,
                 seed,
                 &cfg,
