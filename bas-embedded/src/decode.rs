@@ -179,8 +179,8 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             let spacing = if cfg!(feature = "older-formats") && version < 3 {
                 Spacing::Even
             } else {
-                // A variant index below 128: one byte of varint.
-                match r.byte()? {
+                // A varint, as postcard reads it (it takes a longer form of a small index).
+                match r.u32()? {
                     0 => Spacing::Even,
                     1 => Spacing::Cubic,
                     2 => Spacing::Logarithmic,
