@@ -233,15 +233,6 @@ impl ActionVariable {
         let closer_below = (x - self.value(below)).abs() <= (self.value(above) - x).abs();
         Some(if closer_below { below } else { above })
     }
-    /// The grid in words, for reports: "256 levels", "1000 levels, cubic spacing", "5
-    /// values [-50.0, …]".
-    pub fn describe_grid(&self) -> String {
-        match self.spacing {
-            Spacing::Listed => format!("{} values {:?}", self.levels, self.values),
-            Spacing::Even => format!("{} levels", self.levels),
-            s => format!("{} levels, {} spacing", self.levels, s.name()),
-        }
-    }
 }
 
 #[cfg(test)]
