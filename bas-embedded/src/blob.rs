@@ -40,11 +40,11 @@ pub const OLDEST_FORMAT_VERSION: u16 = if cfg!(feature = "older-formats") {
 };
 
 /// Refuse what follows the policy in the payload unless it is `levels` f32 values per
-/// listed dimension (`Decode`: the payload is not a policy and its values); with the feature `host`, also values that are not finite and strictly
-/// increasing from the dimension's `min` to its `max`. (A firmware never computes with the
-/// values, and the CRC vouches that they are the exporter's, which checked them: it leaves
-/// that loop out.) Integer operations only: a float compare links a library routine on
-/// Cortex-M.
+/// listed dimension (`Decode`: the payload is not a policy and its values); with the
+/// feature `host`, also values that are not finite and strictly increasing from the
+/// dimension's `min` to its `max`. (A firmware never computes with the values, and the CRC
+/// vouches that they are the exporter's, which checked them: it leaves that loop out.)
+/// Integer operations only: a float compare links a library routine on Cortex-M.
 #[cfg_attr(feature = "host", inline(never))]
 pub(crate) fn check_listed<const D: usize>(
     action: &ActionSpace<D>,

@@ -96,8 +96,8 @@ impl core::str::FromStr for Spacing {
 
 /// The physical value of the search point `h` (half-codes) of a dimension on `[min, max]`
 /// whose largest code is `max_code`: `min + (max - min) · h / (2 · max_code)`, so code k
-/// (h = 2k) is `min + (max - min) · k / max_code` to the bit. The one definition of code →
-/// value, for the policy's dimensions and for the trainer's action variables alike.
+/// (h = 2k) is `min + (max - min) · k / max_code` to the bit: the even case of
+/// [`spaced_value`].
 ///
 /// ```
 /// use bas_embedded::action::point_value;

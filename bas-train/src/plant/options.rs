@@ -139,17 +139,18 @@ impl ActionOptions {
                 })
                 .collect();
         }
-        let pick = |xs: &[Spacing], j: usize| xs.get(j).or(xs.first()).copied();
+        // One entry serves every variable, one per variable serves its own, none keeps the
+        // plant's.
+        fn pick<T: Copy>(xs: &[T], j: usize) -> Option<T> {
+            xs.get(j).or(xs.first()).copied()
+        }
         Ok(vars
             .into_iter()
             .enumerate()
-            .map(|(j, v)| {
-                let levels = self.levels.get(j).or(self.levels.first()).copied();
-                ActionVariable {
-                    levels: levels.unwrap_or(v.levels),
-                    spacing: pick(&self.spacing, j).unwrap_or(v.spacing),
-                    ..v
-                }
+            .map(|(j, v)| ActionVariable {
+                levels: pick(&self.levels, j).unwrap_or(v.levels),
+                spacing: pick(&self.spacing, j).unwrap_or(v.spacing),
+                ..v
             })
             .collect())
     }
