@@ -28,13 +28,35 @@ pub enum Method {
 }
 
 impl Method {
-    /// The method's default stopping rule and regularisation: FQI's, the baselines' plain
-    /// LSPI, or LSPI with the ridge chosen from the data.
-    pub fn learn_options(self) -> LearnOptions {
+    /// The method's default stopping rule and regularisation for a tree of `comparisons`
+    /// levels a decision: FQI's, the baselines' plain LSPI, or LSPI with the ridge chosen
+    /// from the data.
+    pub fn learn_options(self, comparisons: u32) -> LearnOptions {
         match self {
-            Method::BasFqi => LearnOptions::fqi(),
+            Method::BasFqi => LearnOptions::fqi(comparisons),
             Method::ExhaustiveLspi | Method::CoarseLspi => LearnOptions::baseline(),
             Method::BasLspi | Method::OnlineLspi => LearnOptions::lspi(),
+        }
+    }
+
+    /// The learner `train` uses when none is named: the one measured better for the plant and
+    /// map. BAS-FQI (stopped early) for the pendulum's thesis map with its kernel, where it
+    /// earned more than BAS-LSPI on every seed and resolution measured; BAS-LSPI elsewhere
+    /// (the `full` map, the Gaussian kernel, the bicycle and the double integrator), where FQI
+    /// was no better or worse. The README's "Choosing the learner" has the figures.
+    pub fn default_for(domain: Domain, features: FeatureSet, kernel: Kernel) -> Method {
+        match (domain, features, kernel) {
+            (Domain::Pendulum, FeatureSet::Thesis, Kernel::Thesis) => Method::BasFqi,
+            _ => Method::BasLspi,
+        }
+    }
+
+    /// The batch learner under the action search, as the thesis names it.
+    pub fn learner_name(self) -> &'static str {
+        match self {
+            Method::BasFqi => "FQI",
+            Method::OnlineLspi => "online LSPI",
+            _ => "LSPI",
         }
     }
 
@@ -99,9 +121,11 @@ pub enum FeatureSet {
 }
 
 impl TrainConfig {
-    /// The stopping rule in force: the configured one or the learner's default.
-    pub fn learn_options(&self) -> LearnOptions {
-        self.learn.unwrap_or_else(|| self.method.learn_options())
+    /// The stopping rule in force for a tree of `comparisons` levels a decision: the
+    /// configured one or the learner's default.
+    pub fn learn_options(&self, comparisons: u32) -> LearnOptions {
+        self.learn
+            .unwrap_or_else(|| self.method.learn_options(comparisons))
     }
 
     /// The thesis's choices for a domain.
@@ -214,6 +238,7 @@ pub fn fit(
     skeleton.search = cfg.formulation.search();
     skeleton.weights.clear();
     let policy = skeleton.compile()?;
+    let opts = cfg.learn_options(policy.action().comparisons());
     let (learned, samples) = match cfg.formulation {
         Formulation::V => {
             let s = tree::v_samples(&policy, data, skeleton.gamma)?;
@@ -222,8 +247,8 @@ pub fn fit(
                 Method::BasLspi
                 | Method::ExhaustiveLspi
                 | Method::CoarseLspi
-                | Method::OnlineLspi => learn::lspi_v(&s, cfg.learn_options(), progress),
-                Method::BasFqi => learn::fqi_v(&s, cfg.learn_options(), progress),
+                | Method::OnlineLspi => learn::lspi_v(&s, opts, progress),
+                Method::BasFqi => learn::fqi_v(&s, opts, progress),
             };
             (l, n)
         }
@@ -234,8 +259,8 @@ pub fn fit(
                 Method::BasLspi
                 | Method::ExhaustiveLspi
                 | Method::CoarseLspi
-                | Method::OnlineLspi => learn::lspi_q(&s, cfg.learn_options(), progress),
-                Method::BasFqi => learn::fqi_q(&s, cfg.learn_options(), progress),
+                | Method::OnlineLspi => learn::lspi_q(&s, opts, progress),
+                Method::BasFqi => learn::fqi_q(&s, opts, progress),
             };
             (l, n)
         }
@@ -351,6 +376,7 @@ pub fn train_on(
             .map(|v| crate::baseline::coarse_action_variable(v, c.len()))
             .collect();
     }
+    let lspi = cfg.learn_options(crate::plant::comparisons(&actions));
     let sk = skeleton(
         plant.state_names(),
         actions,
@@ -359,7 +385,6 @@ pub fn train_on(
         features,
         provenance,
     );
-    let lspi = cfg.learn_options();
     let (mut model, learned, samples) = match (cfg.method, &coarse) {
         (Method::ExhaustiveLspi, _) => crate::baseline::fit_exhaustive(sk, &data, lspi, progress)?,
         (Method::CoarseLspi, Some(c)) => {

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use bas_train::eval::{self, evaluate};
 use bas_train::plant::options::PlantOptions;
 use bas_train::plant::Domain;
-use bas_train::train::{FeatureSet, Method};
+use bas_train::train::FeatureSet;
 
 use super::train::{self, KernelArg, Learner};
 use super::{export, Collection};
@@ -27,14 +27,18 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let model_path = dir.join("pendulum.model.json");
     let blob_path = dir.join("pendulum.bas");
     let plot_path = dir.join("pendulum-episode.svg");
-    println!("1/4 training the inverted pendulum with binary action search + LSPI ({episodes} random episodes, seed {seed})");
     let learner = Learner {
-        method: Method::BasLspi,
+        method: None,
         formulation: None,
         kernel: Some(KernelArg::Thesis),
         raw_pca: false,
         features: FeatureSet::Thesis,
     };
+    let method = learner.method(Domain::Pendulum);
+    println!(
+        "1/4 training the inverted pendulum with binary action search + {} ({episodes} random episodes, seed {seed})",
+        method.learner_name()
+    );
     let model = train::train_model(
         Domain::Pendulum,
         &learner,

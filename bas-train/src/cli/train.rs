@@ -46,9 +46,10 @@ pub struct TrainArgs {
 /// The learner and its features (`train --domain`; `demo` fixes them).
 #[derive(clap::Args)]
 pub(super) struct Learner {
-    /// The learner.
-    #[arg(long, value_enum, default_value = "bas-lspi")]
-    pub(super) method: Method,
+    /// The learner [default: bas-fqi for the pendulum's thesis map (thesis kernel), bas-lspi
+    /// for every other plant and map; see the README's "Choosing the learner"]
+    #[arg(long, value_enum)]
+    pub(super) method: Option<Method>,
     /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
     #[arg(long, value_enum)]
     pub(super) formulation: Option<Formulation>,
@@ -61,6 +62,25 @@ pub(super) struct Learner {
     /// The feature set: the thesis's, or the project's richer map.
     #[arg(long, value_enum, default_value = "thesis")]
     pub(super) features: FeatureSet,
+}
+
+impl Learner {
+    /// The learner asked for, or the measured default for this plant and map.
+    pub(super) fn method(&self, domain: Domain) -> Method {
+        self.method
+            .unwrap_or_else(|| Method::default_for(domain, self.features, self.kernel()))
+    }
+    /// The kernel asked for, or the map's own (the thesis's for its map, Gaussian for `full`).
+    fn kernel(&self) -> bas_embedded::Kernel {
+        match (self.kernel, self.features) {
+            (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => {
+                bas_embedded::Kernel::Thesis
+            }
+            (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => {
+                bas_embedded::Kernel::Gaussian
+            }
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -89,7 +109,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             actions,
             ..
         } => {
-            let model = match (learner.method, steps) {
+            let model = match (learner.method(domain), steps) {
                 (Method::OnlineLspi, Some(steps)) => {
                     train_online(domain, &learner, &collection, &plant, &actions, steps)?
                 }
@@ -131,8 +151,10 @@ pub(super) fn train_model(
 ) -> Result<Model> {
     let plant = actions.apply(plant_options.build(domain))?;
     let cfg = config(domain, learner);
-    let limit = cfg.learn_options().max_iterations;
-    let pb = bar(limit as u64, learner.method.name());
+    let limit = cfg
+        .learn_options(bas_train::plant::comparisons(&plant.action_variables()))
+        .max_iterations;
+    let pb = bar(limit as u64, cfg.method.name());
     let mut options = plant_options.describe(domain);
     options.extend([
         format!("formulation={:?}", cfg.formulation),
@@ -150,14 +172,11 @@ pub(super) fn train_model(
 
 /// The configuration `--domain` and the learner's options ask for.
 fn config(domain: Domain, learner: &Learner) -> TrainConfig {
-    let mut cfg = TrainConfig::thesis(domain, learner.method);
+    let mut cfg = TrainConfig::thesis(domain, learner.method(domain));
     if let Some(f) = learner.formulation {
         cfg.formulation = f;
     }
-    cfg.kernel = match (learner.kernel, learner.features) {
-        (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => bas_embedded::Kernel::Thesis,
-        (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => bas_embedded::Kernel::Gaussian,
-    };
+    cfg.kernel = learner.kernel();
     cfg.zscore = !learner.raw_pca;
     cfg.features = learner.features;
     cfg
@@ -176,7 +195,7 @@ fn train_online(
     let cfg = config(domain, learner);
     let mut opts = OnlineOptions::for_steps(steps);
     opts.episodes = Some(collection.episodes);
-    let pb = bar(steps as u64, learner.method.name());
+    let pb = bar(steps as u64, cfg.method.name());
     let (mut model, _) = bas_train::online::train_online(
         domain,
         plant.as_ref(),

@@ -34,7 +34,7 @@ impl PlantSpec {
         cfg.zscore = zscore;
         let l = &self.learn;
         if l.epsilon.is_some() || l.max_iterations.is_some() || l.ridge.is_some() {
-            let base = method.learn_options();
+            let base = method.learn_options(crate::plant::comparisons(&self.action_variables()));
             cfg.learn = Some(LearnOptions {
                 epsilon: l.epsilon.as_ref().map_or(base.epsilon, |e| *e.get_ref()),
                 max_iterations: l.max_iterations.unwrap_or(base.max_iterations),

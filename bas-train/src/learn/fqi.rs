@@ -307,7 +307,7 @@ mod tests {
         let (n, f) = (400, 6);
         let reward = DVector::from_fn(n, |_, _| rng.gen_range(-1.0..1.0));
         let discount = DVector::from_fn(n, |i, _| [0.0, 1.0, 0.9][i % 3]);
-        let opts = LearnOptions::fqi();
+        let opts = LearnOptions::fqi(8);
         let v = VSamples {
             phi: random(&mut rng, n, f),
             left: random(&mut rng, n, f),

@@ -60,25 +60,28 @@ impl LearnOptions {
             ..LearnOptions::lspi()
         }
     }
-    /// FQI's defaults: ε = 1e-4, 150 iterations, ridge chosen from the data.
+    /// FQI's defaults for a tree of `comparisons` levels a decision: ε = 1e-4, ridge chosen
+    /// from the data, and [`FQI_ITERATIONS_PER_LEVEL`] × 8 = 150 iterations per 8 levels.
     ///
     /// The limit is what stops it: on the tree every iteration carries value one level back,
     /// and FQI is nowhere near its fixed point by then (‖Δw‖ still ~0.3 at 400 iterations
-    /// on the pendulum). Stopping early regularises, as the ridge does. Measured (fixed
-    /// point, seeds 1–6, 10 test episodes): the pendulum earned more at 150 iterations than
-    /// at 400 at every sample size tried (50 episodes: mean 2,537 against 2,237; 200:
-    /// 2,739 against 2,652; 1,000: 2,798 against 2,765), 100 iterations failed seeds at 100
-    /// episodes, and the converged fixed point (1,500) fell in two of six; the double
-    /// integrator (1,000 episodes) and the bicycle (20 episodes) earned the same at 150 as
-    /// at 400.
-    pub fn fqi() -> Self {
+    /// on the 8-level pendulum). Stopping early regularises, as the ridge does: more
+    /// iterations earned less on the pendulum at every sample size tried, and the converged
+    /// fixed point fell. Since a plant step is `comparisons` iterations, the limit counts
+    /// plant steps (18.75 of them), not levels: a 16-level tree stopped at 150 iterations
+    /// looked only 9 steps ahead and lost pendulum episodes that 300 balance (the README's
+    /// "Choosing the learner" has the figures).
+    pub fn fqi(comparisons: u32) -> Self {
         LearnOptions {
             epsilon: 1e-4,
-            max_iterations: 150,
+            max_iterations: (FQI_ITERATIONS_PER_LEVEL * comparisons.max(1) as f64).ceil() as usize,
             ridge: Ridge::Chosen,
         }
     }
 }
+
+/// FQI's iterations per tree level of its default limit ([`LearnOptions::fqi`]).
+pub const FQI_ITERATIONS_PER_LEVEL: f64 = 150.0 / 8.0;
 
 /// The smallest ridge of the fixed rule, used as the fallback where a chosen solve fails.
 const FALLBACK_RIDGE: f64 = 1e-6;
@@ -336,7 +339,7 @@ mod tests {
             "{:?}",
             c.weights
         );
-        let f = fqi_v(&s, LearnOptions::fqi(), |_| {});
+        let f = fqi_v(&s, LearnOptions::fqi(8), |_| {});
         assert!(
             (f.weights[0] - 0.9).abs() < 1e-3 && (f.weights[1] - 1.0).abs() < 1e-3,
             "{:?}",

@@ -171,7 +171,16 @@ pub fn check_values(values: &[f64]) -> Result<(), ValuesError> {
     Ok(())
 }
 
+/// Comparisons of one decision over `vars`: the sum of their depths, ⌈log2 levels⌉ each.
+pub fn comparisons(vars: &[ActionVariable]) -> u32 {
+    vars.iter().map(ActionVariable::depth).sum()
+}
+
 impl ActionVariable {
+    /// Levels of the search tree over this variable's codes, ⌈log2 levels⌉.
+    pub fn depth(&self) -> u32 {
+        32 - self.levels.saturating_sub(1).leading_zeros()
+    }
     /// A variable named `name` on `[min, max]` with `levels` evenly spaced values.
     pub fn new(name: &str, min: f64, max: f64, levels: u32) -> ActionVariable {
         ActionVariable {

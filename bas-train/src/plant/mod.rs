@@ -21,7 +21,9 @@ pub mod double_integrator;
 pub mod options;
 pub mod pendulum;
 
-pub use action::{check_levels, check_values, levels_of, ActionVariable, LevelsError, ValuesError};
+pub use action::{
+    check_levels, check_values, comparisons, levels_of, ActionVariable, LevelsError, ValuesError,
+};
 use bas_embedded::action::Schedule;
 use rand_chacha::ChaCha8Rng;
 
