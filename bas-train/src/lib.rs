@@ -20,6 +20,7 @@ pub mod learn;
 pub mod model;
 pub mod online;
 pub mod plant;
+pub mod select;
 pub mod study;
 pub mod train;
 pub mod tree;

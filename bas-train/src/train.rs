@@ -39,27 +39,6 @@ impl Method {
         }
     }
 
-    /// The learner `train` uses when none is named: the one measured better for the plant and
-    /// map. BAS-FQI (stopped early) for the pendulum's thesis map with its kernel, where it
-    /// earned more than BAS-LSPI on every seed and resolution measured; BAS-LSPI elsewhere
-    /// (the `full` map, the Gaussian kernel, the bicycle and the double integrator), where FQI
-    /// was no better or worse. The README's "Choosing the learner" has the figures.
-    pub fn default_for(domain: Domain, features: FeatureSet, kernel: Kernel) -> Method {
-        match (domain, features, kernel) {
-            (Domain::Pendulum, FeatureSet::Thesis, Kernel::Thesis) => Method::BasFqi,
-            _ => Method::BasLspi,
-        }
-    }
-
-    /// The batch learner under the action search, as the thesis names it.
-    pub fn learner_name(self) -> &'static str {
-        match self {
-            Method::BasFqi => "FQI",
-            Method::OnlineLspi => "online LSPI",
-            _ => "LSPI",
-        }
-    }
-
     /// Command-line name.
     pub fn name(self) -> &'static str {
         match self {

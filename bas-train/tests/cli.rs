@@ -538,3 +538,72 @@ fn levels_and_schedules_on_the_command_line() {
         assert!(!out_path.exists());
     }
 }
+
+/// Without `--method`, `train` trains both batch learners on the same episodes and keeps the
+/// one that does better on validation episodes, and says so (on the terminal and in the
+/// model); a named learner is the one used, with no validation.
+#[test]
+fn train_without_method_chooses_by_validation() {
+    let dir = tmp("chosen-learner");
+    let m = dir.join("m.model.json");
+    for domain in ["pendulum", "bicycle", "double-integrator"] {
+        let out = ok(bin()
+            .args([
+                "train",
+                "--domain",
+                domain,
+                "--episodes",
+                "5",
+                "--seed",
+                "2",
+                "--out",
+            ])
+            .arg(&m));
+        let chose = out
+            .lines()
+            .find_map(|l| l.strip_prefix("chose "))
+            .unwrap_or_else(|| panic!("{domain}: no choice reported:\n{out}"));
+        let method = chose.split_whitespace().next().unwrap();
+        assert!(["bas-lspi", "bas-fqi"].contains(&method), "{chose}");
+        assert!(
+            chose.contains("seed 4294967298")
+                && chose.contains("bas-lspi ")
+                && chose.contains("bas-fqi "),
+            "{chose}"
+        );
+        assert!(
+            out.contains(&format!("trained {method} on {domain}")),
+            "{out}"
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&m).unwrap()).unwrap();
+        assert_eq!(v["provenance"]["method"], method);
+        let options = v["provenance"]["options"].as_array().unwrap();
+        assert!(
+            options.iter().any(|o| o
+                .as_str()
+                .unwrap()
+                .starts_with("learner=chosen by validation")),
+            "{options:?}"
+        );
+    }
+    for method in ["bas-lspi", "bas-fqi"] {
+        let out = ok(bin()
+            .args([
+                "train",
+                "--domain",
+                "pendulum",
+                "--episodes",
+                "5",
+                "--method",
+                method,
+                "--out",
+            ])
+            .arg(&m));
+        assert!(!out.lines().any(|l| l.starts_with("chose ")), "{out}");
+        assert!(
+            out.contains(&format!("trained {method} on pendulum")),
+            "{out}"
+        );
+    }
+}

@@ -34,10 +34,8 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         raw_pca: false,
         features: FeatureSet::Thesis,
     };
-    let method = learner.method(Domain::Pendulum);
     println!(
-        "1/4 training the inverted pendulum with binary action search + {} ({episodes} random episodes, seed {seed})",
-        method.learner_name()
+        "1/4 training the inverted pendulum with binary action search + LSPI and + FQI ({episodes} random episodes, seed {seed}), keeping the better"
     );
     let model = train::train_model(
         Domain::Pendulum,

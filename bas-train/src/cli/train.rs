@@ -7,6 +7,7 @@ use bas_train::model::Model;
 use bas_train::online::OnlineOptions;
 use bas_train::plant::options::{ActionOptions, PlantOptions};
 use bas_train::plant::Domain;
+use bas_train::select::{train_chosen, validation_seed, CANDIDATES, VALIDATION_EPISODES};
 use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -46,8 +47,8 @@ pub struct TrainArgs {
 /// The learner and its features (`train --domain`; `demo` fixes them).
 #[derive(clap::Args)]
 pub(super) struct Learner {
-    /// The learner [default: bas-fqi for the pendulum's thesis map (thesis kernel), bas-lspi
-    /// for every other plant and map; see the README's "Choosing the learner"]
+    /// The learner [default: bas-lspi and bas-fqi both trained on the same episodes, and the
+    /// one whose controller earns more on 10 validation episodes of the plant kept]
     #[arg(long, value_enum)]
     pub(super) method: Option<Method>,
     /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
@@ -65,11 +66,6 @@ pub(super) struct Learner {
 }
 
 impl Learner {
-    /// The learner asked for, or the measured default for this plant and map.
-    pub(super) fn method(&self, domain: Domain) -> Method {
-        self.method
-            .unwrap_or_else(|| Method::default_for(domain, self.features, self.kernel()))
-    }
     /// The kernel asked for, or the map's own (the thesis's for its map, Gaussian for `full`).
     fn kernel(&self) -> bas_embedded::Kernel {
         match (self.kernel, self.features) {
@@ -109,16 +105,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
             actions,
             ..
         } => {
-            let model = match (learner.method(domain), steps) {
-                (Method::OnlineLspi, Some(steps)) => {
+            let model = match (learner.method, steps) {
+                (Some(Method::OnlineLspi), Some(steps)) => {
                     train_online(domain, &learner, &collection, &plant, &actions, steps)?
                 }
-                (Method::OnlineLspi, None) => {
+                (Some(Method::OnlineLspi), None) => {
                     bail!("--method online-lspi needs its interaction budget, --steps N")
                 }
                 (m, Some(_)) => bail!(
                     "--steps is the interaction budget of --method online-lspi; {} learns from --episodes random episodes",
-                    m.name()
+                    m.map_or("train without --method", Method::name)
                 ),
                 (_, None) => train_model(domain, &learner, &collection, &plant, &actions)?,
             };
@@ -151,10 +147,24 @@ pub(super) fn train_model(
 ) -> Result<Model> {
     let plant = actions.apply(plant_options.build(domain))?;
     let cfg = config(domain, learner);
-    let limit = cfg
-        .learn_options(bas_train::plant::comparisons(&plant.action_variables()))
-        .max_iterations;
-    let pb = bar(limit as u64, cfg.method.name());
+    let comparisons = bas_train::plant::comparisons(&plant.action_variables());
+    let methods = match learner.method {
+        Some(m) => vec![m],
+        None => CANDIDATES.to_vec(),
+    };
+    let limit: usize = methods
+        .iter()
+        .map(|m| {
+            TrainConfig {
+                method: *m,
+                ..cfg.clone()
+            }
+            .learn_options(comparisons)
+            .max_iterations
+        })
+        .sum();
+    let names: Vec<&str> = methods.iter().map(|m| m.name()).collect();
+    let pb = bar(limit as u64, &names.join("+"));
     let mut options = plant_options.describe(domain);
     options.extend([
         format!("formulation={:?}", cfg.formulation),
@@ -163,16 +173,56 @@ pub(super) fn train_model(
         format!("features={:?}", cfg.features),
     ]);
     let (episodes, seed) = (collection.episodes, collection.seed);
-    let model = train_domain(domain, plant.as_ref(), episodes, seed, &cfg, options, |i| {
-        pb.set_position(i as u64)
-    })?;
+    let progress = |i| pb.set_position(i as u64);
+    let model = match learner.method {
+        Some(_) => train_domain(
+            domain,
+            plant.as_ref(),
+            episodes,
+            seed,
+            &cfg,
+            options,
+            progress,
+        )?,
+        None => {
+            let (model, candidates) = train_chosen(
+                domain,
+                plant.as_ref(),
+                episodes,
+                seed,
+                &cfg,
+                options,
+                progress,
+            )?;
+            pb.finish_and_clear();
+            let figures: Vec<String> = candidates
+                .iter()
+                .map(|c| {
+                    format!(
+                        "{} {:.1} ({:.0} % balanced)",
+                        c.method.name(),
+                        c.validation.mean_return,
+                        100.0 * c.validation.balanced_fraction
+                    )
+                })
+                .collect();
+            println!(
+                "chose {} by validation on {VALIDATION_EPISODES} episodes of the plant (seed {}): {}",
+                model.provenance.method,
+                validation_seed(seed),
+                figures.join(", ")
+            );
+            model
+        }
+    };
     pb.finish_and_clear();
     Ok(model)
 }
 
-/// The configuration `--domain` and the learner's options ask for.
+/// The configuration `--domain` and the learner's options ask for (without `--method`, the
+/// first candidate's; [`train_chosen`] sets each candidate's own).
 fn config(domain: Domain, learner: &Learner) -> TrainConfig {
-    let mut cfg = TrainConfig::thesis(domain, learner.method(domain));
+    let mut cfg = TrainConfig::thesis(domain, learner.method.unwrap_or(CANDIDATES[0]));
     if let Some(f) = learner.formulation {
         cfg.formulation = f;
     }

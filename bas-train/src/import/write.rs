@@ -9,7 +9,7 @@ use super::config::spread;
 use crate::data::{code_value, collect_exploring, collect_random, Transition};
 use crate::model::{grid, FeatureSpec, Projection};
 use crate::plant::{Domain, Plant};
-use crate::train::{self, FeatureSet, Formulation, Method, TrainConfig};
+use crate::train::{self, Formulation, Method, TrainConfig};
 
 /// A CSV column name for a variable name with a unit: `"theta_dot [rad/s]"` → `theta_dot`.
 pub fn column_name(name: &str) -> String {
@@ -55,8 +55,7 @@ fn toml_list(xs: &[f64]) -> String {
 ///
 /// `states` are the training states, used only to read the shape of the thesis's map.
 pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition]) -> Result<String> {
-    let method = Method::default_for(domain, FeatureSet::Thesis, Kernel::Thesis);
-    let cfg = TrainConfig::thesis(domain, method);
+    let cfg = TrainConfig::thesis(domain, Method::BasLspi);
     let features = train::thesis_features(domain, states, &cfg)?;
     let mut t = String::new();
     t.push_str(&format!(
@@ -73,10 +72,7 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
             plant.schedule().name()
         ));
     }
-    t.push_str(&format!(
-        "method = {:<18} # bas-lspi | bas-fqi\n",
-        toml_str(method.name())
-    ));
+    t.push_str("method = \"bas-lspi\"        # bas-lspi | bas-fqi\n");
     t.push_str(&format!(
         "formulation = \"{}\"          # v | q\n\n",
         match cfg.formulation {

@@ -61,27 +61,34 @@ impl LearnOptions {
         }
     }
     /// FQI's defaults for a tree of `comparisons` levels a decision: ε = 1e-4, ridge chosen
-    /// from the data, and [`FQI_ITERATIONS_PER_LEVEL`] × 8 = 150 iterations per 8 levels.
+    /// from the data, and a limit of 150 iterations or [`FQI_ITERATIONS_PER_LEVEL`] per
+    /// level, whichever is more.
     ///
     /// The limit is what stops it: on the tree every iteration carries value one level back,
     /// and FQI is nowhere near its fixed point by then (‖Δw‖ still ~0.3 at 400 iterations
     /// on the 8-level pendulum). Stopping early regularises, as the ridge does: more
     /// iterations earned less on the pendulum at every sample size tried, and the converged
-    /// fixed point fell. Since a plant step is `comparisons` iterations, the limit counts
-    /// plant steps (18.75 of them), not levels: a 16-level tree stopped at 150 iterations
-    /// looked only 9 steps ahead and lost pendulum episodes that 300 balance (the README's
-    /// "Choosing the learner" has the figures).
+    /// fixed point fell; fewer (100) failed seeds. A plant step is `comparisons` iterations,
+    /// so on a deeper tree 150 iterations look fewer steps ahead (9 at 16 levels, where
+    /// pendulum episodes fell that 300 iterations balance): there the limit keeps the 8-level
+    /// tree's 18.75 plant steps. (A shallower tree keeps 150: 18.75 steps of 4 levels, 75
+    /// iterations, balanced half the pendulum's episodes.) The README's "Choosing the learner"
+    /// has the figures.
     pub fn fqi(comparisons: u32) -> Self {
         LearnOptions {
             epsilon: 1e-4,
-            max_iterations: (FQI_ITERATIONS_PER_LEVEL * comparisons.max(1) as f64).ceil() as usize,
+            max_iterations: FQI_MIN_ITERATIONS
+                .max((FQI_ITERATIONS_PER_LEVEL * f64::from(comparisons)).ceil() as usize),
             ridge: Ridge::Chosen,
         }
     }
 }
 
-/// FQI's iterations per tree level of its default limit ([`LearnOptions::fqi`]).
+/// FQI's iterations per tree level of its default limit on deep trees ([`LearnOptions::fqi`]):
+/// the 8-level tree's 150, 18.75 plant steps.
 pub const FQI_ITERATIONS_PER_LEVEL: f64 = 150.0 / 8.0;
+/// The fewest iterations of FQI's default limit ([`LearnOptions::fqi`]).
+pub const FQI_MIN_ITERATIONS: usize = 150;
 
 /// The smallest ridge of the fixed rule, used as the fallback where a chosen solve fails.
 const FALLBACK_RIDGE: f64 = 1e-6;
@@ -288,6 +295,18 @@ pub fn lspi_exhaustive(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// FQI's default limit: 150 iterations up to the thesis's 8 levels, then 18.75 plant
+    /// steps' worth (one iteration a level).
+    #[test]
+    fn fqi_limit_counts_plant_steps_on_deep_trees() {
+        let limit = |c| LearnOptions::fqi(c).max_iterations;
+        assert_eq!([limit(0), limit(3), limit(8)], [150, 150, 150]);
+        assert_eq!(
+            [limit(10), limit(12), limit(16), limit(20)],
+            [188, 225, 300, 375]
+        );
+    }
 
     #[test]
     fn solve_falls_back_to_ridge_on_singular_a() {

@@ -1,0 +1,155 @@
+//! Choosing the learner for a built-in plant: train every candidate on the same random
+//! episodes and keep the controller that earns most on validation episodes of the plant.
+//!
+//! Which batch learner serves best depends on the plant, the feature map and the action grid
+//! (BAS-FQI, stopped early, earns more with the pendulum's thesis map on an even grid;
+//! BAS-LSPI with the richer map, the Gaussian kernel and uneven spacings; the README's
+//! "Choosing the learner" has the figures), so `train` without `--method` measures instead of
+//! guessing. The validation episodes are the plant's test episodes under their own seed
+//! ([`validation_seed`]), not the ones a user tests with; a plant simulation is what makes
+//! this possible, so logged data (`train --data`) keeps the spec's learner.
+use anyhow::{bail, Result};
+
+use crate::data::{collect_random, Transition};
+use crate::eval::{evaluate, f64_controller, EvalReport};
+use crate::model::Model;
+use crate::plant::{Domain, Plant};
+use crate::train::{train_on, Method, TrainConfig};
+
+/// The learners `train` chooses between, in order of preference on a tie.
+pub const CANDIDATES: [Method; 2] = [Method::BasLspi, Method::BasFqi];
+
+/// Validation episodes per candidate (each the plant's test horizon long).
+pub const VALIDATION_EPISODES: usize = 10;
+
+/// The seed of the validation episodes for training seed `seed`: 2^32 + seed, apart from the
+/// small seeds test runs use, and different for every training seed.
+pub fn validation_seed(seed: u64) -> u64 {
+    seed.wrapping_add(1 << 32)
+}
+
+/// One candidate's controller and how it did on the validation episodes.
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    /// The learner.
+    pub method: Method,
+    /// Its validation episodes (the f64 controller of its model).
+    pub validation: EvalReport,
+}
+
+/// Train each of [`CANDIDATES`] (with `cfg`'s features and formulation) on `episodes` random
+/// episodes of `plant` collected under `seed`, validate each, and return the model of the
+/// best (highest mean return; on a tie the earlier candidate) with every candidate's figures.
+/// The chosen model's provenance records the choice.
+pub fn train_chosen(
+    domain: Domain,
+    plant: &dyn Plant,
+    episodes: usize,
+    seed: u64,
+    cfg: &TrainConfig,
+    options: Vec<String>,
+    mut progress: impl FnMut(usize),
+) -> Result<(Model, Vec<Candidate>)> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let data: Vec<Transition> = collect_random(plant, episodes, seed);
+    let mut best: Option<Model> = None;
+    let mut candidates = Vec::with_capacity(CANDIDATES.len());
+    let mut done = 0usize;
+    for method in CANDIDATES {
+        let cfg = TrainConfig {
+            method,
+            ..cfg.clone()
+        };
+        let mut last = 0usize;
+        let model = train_on(
+            domain,
+            plant,
+            data.clone(),
+            (episodes, seed),
+            &cfg,
+            options.clone(),
+            |i| {
+                last = i;
+                progress(done + i)
+            },
+        )?;
+        done += last;
+        let policy = model.compile()?;
+        let validation = evaluate(
+            plant,
+            &f64_controller(&policy, &model.actions),
+            VALIDATION_EPISODES,
+            validation_seed(seed),
+        );
+        let better = candidates
+            .iter()
+            .all(|c: &Candidate| validation.mean_return > c.validation.mean_return);
+        candidates.push(Candidate { method, validation });
+        if better {
+            best = Some(model);
+        }
+    }
+    let Some(mut model) = best else {
+        bail!("no learner to choose from");
+    };
+    let figures: Vec<String> = candidates
+        .iter()
+        .map(|c| format!("{}:{:.1}", c.method.name(), c.validation.mean_return))
+        .collect();
+    model.provenance.options.push(format!(
+        "learner=chosen by validation ({} episodes, seed {}; {})",
+        VALIDATION_EPISODES,
+        validation_seed(seed),
+        figures.join(", ")
+    ));
+    Ok((model, candidates))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The chosen model is the candidate with the higher validation return, trained exactly
+    /// as naming that learner would train it (same bits), and the provenance says so.
+    #[test]
+    fn keeps_the_better_candidate_bit_for_bit() {
+        let domain = Domain::Pendulum;
+        let plant = domain.plant();
+        let cfg = TrainConfig::thesis(domain, Method::BasLspi);
+        let (model, cands) =
+            train_chosen(domain, plant.as_ref(), 30, 3, &cfg, Vec::new(), |_| {}).unwrap();
+        assert_eq!(cands.len(), 2);
+        let best = cands
+            .iter()
+            .fold(&cands[0], |b, c| {
+                if c.validation.mean_return > b.validation.mean_return {
+                    c
+                } else {
+                    b
+                }
+            })
+            .method;
+        assert_eq!(model.provenance.method, best.name());
+        let named = crate::train::train_domain(
+            domain,
+            plant.as_ref(),
+            30,
+            3,
+            &TrainConfig {
+                method: best,
+                ..cfg.clone()
+            },
+            Vec::new(),
+            |_| {},
+        )
+        .unwrap();
+        assert_eq!(model.weights, named.weights);
+        let last = model.provenance.options.last().unwrap();
+        assert!(
+            last.starts_with("learner=chosen by validation (10 episodes, seed 4294967299;"),
+            "{last}"
+        );
+    }
+}
