@@ -85,6 +85,9 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
             "500",
             "--seed",
             "1",
+            // The spec's learner (without --method, train would choose by validation).
+            "--method",
+            "bas-lspi",
             "--out",
         ])
         .arg(&direct));
