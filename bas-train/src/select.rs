@@ -14,7 +14,7 @@ use crate::data::{collect_random, Transition};
 use crate::eval::{evaluate, f64_controller, EvalReport};
 use crate::model::Model;
 use crate::plant::{Domain, Plant};
-use crate::train::{train_on, Method, TrainConfig};
+use crate::train::{train_domain, train_on, Method, TrainConfig};
 
 /// The learners `train` chooses between, in order of preference on a tie.
 pub const CANDIDATES: [Method; 2] = [Method::BasLspi, Method::BasFqi];
@@ -37,27 +37,36 @@ pub struct Candidate {
     pub validation: EvalReport,
 }
 
-/// Train each of [`CANDIDATES`] (with `cfg`'s features and formulation) on `episodes` random
-/// episodes of `plant` collected under `seed`, validate each, and return the model of the
-/// best (highest mean return; on a tie the earlier candidate) with every candidate's figures.
-/// The chosen model's provenance records the choice.
+/// Train each of `methods` (with `cfg`'s features and formulation; [`CANDIDATES`] when the
+/// user named none) on `episodes` random episodes of `plant` collected under `seed`, validate
+/// each, and return the model of the best (highest mean return; on a tie the earlier) with
+/// every candidate's figures; the chosen model's provenance records the choice. With one
+/// method there is nothing to choose: its model, no validation, no candidates.
 pub fn train_chosen(
     domain: Domain,
     plant: &dyn Plant,
-    episodes: usize,
-    seed: u64,
+    (episodes, seed): (usize, u64),
     cfg: &TrainConfig,
+    methods: &[Method],
     options: Vec<String>,
     mut progress: impl FnMut(usize),
 ) -> Result<(Model, Vec<Candidate>)> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
+    if let [method] = methods {
+        let cfg = TrainConfig {
+            method: *method,
+            ..cfg.clone()
+        };
+        let model = train_domain(domain, plant, episodes, seed, &cfg, options, progress)?;
+        return Ok((model, Vec::new()));
+    }
     let data: Vec<Transition> = collect_random(plant, episodes, seed);
     let mut best: Option<Model> = None;
     let mut candidates = Vec::with_capacity(CANDIDATES.len());
     let mut done = 0usize;
-    for method in CANDIDATES {
+    for &method in methods {
         let cfg = TrainConfig {
             method,
             ..cfg.clone()
@@ -118,8 +127,16 @@ mod tests {
         let domain = Domain::Pendulum;
         let plant = domain.plant();
         let cfg = TrainConfig::thesis(domain, Method::BasLspi);
-        let (model, cands) =
-            train_chosen(domain, plant.as_ref(), 30, 3, &cfg, Vec::new(), |_| {}).unwrap();
+        let (model, cands) = train_chosen(
+            domain,
+            plant.as_ref(),
+            (30, 3),
+            &cfg,
+            &CANDIDATES,
+            Vec::new(),
+            |_| {},
+        )
+        .unwrap();
         assert_eq!(cands.len(), 2);
         let best = cands
             .iter()

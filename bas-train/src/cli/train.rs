@@ -8,7 +8,7 @@ use bas_train::online::OnlineOptions;
 use bas_train::plant::options::{ActionOptions, PlantOptions};
 use bas_train::plant::Domain;
 use bas_train::select::{train_chosen, validation_seed, CANDIDATES, VALIDATION_EPISODES};
-use bas_train::train::{train_domain, FeatureSet, Formulation, Method, TrainConfig};
+use bas_train::train::{FeatureSet, Formulation, Method, TrainConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::Collection;
@@ -172,49 +172,35 @@ pub(super) fn train_model(
         format!("pca={}", if cfg.zscore { "z-scored" } else { "raw" }),
         format!("features={:?}", cfg.features),
     ]);
-    let (episodes, seed) = (collection.episodes, collection.seed);
-    let progress = |i| pb.set_position(i as u64);
-    let model = match learner.method {
-        Some(_) => train_domain(
-            domain,
-            plant.as_ref(),
-            episodes,
-            seed,
-            &cfg,
-            options,
-            progress,
-        )?,
-        None => {
-            let (model, candidates) = train_chosen(
-                domain,
-                plant.as_ref(),
-                episodes,
-                seed,
-                &cfg,
-                options,
-                progress,
-            )?;
-            pb.finish_and_clear();
-            let figures: Vec<String> = candidates
-                .iter()
-                .map(|c| {
-                    format!(
-                        "{} {:.1} ({:.0} % balanced)",
-                        c.method.name(),
-                        c.validation.mean_return,
-                        100.0 * c.validation.balanced_fraction
-                    )
-                })
-                .collect();
-            println!(
-                "chose {} by validation on {VALIDATION_EPISODES} episodes of the plant (seed {}): {}",
-                model.provenance.method,
-                validation_seed(seed),
-                figures.join(", ")
-            );
-            model
-        }
-    };
+    let (model, candidates) = train_chosen(
+        domain,
+        plant.as_ref(),
+        (collection.episodes, collection.seed),
+        &cfg,
+        &methods,
+        options,
+        |i| pb.set_position(i as u64),
+    )?;
+    pb.finish_and_clear();
+    if !candidates.is_empty() {
+        let figures: Vec<String> = candidates
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} {:.1} ({:.0} % balanced)",
+                    c.method.name(),
+                    c.validation.mean_return,
+                    100.0 * c.validation.balanced_fraction
+                )
+            })
+            .collect();
+        println!(
+            "chose {} by validation on {VALIDATION_EPISODES} episodes of the plant (seed {}): {}",
+            model.provenance.method,
+            validation_seed(collection.seed),
+            figures.join(", ")
+        );
+    }
     pb.finish_and_clear();
     Ok(model)
 }
