@@ -10,7 +10,7 @@ use bas_embedded::action::Schedule;
 use bas_embedded::features::{Features, MAX_AXES, MAX_CENTRES};
 use bas_embedded::policy::{ActionAxis, StateAxis};
 use bas_embedded::Kernel;
-use bas_embedded::{ActionSpace, AnyPolicyF64, Dimension, PolicyParts, Search};
+use bas_embedded::{ActionSpace, AnyPolicyF64, PolicyParts, Search};
 use nalgebra::{DMatrix, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
@@ -269,12 +269,7 @@ impl Model {
     /// The computational form bas-embedded runs, in f64.
     pub fn compile(&self) -> Result<AnyPolicyF64> {
         let dims = hv(
-            self.actions.iter().map(|a| Dimension {
-                min: a.min as f32,
-                max: a.max as f32,
-                levels: a.levels,
-                spacing: a.spacing,
-            }),
+            self.actions.iter().map(ActionVariable::dimension),
             "action variables",
         )?;
         let (projection, state_norm, action_norm, limit, ks) = match &self.features {

@@ -51,9 +51,6 @@ pub fn train_chosen(
     options: Vec<String>,
     mut progress: impl FnMut(usize),
 ) -> Result<(Model, Vec<Candidate>)> {
-    if episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
     if let [method] = methods {
         let cfg = TrainConfig {
             method: *method,
@@ -62,9 +59,12 @@ pub fn train_chosen(
         let model = train_domain(domain, plant, episodes, seed, &cfg, options, progress)?;
         return Ok((model, Vec::new()));
     }
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
     let data: Vec<Transition> = collect_random(plant, episodes, seed);
     let mut best: Option<Model> = None;
-    let mut candidates = Vec::with_capacity(CANDIDATES.len());
+    let mut candidates = Vec::with_capacity(methods.len());
     let mut done = 0usize;
     for &method in methods {
         let cfg = TrainConfig {

@@ -201,7 +201,6 @@ pub(super) fn train_model(
             figures.join(", ")
         );
     }
-    pb.finish_and_clear();
     Ok(model)
 }
 

@@ -1,6 +1,6 @@
 //! A plant's action variables: range, number of levels, and how the levels lie (evenly, a
 //! named spacing, or listed values).
-use bas_embedded::action::{spaced_value, Spacing, MAX_LEVELS, MIN_LEVELS};
+use bas_embedded::action::{spaced_value, Dimension, Spacing, MAX_LEVELS, MIN_LEVELS};
 
 /// One action variable of a plant: its name, physical range, number of levels and their
 /// spacing.
@@ -171,15 +171,21 @@ pub fn check_values(values: &[f64]) -> Result<(), ValuesError> {
     Ok(())
 }
 
-/// Comparisons of one decision over `vars`: the sum of their depths, ⌈log2 levels⌉ each.
+/// Comparisons of one decision over `vars`: the sum of their dimensions' depths.
 pub fn comparisons(vars: &[ActionVariable]) -> u32 {
-    vars.iter().map(ActionVariable::depth).sum()
+    vars.iter().map(|v| v.dimension().depth()).sum()
 }
 
 impl ActionVariable {
-    /// Levels of the search tree over this variable's codes, ⌈log2 levels⌉.
-    pub fn depth(&self) -> u32 {
-        32 - self.levels.saturating_sub(1).leading_zeros()
+    /// The action-space dimension bas-embedded searches (listed values stay in the model;
+    /// the blob carries them separately).
+    pub fn dimension(&self) -> Dimension {
+        Dimension {
+            min: self.min as f32,
+            max: self.max as f32,
+            levels: self.levels,
+            spacing: self.spacing,
+        }
     }
     /// A variable named `name` on `[min, max]` with `levels` evenly spaced values.
     pub fn new(name: &str, min: f64, max: f64, levels: u32) -> ActionVariable {
@@ -206,7 +212,7 @@ impl ActionVariable {
     }
     /// Largest code, `levels - 1`.
     pub fn max_code(&self) -> u16 {
-        (self.levels - 1) as u16
+        self.dimension().max_code()
     }
     /// Physical value of `code` (the largest code for one beyond it).
     pub fn value(&self, code: u16) -> f64 {
