@@ -169,21 +169,24 @@ impl<'a, C: Candidates> Targets<'a, C> {
         let f = self.phi.ncols();
         let kf = self.cand.blocks() * f;
         for reg in &mut self.regs {
+            // Column by column (the matrices are column-major): each pass reads one column
+            // of the candidates' features in row order.
             let mut x = DMatrix::zeros(reg.rows.len(), kf);
-            for (j, &i) in reg.rows.iter().enumerate() {
-                let (row, block) = self.cand.candidate(i, self.choice[i]);
-                let d = self.discount[i];
-                for (k, v) in row.iter().enumerate() {
-                    x[(j, block * f + k)] = d * v;
+            for k in 0..f {
+                for (j, &i) in reg.rows.iter().enumerate() {
+                    let (row, block) = self.cand.candidate(i, self.choice[i]);
+                    x[(j, block * f + k)] = self.discount[i] * row[k];
                 }
             }
             let (phi_b, r_b) = reg
                 .own
                 .as_ref()
                 .map_or((self.phi, self.reward), |(p, r)| (p, r));
-            reg.g = phi_b.tr_mul(&x);
-            reg.h = x.tr_mul(r_b);
-            reg.hh = x.tr_mul(&x);
+            // Through the blocked matrix product (`tr_mul` is a dot product per entry).
+            let xt = x.transpose();
+            reg.g = phi_b.transpose() * &x;
+            reg.h = &xt * r_b;
+            reg.hh = &xt * &x;
         }
     }
 

@@ -243,7 +243,8 @@ pub(super) struct Regressor {
 
 impl Regressor {
     pub(super) fn new(phi: &DMatrix<f64>, ridge: Ridge) -> Regressor {
-        let g = phi.tr_mul(phi);
+        // Through the blocked matrix product (`tr_mul` is a dot product per entry).
+        let g = phi.transpose() * phi;
         let n = phi.nrows();
         let grid = match ridge {
             Ridge::Fixed(r) => vec![r * (n as f64).max(1.0)],
