@@ -43,22 +43,25 @@ pub fn fit_exhaustive(
         );
     }
     let f = policy.feature_len();
+    let points: Vec<u32> = (0..actions as u32).map(|a| 2 * a).collect();
     let rows: Vec<(Vec<f64>, DMatrix<f32>)> = data
         .par_iter()
-        .map(|t| {
-            let x = features(&policy, &t.state, &[2 * u32::from(t.codes[0])]);
-            let all = if t.terminal {
-                DMatrix::zeros(0, f)
-            } else {
-                // φ(s', a) of every action in one call (the state's terms computed once),
-                // one row per action.
-                let points: Vec<u32> = (0..actions as u32).map(|a| 2 * a).collect();
-                let mut rows = vec![0.0; actions * f];
-                policy.features_at(&t.next, &points, &mut rows).ok();
-                DMatrix::from_row_iterator(actions, f, rows.iter().map(|&v| v as f32))
-            };
-            (x, all)
-        })
+        // One buffer per worker for the rows of φ(s', ·), not one per sample.
+        .map_init(
+            || vec![0.0; actions * f],
+            |rows, t| {
+                let x = features(&policy, &t.state, &[2 * u32::from(t.codes[0])]);
+                let all = if t.terminal {
+                    DMatrix::zeros(0, f)
+                } else {
+                    // φ(s', a) of every action in one call (the state's terms computed
+                    // once), one row per action, read column by column into the matrix.
+                    policy.features_at(&t.next, &points, rows).ok();
+                    DMatrix::from_fn(actions, f, |a, j| rows[a * f + j] as f32)
+                };
+                (x, all)
+            },
+        )
         .collect();
     let n = rows.len();
     let mut phi = DMatrix::zeros(n, f);
