@@ -169,13 +169,20 @@ impl<'a, C: Candidates> Targets<'a, C> {
         let f = self.phi.ncols();
         let kf = self.cand.blocks() * f;
         for reg in &mut self.regs {
-            // Column by column (the matrices are column-major): each pass reads one column
-            // of the candidates' features in row order.
+            // Each sample's greedy candidate once, then column by column (the matrices are
+            // column-major): each pass reads one column of the candidates in row order.
+            let picked: Vec<(Row<'_>, usize, f64)> = reg
+                .rows
+                .iter()
+                .map(|&i| {
+                    let (row, block) = self.cand.candidate(i, self.choice[i]);
+                    (row, block, self.discount[i])
+                })
+                .collect();
             let mut x = DMatrix::zeros(reg.rows.len(), kf);
             for k in 0..f {
-                for (j, &i) in reg.rows.iter().enumerate() {
-                    let (row, block) = self.cand.candidate(i, self.choice[i]);
-                    x[(j, block * f + k)] = self.discount[i] * row[k];
+                for (j, (row, block, d)) in picked.iter().enumerate() {
+                    x[(j, block * f + k)] = d * row[k];
                 }
             }
             let (phi_b, r_b) = reg
