@@ -197,7 +197,7 @@ pub struct Model {
 
 impl FeatureSpec {
     /// The thesis's pendulum/bicycle map: a constant plus an RBF grid over the first
-    /// principal component and the action variables.
+    /// principal component and the action variables, of width `sigma` (the thesis's 1).
     pub fn thesis_rbf(
         projection: Projection,
         n_pc: f64,
@@ -205,6 +205,7 @@ impl FeatureSpec {
         pc_centres: Vec<f64>,
         action_centres: Vec<Vec<f64>>,
         kernel: Kernel,
+        sigma: f64,
     ) -> FeatureSpec {
         FeatureSpec::Rbf {
             state_norm: vec![n_pc; projection.components.len()],
@@ -212,7 +213,7 @@ impl FeatureSpec {
             action_norm,
             state_centres: vec![pc_centres],
             action_centres,
-            sigma: 1.0,
+            sigma,
             kernel,
             limit: 8.0,
         }

@@ -156,6 +156,22 @@ pub fn full_features(
     })
 }
 
+/// The width of the thesis's pendulum grid (5 × 6 centres, spaced 0.5 and 0.4) with the
+/// Gaussian kernel, in units of n_pc and n_u. The thesis's σ = 1 belongs to its own kernel,
+/// exp(-r/2), whose value falls off linearly in the distance; the Gaussian of σ = 1 over
+/// centres half a unit apart is almost a quadratic, an ill-conditioned basis: its fits had
+/// weights of ±600 (Σ|w| ≈ 7,500) for values below 50, so fixed point chose f64's code on
+/// only 98.7-99.7 % of closed-loop states, and one test episode in twenty fell.
+///
+/// Measured while choosing it (pendulum, 1,000 episodes, the controller chosen by
+/// validation, fixed point, 20 test episodes, seed 7; seeds 1-10): σ = 1 mean 2,425 over
+/// seeds 1-5 with falls; 0.22 falls on four seeds of five; 0.28, 0.3, 0.35, 0.42 all balance
+/// every episode, 0.3 with a mean of 2,805 over seeds 1-10 (2,578-2,887) and Σ|w| 69-197,
+/// fixed point agreeing with f64 on 99.99 % or more of the export's closed-loop states.
+/// (The bicycle's 3 × 3 × 3 Gaussian grid keeps σ = 1: 0.6 balanced fewer seeds from
+/// 20 episodes.)
+pub const PENDULUM_GAUSSIAN_SIGMA: f64 = 0.3;
+
 /// The thesis's feature map for a built-in domain, fitted to the training states.
 pub fn thesis_features(
     domain: Domain,
@@ -171,6 +187,10 @@ pub fn thesis_features(
             grid(5),
             vec![grid(6)],
             cfg.kernel,
+            match cfg.kernel {
+                Kernel::Thesis => 1.0,
+                Kernel::Gaussian => PENDULUM_GAUSSIAN_SIGMA,
+            },
         ),
         Domain::Bicycle => FeatureSpec::thesis_rbf(
             Projection::pca(&states, 1, cfg.zscore)?,
@@ -179,6 +199,7 @@ pub fn thesis_features(
             grid(3),
             vec![grid(3), grid(3)],
             cfg.kernel,
+            1.0,
         ),
         Domain::DoubleIntegrator => FeatureSpec::Poly {
             projection: Projection::identity(vec![0.0, 0.0], vec![1.0, 1.0]),
