@@ -125,12 +125,21 @@ impl TrainConfig {
 
 /// The richer map of [`FeatureSet::Full`] (pendulum), fitted to the training states: the thesis's
 /// first principal component, but a finer grid of narrower Gaussians (σ = 0.35 in units of
-/// n_pc and n_u, where the thesis has σ = 1 with a coarse grid).
+/// n_pc and n_u, where the thesis has σ = 1 with a coarse grid), over the thesis's range of
+/// the component (n_pc = 1.5).
 ///
-/// Measured while choosing it (pendulum, 1,000 episodes, seeds 1–5, fixed point): this map
-/// earns 2,877–2,946 (mean ≈ 2,906); grids over *both* principal components (5 × 5 × 6,
-/// either kernel, several widths) never balanced (≤ 100 steps), and σ = 0.45 or 0.3 instead
-/// of 0.35 lose 100–300.
+/// Measured while choosing it (pendulum, 1,000 episodes, BAS-LSPI, fixed point, 20 test
+/// episodes, seed 7): this map earns 2,857–2,943 over seeds 1–5 (mean 2,909) and 2,878 over
+/// seeds 1–10 (one seed 2,671). A narrower range, n_pc = 1.25, earned more (2,926 over seeds
+/// 1–5, 2,919 over 1–10, chatter 6.9 N a step against 8.1), but its closed loop stays so close
+/// to upright that fixed point chose f64's code on only 99.89–99.93 % of the export's states
+/// (the bar is 99.9 %; 99.90–99.97 % with the Gaussian computed exactly, so the node tables'
+/// 24-bit entries are the rest); n_pc = 1.15 and 1.35 gave 2,918 and 2,910, 1.0 and 0.75
+/// 2,887 and 2,820 (seeds 1–5), 2.0 2,470. Grids over *both*
+/// principal components (5 × 5 × 6, either kernel, several widths) never balanced (≤ 100
+/// steps), σ = 0.45 or 0.3 instead of 0.35 lose 100–300, 8 × 8 centres (σ = 0.3) 140, and
+/// centres closer together near the middle (state or action) gained nothing beyond the seeds'
+/// spread.
 pub fn full_features(
     domain: Domain,
     data: &[Transition],
