@@ -54,7 +54,7 @@ pub(super) struct Learner {
     /// V or Q formulation (default: the thesis's choice, V; Q for the double integrator).
     #[arg(long, value_enum)]
     pub(super) formulation: Option<Formulation>,
-    /// The RBF kernel (default: the thesis's for `--features thesis`, Gaussian for `full`).
+    /// The RBF kernel (default: the thesis's, and Gaussian for the pendulum's `--features full`).
     #[arg(long, value_enum)]
     pub(super) kernel: Option<KernelArg>,
     /// PCA on raw units instead of z-scored states (the spec explains why the default is z-scored).
@@ -66,15 +66,17 @@ pub(super) struct Learner {
 }
 
 impl Learner {
-    /// The kernel asked for, or the map's own (the thesis's for its map, Gaussian for `full`).
-    fn kernel(&self) -> bas_embedded::Kernel {
-        match (self.kernel, self.features) {
-            (Some(KernelArg::Thesis), _) | (None, FeatureSet::Thesis) => {
-                bas_embedded::Kernel::Thesis
-            }
-            (Some(KernelArg::Gaussian), _) | (None, FeatureSet::Full) => {
+    /// The kernel asked for, or the map's own: Gaussian for the pendulum's `full` map, the
+    /// thesis's wherever the thesis's map is used (`--features thesis`, and `full` on the
+    /// bicycle and the double integrator, which keep the thesis's maps). A Gaussian bicycle
+    /// decides by its factor tables, slower and larger than the thesis kernel's general
+    /// search and beyond the firmware budgets (the README has the figures).
+    fn kernel(&self, domain: Domain) -> bas_embedded::Kernel {
+        match (self.kernel, self.features, domain) {
+            (Some(KernelArg::Gaussian), _, _) | (None, FeatureSet::Full, Domain::Pendulum) => {
                 bas_embedded::Kernel::Gaussian
             }
+            _ => bas_embedded::Kernel::Thesis,
         }
     }
 }
@@ -211,7 +213,7 @@ fn config(domain: Domain, learner: &Learner) -> TrainConfig {
     if let Some(f) = learner.formulation {
         cfg.formulation = f;
     }
-    cfg.kernel = learner.kernel();
+    cfg.kernel = learner.kernel(domain);
     cfg.zscore = !learner.raw_pca;
     cfg.features = learner.features;
     cfg
@@ -298,4 +300,37 @@ fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn learner(kernel: Option<KernelArg>, features: FeatureSet) -> Learner {
+        Learner {
+            method: None,
+            formulation: None,
+            kernel,
+            raw_pca: false,
+            features,
+        }
+    }
+
+    #[test]
+    fn the_default_kernel_is_the_maps_own() {
+        use bas_embedded::Kernel::{Gaussian, Thesis};
+        let full = learner(None, FeatureSet::Full);
+        assert_eq!(full.kernel(Domain::Pendulum), Gaussian);
+        // The bicycle and the double integrator keep the thesis's maps under `full`.
+        assert_eq!(full.kernel(Domain::Bicycle), Thesis);
+        assert_eq!(full.kernel(Domain::DoubleIntegrator), Thesis);
+        assert_eq!(
+            learner(None, FeatureSet::Thesis).kernel(Domain::Pendulum),
+            Thesis
+        );
+        let asked = learner(Some(KernelArg::Gaussian), FeatureSet::Thesis);
+        assert_eq!(asked.kernel(Domain::Bicycle), Gaussian);
+        let asked = learner(Some(KernelArg::Thesis), FeatureSet::Full);
+        assert_eq!(asked.kernel(Domain::Pendulum), Thesis);
+    }
 }
