@@ -165,10 +165,121 @@ fn collect(
     out
 }
 
+/// The mirror image of a plant's code grid: code k ↦ L − 1 − k on every action variable,
+/// if that negates the value (every code of every variable: an evenly spaced, cubic or
+/// logarithmic grid over a range symmetric about 0, or a listed set symmetric about 0);
+/// `None` otherwise.
+fn mirror_grid(vars: &[ActionVariable]) -> Option<()> {
+    for v in vars {
+        let top = v.max_code();
+        let scale = v
+            .value(0)
+            .abs()
+            .max(v.value(top).abs())
+            .max(f64::MIN_POSITIVE);
+        for k in 0..=top {
+            if (v.value(k) + v.value(top - k)).abs() > 1e-9 * scale {
+                return None;
+            }
+        }
+    }
+    Some(())
+}
+
+/// Whether a transition of `plant` has a mirror image: the plant is symmetric under x ↦ −x
+/// and so is its action grid (see [`with_mirror_images`]).
+pub fn has_mirror_images(plant: &dyn Plant) -> bool {
+    plant.mirror_symmetric() && mirror_grid(&plant.action_variables()).is_some()
+}
+
+/// `data` followed by the mirror image of every transition — state, action and next state
+/// negated, the same reward and termination — for a plant that is symmetric under x ↦ −x
+/// ([`Plant::mirror_symmetric`]), where a transition's mirror image is an equally likely
+/// transition. Learning from both fits a value function with the plant's symmetry, from
+/// twice the samples. `None` (and `data` unchanged) when the plant is not symmetric or its
+/// action grid is not symmetric about 0.
+pub fn with_mirror_images(
+    plant: &dyn Plant,
+    data: Vec<Transition>,
+) -> std::result::Result<Vec<Transition>, Vec<Transition>> {
+    if !has_mirror_images(plant) {
+        return Err(data);
+    }
+    let vars = plant.action_variables();
+    let mirrored: Vec<Transition> = data.iter().map(|t| mirror(t, &vars)).collect();
+    let mut out = data;
+    out.extend(mirrored);
+    Ok(out)
+}
+
+/// The mirror image of one transition on a symmetric code grid (see [`with_mirror_images`]).
+pub fn mirror(t: &Transition, vars: &[ActionVariable]) -> Transition {
+    Transition {
+        state: t.state.iter().map(|x| -x).collect(),
+        codes: t
+            .codes
+            .iter()
+            .zip(vars)
+            .map(|(c, v)| v.max_code().saturating_sub(*c))
+            .collect(),
+        reward: t.reward,
+        next: t.next.iter().map(|x| -x).collect(),
+        terminal: t.terminal,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plant::options::ActionOptions;
     use crate::plant::Domain;
+
+    #[test]
+    fn mirror_images_negate_state_and_action() {
+        let p = Domain::Bicycle.plant();
+        let data = collect_random(p.as_ref(), 3, 1);
+        let n = data.len();
+        let all = with_mirror_images(p.as_ref(), data.clone()).unwrap();
+        assert_eq!(all.len(), 2 * n);
+        assert_eq!(all[..n], data[..]);
+        let vars = p.action_variables();
+        for (t, m) in data.iter().zip(&all[n..]) {
+            assert_eq!(m.reward, t.reward);
+            assert_eq!(m.terminal, t.terminal);
+            for (a, b) in t
+                .state
+                .iter()
+                .zip(&m.state)
+                .chain(t.next.iter().zip(&m.next))
+            {
+                assert_eq!(*a, -*b);
+            }
+            for ((c, d), v) in t.codes.iter().zip(&m.codes).zip(&vars) {
+                // The grid's values are symmetric to rounding (0.017803921568627454 and
+                // -0.01780392156862745 on the bicycle's displacement).
+                let x = v.value(*c);
+                assert!(
+                    (x + v.value(*d)).abs() <= 1e-12 * x.abs().max(1.0),
+                    "{c} {d}"
+                );
+            }
+        }
+        // A listed set that is not symmetric about 0 has no mirror image.
+        let listed = ActionOptions {
+            values: Some("-50,-12,0,20,50".into()),
+            ..ActionOptions::default()
+        };
+        let q = listed.apply(Domain::Pendulum.plant()).unwrap();
+        let d = collect_random(q.as_ref(), 3, 1);
+        assert_eq!(with_mirror_images(q.as_ref(), d.clone()), Err(d));
+        // A symmetric one has.
+        let listed = ActionOptions {
+            values: Some("-50,-12,0,12,50".into()),
+            ..ActionOptions::default()
+        };
+        let q = listed.apply(Domain::Pendulum.plant()).unwrap();
+        assert!(with_mirror_images(q.as_ref(), collect_random(q.as_ref(), 3, 1)).is_ok());
+    }
 
     #[test]
     fn same_seed_same_samples() {

@@ -18,7 +18,7 @@ use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::{code_values, random_codes, Transition};
+use crate::data::{code_values, has_mirror_images, mirror, random_codes, Transition};
 use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
 use crate::model::{Model, Provenance};
@@ -237,12 +237,15 @@ pub fn train_online(
     let vars = plant.action_variables();
     let gamma = plant.gamma();
     let mut data: Vec<Transition> = Vec::with_capacity(opts.steps);
+    // Whether the mirror images are learned too (as `train_on` decides it).
+    let mirror_grid = cfg.mirrors() && has_mirror_images(plant);
     let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
     let mut episodes = 0usize;
     let mut improvements = 0usize;
     let mut state = plant.training_start(&mut rng);
     let mut in_episode = 0usize;
     episodes += 1;
+    let mut steps = 0usize;
     for t in 0..opts.steps {
         let codes = match &learner {
             Some((_, policy, _, _)) => {
@@ -260,6 +263,7 @@ pub fn train_online(
         let action = code_values(&vars, &codes);
         let step = plant.step(&state, &action, &mut rng);
         in_episode += 1;
+        steps += 1;
         let tr = Transition {
             state: state.clone(),
             codes,
@@ -267,11 +271,17 @@ pub fn train_online(
             next: step.next.clone(),
             terminal: step.terminal,
         };
+        // The project's map learns each transition's mirror image too (train_on's rule).
+        let mirrored = mirror_grid.then(|| mirror(&tr, &vars));
         if let Some((_, policy, lstd, w)) = &mut learner {
             lstd.add(policy, &tr, gamma, w)?;
+            if let Some(m) = &mirrored {
+                lstd.add(policy, m, gamma, w)?;
+            }
         }
         data.push(tr);
-        if learner.is_none() && data.len() >= opts.warmup {
+        data.extend(mirrored);
+        if learner.is_none() && t + 1 >= opts.warmup {
             // The feature map from the random stretch's states, then its samples.
             let features = match cfg.features {
                 FeatureSet::Full => full_features(domain, &data, cfg)?,
@@ -332,7 +342,7 @@ pub fn train_online(
     let Some((mut model, _, mut lstd, w)) = learner else {
         bail!(
             "the interaction ended in the warm-up ({} steps): no learning happened",
-            data.len()
+            steps
         );
     };
     lstd.repick(&w);
@@ -344,11 +354,13 @@ pub fn train_online(
         source: plant.name().to_string(),
         episodes,
         seed,
-        transitions: data.len(),
+        transitions: steps,
         samples: lstd.samples.len(),
         iterations: improvements,
         converged: false,
-        options: vec![format!("steps={}", opts.steps)],
+        options: std::iter::once(format!("steps={}", opts.steps))
+            .chain(mirror_grid.then(|| "mirror=on".to_string()))
+            .collect(),
         tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
     };
     model.calibration_states = calibration_sample(&data);

@@ -4,7 +4,7 @@ use bas_embedded::action::Schedule;
 use bas_embedded::{Kernel, Search};
 use serde::{Deserialize, Serialize};
 
-use crate::data::{collect_random, collect_random_discrete, Transition};
+use crate::data::{collect_random, collect_random_discrete, with_mirror_images, Transition};
 use crate::learn::{self, LearnOptions, Learned};
 use crate::model::{grid, FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
 use crate::plant::{ActionVariable, Domain, Plant};
@@ -93,13 +93,22 @@ pub struct TrainConfig {
 pub enum FeatureSet {
     /// The thesis's feature set per domain.
     Thesis,
-    /// The project's richer map for the pendulum: a 7 × 8 grid of narrow Gaussians (σ = 0.35)
-    /// over (pc/n_pc, u/n_u), 57 features (see [`full_features`]). The bicycle and the double
-    /// integrator keep the thesis's maps.
+    /// The project's representation: for the pendulum a richer map, a 7 × 8 grid of narrow
+    /// Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features (see [`full_features`]); the
+    /// bicycle and the double integrator keep the thesis's maps. On every plant symmetric
+    /// under x ↦ −x (all three), each transition is learned with its mirror image too
+    /// ([`TrainConfig::mirrors`]).
     Full,
 }
 
 impl TrainConfig {
+    /// Whether this configuration learns from its transitions' mirror images too: the
+    /// project's map (`--features full`) does, on a symmetric plant, for every learner but
+    /// the coarse baseline (whose three actions are not the plant's code grid).
+    pub fn mirrors(&self) -> bool {
+        self.features == FeatureSet::Full && self.method != Method::CoarseLspi
+    }
+
     /// The stopping rule in force for a tree of `comparisons` levels a decision: the
     /// configured one or the learner's default.
     pub fn learn_options(&self, comparisons: u32) -> LearnOptions {
@@ -344,6 +353,19 @@ pub fn train_domain(
     )
 }
 
+/// `data` with the mirror images of its transitions where the plant and its action grid are
+/// symmetric ([`with_mirror_images`]), and the provenance option that says which.
+pub fn mirror_images(plant: &dyn Plant, data: Vec<Transition>) -> (Vec<Transition>, String) {
+    let n = data.len();
+    match with_mirror_images(plant, data) {
+        Ok(all) => (all, format!("mirror=on ({n} mirror images)")),
+        Err(data) => (
+            data,
+            "mirror=off (the plant or its action grid is not symmetric about 0)".to_string(),
+        ),
+    }
+}
+
 /// Train on random transitions `data` of a built-in plant: `source` is how many episodes
 /// they are and the seed they came from (the coarse baseline's must come from
 /// [`collect_random_discrete`]).
@@ -353,13 +375,21 @@ pub fn train_on(
     data: Vec<Transition>,
     (episodes, seed): (usize, u64),
     cfg: &TrainConfig,
-    options: Vec<String>,
+    mut options: Vec<String>,
     progress: impl FnMut(usize),
 ) -> Result<Model> {
     let coarse = if cfg.method == Method::CoarseLspi {
         Some(crate::baseline::coarse_actions(domain)?)
     } else {
         None
+    };
+    let transitions = data.len();
+    let data = if cfg.mirrors() {
+        let (data, option) = mirror_images(plant, data);
+        options.push(option);
+        data
+    } else {
+        data
     };
     let features = match cfg.method {
         Method::CoarseLspi => crate::baseline::coarse_features(domain)?,
@@ -371,7 +401,7 @@ pub fn train_on(
         source: plant.name().to_string(),
         episodes,
         seed,
-        transitions: data.len(),
+        transitions,
         samples: 0,
         iterations: 0,
         converged: false,

@@ -216,6 +216,9 @@ impl Plant for Bicycle {
         30_000
     }
     /// The next state without noise (linearisation for the references).
+    fn mirror_symmetric(&self) -> bool {
+        true
+    }
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
         let s = [
             component(state, 0),

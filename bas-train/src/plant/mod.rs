@@ -79,6 +79,13 @@ pub trait Plant: Send + Sync {
     fn step(&self, state: &[f64], action: &[f64], rng: &mut ChaCha8Rng) -> Step;
     /// The next state without noise (for linearisation and model-based references).
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64>;
+    /// Whether negating state and action maps the plant onto itself: dynamics, noise
+    /// distribution, reward, termination and start distributions are the same under
+    /// x ↦ −x, so a transition's mirror image is an equally likely transition (what
+    /// `--features full` learns from too: [`crate::data::with_mirror_images`]). The three
+    /// built-in plants are (tested): the cart-pole, the double integrator and the bicycle
+    /// are left–right symmetric.
+    fn mirror_symmetric(&self) -> bool;
 }
 
 /// Component `i` of a state or action, or NaN if the slice is too short (no panics on any
@@ -174,5 +181,57 @@ impl Plant for Relevelled {
     }
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
         self.inner.nominal_next(state, action)
+    }
+    fn mirror_symmetric(&self) -> bool {
+        self.inner.mirror_symmetric()
+    }
+}
+
+#[cfg(test)]
+mod symmetry_tests {
+    use super::*;
+    use rand::Rng;
+
+    /// Each built-in plant without its noise: stepping the mirrored state with the mirrored
+    /// action gives the mirrored next state, the same reward and the same termination.
+    #[test]
+    fn built_in_plants_are_mirror_symmetric() {
+        let plants: Vec<Box<dyn Plant>> = vec![
+            Box::new(pendulum::Pendulum {
+                noise: pendulum::PendulumNoise::None,
+                ..pendulum::Pendulum::default()
+            }),
+            Box::new(double_integrator::DoubleIntegrator::default()),
+            Box::new(bicycle::Bicycle {
+                noise_magnitude: 0.0,
+                ..bicycle::Bicycle::default()
+            }),
+        ];
+        let mut rng = test_rng(5);
+        for p in &plants {
+            assert!(p.mirror_symmetric(), "{}", p.name());
+            let vars = p.action_variables();
+            for _ in 0..200 {
+                let s = p.training_start(&mut rng);
+                let a: Vec<f64> = vars
+                    .iter()
+                    .map(|v| v.value(rng.gen_range(0..=v.max_code())))
+                    .collect();
+                let neg = |x: &[f64]| x.iter().map(|v| -v).collect::<Vec<_>>();
+                let (one, two) = (
+                    p.step(&s, &a, &mut test_rng(1)),
+                    p.step(&neg(&s), &neg(&a), &mut test_rng(1)),
+                );
+                assert_eq!(one.reward, two.reward, "{}", p.name());
+                assert_eq!(one.terminal, two.terminal, "{}", p.name());
+                for (x, y) in one.next.iter().zip(&two.next) {
+                    assert!(
+                        (x + y).abs() <= 1e-12 * x.abs().max(1.0),
+                        "{}: {x} {y}",
+                        p.name()
+                    );
+                }
+            }
+        }
     }
 }
