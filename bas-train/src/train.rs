@@ -95,7 +95,7 @@ pub enum FeatureSet {
     Thesis,
     /// The project's representation: for the pendulum a richer map, a 7 × 8 grid of narrow
     /// Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features (see [`full_features`]); the
-    /// bicycle and the double integrator keep the thesis's maps. On every plant symmetric
+    /// double integrator five more monomials; the bicycle the thesis's map. On every plant symmetric
     /// under x ↦ −x (all three), each transition is learned with its mirror image too
     /// ([`TrainConfig::mirrors`]).
     Full,
@@ -158,8 +158,11 @@ pub fn full_features(
     let (n_pc, pc_centres, action_norm, action_centres, sigma) = match domain {
         Domain::Pendulum => (1.5, 7, vec![50.0], vec![grid(8)], 0.35),
         // The thesis's map already balances every test episode; a 5 × 4 × 4 Gaussian grid
-        // (σ = 0.5) lost one seed in three, so the bicycle and the double integrator keep theirs.
-        Domain::Bicycle | Domain::DoubleIntegrator => return thesis_features(domain, data, cfg),
+        // (σ = 0.5) lost one seed in three, so the bicycle keeps it.
+        Domain::Bicycle => return thesis_features(domain, data, cfg),
+        Domain::DoubleIntegrator => {
+            return Ok(double_integrator_full(thesis_features(domain, data, cfg)?))
+        }
     };
     let projection = Projection::pca(&states, 1, cfg.zscore)?;
     Ok(FeatureSpec::Rbf {
@@ -189,6 +192,45 @@ pub fn full_features(
 /// (The bicycle's 3 × 3 × 3 Gaussian grid keeps σ = 1: 0.6 balanced fewer seeds from
 /// 20 episodes.)
 pub const PENDULUM_GAUSSIAN_SIGMA: f64 = 0.3;
+
+/// The double integrator's map of [`FeatureSet::Full`]: the thesis's twelve monomials of
+/// (p, v, a) and five more of higher degree in the search point a: a³, a⁴, p·v·a², p·a³,
+/// v·a³. What the tree's Q form learns at a node is the best value of a subtree, a quadratic
+/// clipped to the subtree's interval of actions, which a quadratic in a fits poorly.
+///
+/// Measured while choosing them (BAS-LSPI, 1,000 episodes, the mirror images learned too,
+/// from (1, 0) for 200 steps, fixed point): the thesis's twelve −3.75 over seeds 1–10 and
+/// −3.69 over seeds 11–20; with the five −3.58 and −3.51 (the discounted LQR −3.37); a³ alone
+/// −3.68, a³ and a⁴ −3.62 and −3.58. Terms of the state alone hurt (p² and v²: seven seeds of
+/// ten left the region), so did every monomial of degree ≤ 4 with a in it (24 a block: most
+/// seeds left it), and a⁵ is beyond the firmware's degree 4.
+fn double_integrator_full(thesis: FeatureSpec) -> FeatureSpec {
+    match thesis {
+        FeatureSpec::Poly {
+            projection,
+            state_norm,
+            action_norm,
+            mut terms,
+            limit,
+        } => {
+            terms.extend([
+                vec![0, 0, 3],
+                vec![0, 0, 4],
+                vec![1, 1, 2],
+                vec![1, 0, 3],
+                vec![0, 1, 3],
+            ]);
+            FeatureSpec::Poly {
+                projection,
+                state_norm,
+                action_norm,
+                terms,
+                limit,
+            }
+        }
+        other => other,
+    }
+}
 
 /// The thesis's feature map for a built-in domain, fitted to the training states.
 pub fn thesis_features(

@@ -104,6 +104,8 @@ blobs! {
     pendulum_gaussian => blob(Domain::Pendulum, Kernel::Gaussian, 300);
     pendulum_full => blob_with(Domain::Pendulum, Kernel::Gaussian, FeatureSet::Full, 300);
     double_integrator => blob(Domain::DoubleIntegrator, Kernel::Thesis, 300);
+    double_integrator_full =>
+        blob_with(Domain::DoubleIntegrator, Kernel::Thesis, FeatureSet::Full, 300);
     bicycle => blob(Domain::Bicycle, Kernel::Thesis, 50);
     // Action spaces that are not 2^N codes: leaves at two depths, and the interleaved
     // schedule.
@@ -464,6 +466,12 @@ on_both_cores! {
     act_equals_the_firmware_bicycle => |t| act_equals_firmware(bicycle(), Domain::Bicycle, t);
     act_equals_the_firmware_double_integrator =>
         |t| act_equals_firmware(double_integrator(), Domain::DoubleIntegrator, t);
+    /// Seventeen monomials a block (`--features full`): the same path, more terms, within
+    /// the budgets and in constant time.
+    act_equals_the_firmware_full_double_integrator => |t| {
+        check(&run(double_integrator_full(), t));
+        act_equals_firmware(double_integrator_full(), Domain::DoubleIntegrator, t);
+    };
 }
 
 /// A line `act` would refuse: an error naming file:line and the field, nothing run or written.

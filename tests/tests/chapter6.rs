@@ -78,17 +78,18 @@ fn double_integrator_reaches_the_bar_from_one_zero() {
     assert!(c <= -150.0, "coarse {c}");
 }
 
-/// `--features full` on the double integrator: the thesis's features, learned from every
-/// transition and its mirror image. Measured −3.75 over seeds 1–10 where the thesis's way
-/// earns −4.10 (the bar sits between them; the discounted LQR earns −3.37).
+/// `--features full` on the double integrator: the thesis's features and five of higher
+/// degree in the action, learned from every transition and its mirror image. Measured −3.58
+/// over seeds 1–10 where the thesis's way earns −4.10 (the bar sits between them; the
+/// discounted LQR earns −3.37).
 #[test]
-fn double_integrator_learns_more_from_mirror_images() {
+fn double_integrator_full_map_beats_the_thesis_map() {
     let mut cfg = TrainConfig::thesis(Domain::DoubleIntegrator, Method::BasLspi);
     cfg.features = FeatureSet::Full;
     let r: Vec<f64> = (1..=10)
         .map(|s| fixed_eval(Domain::DoubleIntegrator, &cfg, 1000, s, 1).mean_return)
         .collect();
-    assert!(mean(&r) >= -3.85, "mean {} over {r:?}", mean(&r));
+    assert!(mean(&r) >= -3.7, "mean {} over {r:?}", mean(&r));
 }
 
 #[test]

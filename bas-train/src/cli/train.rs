@@ -68,7 +68,8 @@ pub(super) struct Learner {
 impl Learner {
     /// The kernel asked for, or the map's own: Gaussian for the pendulum's `full` map, the
     /// thesis's wherever the thesis's map is used (`--features thesis`, and `full` on the
-    /// bicycle and the double integrator, which keep the thesis's maps). A Gaussian bicycle
+    /// bicycle and the double integrator, whose maps are the thesis's RBF grid and polynomial
+    /// ones). A Gaussian bicycle
     /// decides by its factor tables, slower and larger than the thesis kernel's general
     /// search and beyond the firmware budgets (the README has the figures).
     fn kernel(&self, domain: Domain) -> bas_embedded::Kernel {
@@ -321,7 +322,8 @@ mod tests {
         use bas_embedded::Kernel::{Gaussian, Thesis};
         let full = learner(None, FeatureSet::Full);
         assert_eq!(full.kernel(Domain::Pendulum), Gaussian);
-        // The bicycle and the double integrator keep the thesis's maps under `full`.
+        // The bicycle keeps the thesis's map under `full`; the double integrator's is
+        // polynomial (the kernel is not used).
         assert_eq!(full.kernel(Domain::Bicycle), Thesis);
         assert_eq!(full.kernel(Domain::DoubleIntegrator), Thesis);
         assert_eq!(
