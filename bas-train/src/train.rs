@@ -132,14 +132,15 @@ impl TrainConfig {
     }
 }
 
-/// The richer map of [`FeatureSet::Full`] (pendulum), fitted to the training states: the thesis's
-/// first principal component, but a finer grid of narrower Gaussians (σ = 0.35 in units of
-/// n_pc and n_u, where the thesis has σ = 1 with a coarse grid), over the thesis's range of
-/// the component (n_pc = 1.5).
+/// The map of [`FeatureSet::Full`], fitted to the training states; for the pendulum its first
+/// candidate (n_u = 50; [`full_feature_candidates`] has them all): the thesis's first principal
+/// component, but a finer grid of narrower Gaussians (σ = 0.35 in units of n_pc and n_u, where
+/// the thesis has σ = 1 with a coarse grid), over the thesis's range of the component
+/// (n_pc = 1.5).
 ///
 /// Measured while choosing it (pendulum, 1,000 episodes, BAS-LSPI, fixed point, 20 test
-/// episodes, seed 7): this map earns 2,857–2,943 over seeds 1–5 (mean 2,909) and 2,878 over
-/// seeds 1–10 (one seed 2,671). A narrower range, n_pc = 1.25, earned more (2,926 over seeds
+/// episodes, seed 7, before the mirror images): this map earns 2,857–2,943 over seeds 1–5
+/// (mean 2,909) and 2,878 over seeds 1–10 (one seed 2,671). A narrower range, n_pc = 1.25, earned more (2,926 over seeds
 /// 1–5, 2,919 over 1–10, chatter 6.9 N a step against 8.1), but its closed loop stays so close
 /// to upright that fixed point chose f64's code on only 99.89–99.93 % of the export's states
 /// (the bar is 99.9 %; 99.90–99.97 % with the Gaussian computed exactly, so the node tables'
@@ -154,24 +155,54 @@ pub fn full_features(
     data: &[Transition],
     cfg: &TrainConfig,
 ) -> Result<FeatureSpec> {
-    let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
-    let (n_pc, pc_centres, action_norm, action_centres, sigma) = match domain {
-        Domain::Pendulum => (1.5, 7, vec![50.0], vec![grid(8)], 0.35),
+    match domain {
+        Domain::Pendulum => pendulum_full(data, cfg, PENDULUM_ACTION_WIDTHS[0]),
         // The thesis's map already balances every test episode; a 5 × 4 × 4 Gaussian grid
         // (σ = 0.5) lost one seed in three, so the bicycle keeps it.
-        Domain::Bicycle => return thesis_features(domain, data, cfg),
-        Domain::DoubleIntegrator => {
-            return Ok(double_integrator_full(thesis_features(domain, data, cfg)?))
-        }
-    };
+        Domain::Bicycle => thesis_features(domain, data, cfg),
+        Domain::DoubleIntegrator => Ok(double_integrator_full(thesis_features(domain, data, cfg)?)),
+    }
+}
+
+/// The maps `--features full` trains for a built-in plant, the best kept by validation
+/// ([`train_on`]): for the pendulum one per action width of [`PENDULUM_ACTION_WIDTHS`],
+/// elsewhere [`full_features`] alone.
+pub fn full_feature_candidates(
+    domain: Domain,
+    data: &[Transition],
+    cfg: &TrainConfig,
+) -> Result<Vec<FeatureSpec>> {
+    match domain {
+        Domain::Pendulum => PENDULUM_ACTION_WIDTHS
+            .iter()
+            .map(|&n_u| pendulum_full(data, cfg, n_u))
+            .collect(),
+        _ => Ok(vec![full_features(domain, data, cfg)?]),
+    }
+}
+
+/// The action widths n_u (N) of the pendulum's `--features full` candidates: the force in
+/// units of n_u has the grid's 8 centres in [−1, 1], so a larger n_u puts them wider apart
+/// (the outer ones beyond ±50 N) and makes every Gaussian wider in force.
+///
+/// Measured while choosing them (BAS-LSPI, 1,000 episodes, fixed point, 20 test episodes,
+/// seed 7; seeds 1–10): each width alone ends either near the linear feedback (2,930–2,948,
+/// chatter 4–6 N a step) or on a chattering controller (2,670–2,900, 9–24 N), on different
+/// seeds: n_u = 50 on seeds 2 and 10, 56 on 5 and 10, 62.5 on 5 and 9 (means 2,919, 2,903,
+/// 2,889; 75: 2,755). Kept by validation, the three earn 2,943 (2,930–2,948), chatter 4.9.
+pub const PENDULUM_ACTION_WIDTHS: [f64; 3] = [50.0, 56.0, 62.5];
+
+/// The pendulum's richer map with action width `n_u`.
+fn pendulum_full(data: &[Transition], cfg: &TrainConfig, n_u: f64) -> Result<FeatureSpec> {
+    let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
     let projection = Projection::pca(&states, 1, cfg.zscore)?;
     Ok(FeatureSpec::Rbf {
-        state_norm: vec![n_pc],
-        state_centres: vec![grid(pc_centres)],
+        state_norm: vec![1.5],
+        state_centres: vec![grid(7)],
         projection,
-        action_norm,
-        action_centres,
-        sigma,
+        action_norm: vec![n_u],
+        action_centres: vec![grid(8)],
+        sigma: 0.35,
         kernel: cfg.kernel,
         limit: 8.0,
     })
@@ -433,22 +464,10 @@ pub fn train_on(
     } else {
         data
     };
-    let features = match cfg.method {
-        Method::CoarseLspi => crate::baseline::coarse_features(domain)?,
-        _ if cfg.features == FeatureSet::Full => full_features(domain, &data, cfg)?,
-        _ => thesis_features(domain, &data, cfg)?,
-    };
-    let provenance = Provenance {
-        method: cfg.method.name().to_string(),
-        source: plant.name().to_string(),
-        episodes,
-        seed,
-        transitions,
-        samples: 0,
-        iterations: 0,
-        converged: false,
-        options,
-        tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
+    let maps = match cfg.method {
+        Method::CoarseLspi => vec![crate::baseline::coarse_features(domain)?],
+        _ if cfg.features == FeatureSet::Full => full_feature_candidates(domain, &data, cfg)?,
+        _ => vec![thesis_features(domain, &data, cfg)?],
     };
     let mut actions = plant.action_variables();
     if let Some(c) = &coarse {
@@ -458,23 +477,83 @@ pub fn train_on(
             .collect();
     }
     let lspi = cfg.learn_options(crate::plant::comparisons(&actions));
-    let sk = skeleton(
-        plant.state_names(),
-        actions,
-        plant.schedule(),
-        plant.gamma(),
-        features,
-        provenance,
-    );
-    let (mut model, learned, samples) = match (cfg.method, &coarse) {
-        (Method::ExhaustiveLspi, _) => crate::baseline::fit_exhaustive(sk, &data, lspi, progress)?,
-        (Method::CoarseLspi, Some(c)) => {
-            crate::baseline::fit_coarse(sk, &data, c.len(), lspi, progress)?
-        }
-        _ => fit(sk, &data, cfg, progress)?,
+    let mut progress = progress;
+    let mut fit_map = |features: FeatureSpec| -> Result<Model> {
+        let provenance = Provenance {
+            method: cfg.method.name().to_string(),
+            source: plant.name().to_string(),
+            episodes,
+            seed,
+            transitions,
+            samples: 0,
+            iterations: 0,
+            converged: false,
+            options: options.clone(),
+            tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
+        };
+        let sk = skeleton(
+            plant.state_names(),
+            actions.clone(),
+            plant.schedule(),
+            plant.gamma(),
+            features,
+            provenance,
+        );
+        let (mut model, learned, samples) = match (cfg.method, &coarse) {
+            (Method::ExhaustiveLspi, _) => {
+                crate::baseline::fit_exhaustive(sk, &data, lspi, &mut progress)?
+            }
+            (Method::CoarseLspi, Some(c)) => {
+                crate::baseline::fit_coarse(sk, &data, c.len(), lspi, &mut progress)?
+            }
+            _ => fit(sk, &data, cfg, &mut progress)?,
+        };
+        record_outcome(&mut model, &data, &learned, samples);
+        Ok(model)
     };
-    record_outcome(&mut model, &data, &learned, samples);
+    let mut maps = maps;
+    if maps.len() == 1 {
+        if let Some(map) = maps.pop() {
+            return fit_map(map);
+        }
+    }
+    // Several maps (the pendulum's action widths): the one whose controller earns most on
+    // the plant's validation episodes, as the learner is chosen (crate::select).
+    let mut best: Option<(f64, Model)> = None;
+    let mut figures = Vec::new();
+    for map in maps {
+        let model = fit_map(map)?;
+        let policy = model.compile()?;
+        let validation = crate::eval::evaluate(
+            plant,
+            &crate::eval::f64_controller(&policy, &model.actions),
+            crate::select::VALIDATION_EPISODES,
+            crate::select::validation_seed(seed),
+        )
+        .mean_return;
+        figures.push(format!("{}:{validation:.1}", action_width(&model.features)));
+        if best.as_ref().is_none_or(|(v, _)| validation > *v) {
+            best = Some((validation, model));
+        }
+    }
+    let Some((_, mut model)) = best else {
+        bail!("no feature map to choose from");
+    };
+    model.provenance.options.push(format!(
+        "action width n_u=chosen by validation ({} episodes, seed {}; {})",
+        crate::select::VALIDATION_EPISODES,
+        crate::select::validation_seed(seed),
+        figures.join(", ")
+    ));
     Ok(model)
+}
+
+/// The first action variable's divisor n_u of an RBF map (0 for a polynomial one).
+fn action_width(features: &FeatureSpec) -> f64 {
+    match features {
+        FeatureSpec::Rbf { action_norm, .. } => action_norm.first().copied().unwrap_or(0.0),
+        FeatureSpec::Poly { .. } => 0.0,
+    }
 }
 
 /// Write what learning did into the model: calibration states, sample and iteration

@@ -52,15 +52,18 @@ fn pendulum_action_search_beats_both_baselines() {
     );
 }
 
+/// `--features full`: three action widths, each learned from the transitions and their
+/// mirror images, the best kept by validation. Measured 2,943 over seeds 1–5 (20 test
+/// episodes; each width alone 2,889–2,919, the linear feedback 2,948).
 #[test]
-fn pendulum_full_features_beat_2900() {
+fn pendulum_full_features_beat_2930() {
     let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
     cfg.features = FeatureSet::Full;
     cfg.kernel = bas_embedded::Kernel::Gaussian;
     let r: Vec<f64> = (1..=5)
         .map(|s| fixed_eval(Domain::Pendulum, &cfg, 1000, s, 10).mean_return)
         .collect();
-    assert!(mean(&r) >= 2900.0, "{r:?}");
+    assert!(mean(&r) >= 2930.0, "{r:?}");
 }
 
 #[test]
