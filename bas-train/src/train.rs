@@ -95,7 +95,9 @@ pub enum FeatureSet {
     Thesis,
     /// The project's representation: for the pendulum a richer map, a 7 × 8 grid of narrow
     /// Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features (see [`full_features`]); the
-    /// double integrator five more monomials; the bicycle the thesis's map. On every plant symmetric
+    /// double integrator five more monomials; the bicycle the thesis's map on two projections
+    /// (see [`full_feature_candidates`]: several maps are chosen between by validation on the
+    /// plant). On every plant symmetric
     /// under x ↦ −x (all three), each transition is learned with its mirror image too
     /// ([`TrainConfig::mirrors`]).
     Full,
@@ -164,22 +166,49 @@ pub fn full_features(
     }
 }
 
-/// The maps `--features full` trains for a built-in plant, the best kept by validation
-/// ([`train_on`]): for the pendulum one per action width of [`PENDULUM_ACTION_WIDTHS`],
-/// elsewhere [`full_features`] alone.
+/// The maps `--features full` trains for a built-in plant, each with a label, the best kept
+/// by validation ([`train_on`]): for the pendulum one per action width of
+/// [`PENDULUM_ACTION_WIDTHS`]; for the bicycle the thesis's map on its first principal
+/// component and on [`BICYCLE_EQUAL_DIRECTION`]; for the double integrator
+/// [`full_features`] alone.
 pub fn full_feature_candidates(
     domain: Domain,
     data: &[Transition],
     cfg: &TrainConfig,
-) -> Result<Vec<FeatureSpec>> {
+) -> Result<Vec<(String, FeatureSpec)>> {
     match domain {
         Domain::Pendulum => PENDULUM_ACTION_WIDTHS
             .iter()
-            .map(|&n_u| pendulum_full(data, cfg, n_u))
+            .map(|&n_u| Ok((format!("n_u={n_u}"), pendulum_full(data, cfg, n_u)?)))
             .collect(),
-        _ => Ok(vec![full_features(domain, data, cfg)?]),
+        Domain::Bicycle => {
+            let pca = thesis_features(domain, data, cfg)?;
+            let mut equal = pca.clone();
+            if let FeatureSpec::Rbf { projection, .. } = &mut equal {
+                projection.components = vec![BICYCLE_EQUAL_DIRECTION.to_vec()];
+            }
+            Ok(vec![
+                ("projection=pca".to_string(), pca),
+                ("projection=equal".to_string(), equal),
+            ])
+        }
+        Domain::DoubleIntegrator => Ok(vec![(
+            "polynomial".to_string(),
+            full_features(domain, data, cfg)?,
+        )]),
     }
 }
+
+/// The second projection of the bicycle's `--features full` candidates: equal weights on the
+/// z-scored (θ, θ̇, ω, ω̇), the handlebar's against the tilt's. It is the direction the first
+/// principal component of random episodes' states settles on with enough of them (within
+/// ±0.05 from 50 episodes); from 20 it wanders (seed 1: the tilt's sign flipped; seed 2:
+/// 0.33 on θ), and so does the controller.
+///
+/// Measured while choosing it (BAS-LSPI, 20 episodes, mirror images learned too, 5 test
+/// episodes of 30,000 steps, seeds 1–10): the principal component alone balances 9 seeds
+/// (seed 2 falls), this direction alone 8 (seeds 5 and 9 fall); kept by validation, 10.
+pub const BICYCLE_EQUAL_DIRECTION: [f64; 4] = [0.5, 0.5, -0.5, -0.5];
 
 /// The action widths n_u (N) of the pendulum's `--features full` candidates: the force in
 /// units of n_u has the grid's 8 centres in [−1, 1], so a larger n_u puts them wider apart
@@ -465,9 +494,9 @@ pub fn train_on(
         data
     };
     let maps = match cfg.method {
-        Method::CoarseLspi => vec![crate::baseline::coarse_features(domain)?],
+        Method::CoarseLspi => vec![(String::new(), crate::baseline::coarse_features(domain)?)],
         _ if cfg.features == FeatureSet::Full => full_feature_candidates(domain, &data, cfg)?,
-        _ => vec![thesis_features(domain, &data, cfg)?],
+        _ => vec![(String::new(), thesis_features(domain, &data, cfg)?)],
     };
     let mut actions = plant.action_variables();
     if let Some(c) = &coarse {
@@ -513,15 +542,15 @@ pub fn train_on(
     };
     let mut maps = maps;
     if maps.len() == 1 {
-        if let Some(map) = maps.pop() {
+        if let Some((_, map)) = maps.pop() {
             return fit_map(map);
         }
     }
-    // Several maps (the pendulum's action widths): the one whose controller earns most on
+    // Several maps (the pendulum's action widths, the bicycle's projections): the one whose controller earns most on
     // the plant's validation episodes, as the learner is chosen (crate::select).
     let mut best: Option<(f64, Model)> = None;
     let mut figures = Vec::new();
-    for map in maps {
+    for (label, map) in maps {
         let model = fit_map(map)?;
         let policy = model.compile()?;
         let validation = crate::eval::evaluate(
@@ -531,7 +560,7 @@ pub fn train_on(
             crate::select::validation_seed(seed),
         )
         .mean_return;
-        figures.push(format!("{}:{validation:.1}", action_width(&model.features)));
+        figures.push(format!("{label}:{validation:.1}"));
         if best.as_ref().is_none_or(|(v, _)| validation > *v) {
             best = Some((validation, model));
         }
@@ -540,20 +569,12 @@ pub fn train_on(
         bail!("no feature map to choose from");
     };
     model.provenance.options.push(format!(
-        "action width n_u=chosen by validation ({} episodes, seed {}; {})",
+        "feature map=chosen by validation ({} episodes, seed {}; {})",
         crate::select::VALIDATION_EPISODES,
         crate::select::validation_seed(seed),
         figures.join(", ")
     ));
     Ok(model)
-}
-
-/// The first action variable's divisor n_u of an RBF map (0 for a polynomial one).
-fn action_width(features: &FeatureSpec) -> f64 {
-    match features {
-        FeatureSpec::Rbf { action_norm, .. } => action_norm.first().copied().unwrap_or(0.0),
-        FeatureSpec::Poly { .. } => 0.0,
-    }
 }
 
 /// Write what learning did into the model: calibration states, sample and iteration

@@ -103,3 +103,19 @@ fn bicycle_balances_after_50_episodes() {
         .collect();
     assert!(mean(&balanced) >= 0.97, "balanced fractions {balanced:?}");
 }
+
+/// `--features full` on the bicycle from only 20 random episodes: the thesis's map on two
+/// projections, learned from the transitions and their mirror images, the better kept by
+/// validation. Every controller of seeds 1–10 balances (the thesis's way: 7 of 10).
+#[test]
+fn bicycle_full_map_balances_after_20_episodes() {
+    let mut cfg = TrainConfig::thesis(Domain::Bicycle, Method::BasLspi);
+    cfg.features = FeatureSet::Full;
+    let balanced: Vec<f64> = (1..=10)
+        .map(|s| fixed_eval(Domain::Bicycle, &cfg, 20, s, 2).balanced_fraction)
+        .collect();
+    assert!(
+        balanced.iter().all(|&b| b == 1.0),
+        "balanced fractions {balanced:?}"
+    );
+}
