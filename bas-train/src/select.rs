@@ -28,6 +28,30 @@ pub fn validation_seed(seed: u64) -> u64 {
     seed.wrapping_add(1 << 32)
 }
 
+/// How `model`'s f64 controller does on the validation episodes of `plant` for training seed
+/// `seed` (what every choice by validation compares: the learner here, the feature map in
+/// [`train_on`]).
+pub fn validate(plant: &dyn Plant, model: &Model, seed: u64) -> Result<EvalReport> {
+    let policy = model.compile()?;
+    let controller = f64_controller(&policy, &model.actions);
+    Ok(evaluate(
+        plant,
+        &controller,
+        VALIDATION_EPISODES,
+        validation_seed(seed),
+    ))
+}
+
+/// The provenance option recording a choice by validation: `what`, and each candidate's
+/// `label:mean return`.
+pub fn chosen_option(what: &str, seed: u64, figures: &[String]) -> String {
+    format!(
+        "{what}=chosen by validation ({VALIDATION_EPISODES} episodes, seed {}; {})",
+        validation_seed(seed),
+        figures.join(", ")
+    )
+}
+
 /// One candidate's controller and how it did on the validation episodes.
 #[derive(Clone, Debug)]
 pub struct Candidate {
@@ -85,13 +109,7 @@ pub fn train_chosen(
             },
         )?;
         done += last;
-        let policy = model.compile()?;
-        let validation = evaluate(
-            plant,
-            &f64_controller(&policy, &model.actions),
-            VALIDATION_EPISODES,
-            validation_seed(seed),
-        );
+        let validation = validate(plant, &model, seed)?;
         let better = candidates
             .iter()
             .all(|c: &Candidate| validation.mean_return > c.validation.mean_return);
@@ -107,12 +125,10 @@ pub fn train_chosen(
         .iter()
         .map(|c| format!("{}:{:.1}", c.method.name(), c.validation.mean_return))
         .collect();
-    model.provenance.options.push(format!(
-        "learner=chosen by validation ({} episodes, seed {}; {})",
-        VALIDATION_EPISODES,
-        validation_seed(seed),
-        figures.join(", ")
-    ));
+    model
+        .provenance
+        .options
+        .push(chosen_option("learner", seed, &figures));
     Ok((model, candidates))
 }
 

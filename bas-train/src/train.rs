@@ -8,6 +8,7 @@ use crate::data::{collect_random, collect_random_discrete, with_mirror_images, T
 use crate::learn::{self, LearnOptions, Learned};
 use crate::model::{grid, FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
 use crate::plant::{ActionVariable, Domain, Plant};
+use crate::select::{chosen_option, validate};
 use crate::tree;
 
 /// The learner.
@@ -97,9 +98,8 @@ pub enum FeatureSet {
     /// Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features (see [`full_features`]); the
     /// double integrator five more monomials; the bicycle the thesis's map on two projections
     /// (see [`full_feature_candidates`]: several maps are chosen between by validation on the
-    /// plant). On every plant symmetric
-    /// under x ↦ −x (all three), each transition is learned with its mirror image too
-    /// ([`TrainConfig::mirrors`]).
+    /// plant). On every plant symmetric under x ↦ −x (all three), each transition is learned
+    /// with its mirror image too ([`TrainConfig::mirrors`]).
     Full,
 }
 
@@ -142,23 +142,23 @@ impl TrainConfig {
 ///
 /// Measured while choosing it (pendulum, 1,000 episodes, BAS-LSPI, fixed point, 20 test
 /// episodes, seed 7, before the mirror images): this map earns 2,857–2,943 over seeds 1–5
-/// (mean 2,909) and 2,878 over seeds 1–10 (one seed 2,671). A narrower range, n_pc = 1.25, earned more (2,926 over seeds
-/// 1–5, 2,919 over 1–10, chatter 6.9 N a step against 8.1), but its closed loop stays so close
-/// to upright that fixed point chose f64's code on only 99.89–99.93 % of the export's states
-/// (the bar is 99.9 %; 99.90–99.97 % with the Gaussian computed exactly, so the node tables'
-/// 24-bit entries are the rest); n_pc = 1.15 and 1.35 gave 2,918 and 2,910, 1.0 and 0.75
-/// 2,887 and 2,820 (seeds 1–5), 2.0 2,470. Grids over *both*
-/// principal components (5 × 5 × 6, either kernel, several widths) never balanced (≤ 100
-/// steps), σ = 0.45 or 0.3 instead of 0.35 lose 100–300, 8 × 8 centres (σ = 0.3) 140, and
-/// centres closer together near the middle (state or action) gained nothing beyond the seeds'
-/// spread.
+/// (mean 2,909) and 2,878 over seeds 1–10 (one seed 2,671). A narrower range, n_pc = 1.25,
+/// earned more (2,926 over seeds 1–5, 2,919 over 1–10, chatter 6.9 N a step against 8.1), but
+/// its closed loop stays so close to upright that fixed point chose f64's code on only
+/// 99.89–99.93 % of the export's states (the bar is 99.9 %; 99.90–99.97 % with the Gaussian
+/// computed exactly, so the node tables' 24-bit entries are the rest); n_pc = 1.15 and 1.35
+/// gave 2,918 and 2,910, 1.0 and 0.75 2,887 and 2,820 (seeds 1–5), 2.0 2,470. Grids over
+/// *both* principal components (5 × 5 × 6, either kernel, several widths) never balanced
+/// (≤ 100 steps), σ = 0.45 or 0.3 instead of 0.35 lose 100–300, 8 × 8 centres (σ = 0.3) 140,
+/// and centres closer together near the middle (state or action) gained nothing beyond the
+/// seeds' spread.
 pub fn full_features(
     domain: Domain,
     data: &[Transition],
     cfg: &TrainConfig,
 ) -> Result<FeatureSpec> {
     match domain {
-        Domain::Pendulum => pendulum_full(data, cfg, PENDULUM_ACTION_WIDTHS[0]),
+        Domain::Pendulum => pendulum_full(data, cfg),
         // The thesis's map already balances every test episode; a 5 × 4 × 4 Gaussian grid
         // (σ = 0.5) lost one seed in three, so the bicycle keeps it.
         Domain::Bicycle => thesis_features(domain, data, cfg),
@@ -177,10 +177,19 @@ pub fn full_feature_candidates(
     cfg: &TrainConfig,
 ) -> Result<Vec<(String, FeatureSpec)>> {
     match domain {
-        Domain::Pendulum => PENDULUM_ACTION_WIDTHS
-            .iter()
-            .map(|&n_u| Ok((format!("n_u={n_u}"), pendulum_full(data, cfg, n_u)?)))
-            .collect(),
+        Domain::Pendulum => {
+            let map = pendulum_full(data, cfg)?;
+            Ok(PENDULUM_ACTION_WIDTHS
+                .iter()
+                .map(|&n_u| {
+                    let mut m = map.clone();
+                    if let FeatureSpec::Rbf { action_norm, .. } = &mut m {
+                        *action_norm = vec![n_u];
+                    }
+                    (format!("n_u={n_u}"), m)
+                })
+                .collect())
+        }
         Domain::Bicycle => {
             let pca = thesis_features(domain, data, cfg)?;
             let mut equal = pca.clone();
@@ -221,15 +230,15 @@ pub const BICYCLE_EQUAL_DIRECTION: [f64; 4] = [0.5, 0.5, -0.5, -0.5];
 /// 2,889; 75: 2,755). Kept by validation, the three earn 2,943 (2,930–2,948), chatter 4.9.
 pub const PENDULUM_ACTION_WIDTHS: [f64; 3] = [50.0, 56.0, 62.5];
 
-/// The pendulum's richer map with action width `n_u`.
-fn pendulum_full(data: &[Transition], cfg: &TrainConfig, n_u: f64) -> Result<FeatureSpec> {
+/// The pendulum's richer map, with the first of [`PENDULUM_ACTION_WIDTHS`].
+fn pendulum_full(data: &[Transition], cfg: &TrainConfig) -> Result<FeatureSpec> {
     let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
     let projection = Projection::pca(&states, 1, cfg.zscore)?;
     Ok(FeatureSpec::Rbf {
         state_norm: vec![1.5],
         state_centres: vec![grid(7)],
         projection,
-        action_norm: vec![n_u],
+        action_norm: vec![PENDULUM_ACTION_WIDTHS[0]],
         action_centres: vec![grid(8)],
         sigma: 0.35,
         kernel: cfg.kernel,
@@ -264,32 +273,17 @@ pub const PENDULUM_GAUSSIAN_SIGMA: f64 = 0.3;
 /// −3.68, a³ and a⁴ −3.62 and −3.58. Terms of the state alone hurt (p² and v²: seven seeds of
 /// ten left the region), so did every monomial of degree ≤ 4 with a in it (24 a block: most
 /// seeds left it), and a⁵ is beyond the firmware's degree 4.
-fn double_integrator_full(thesis: FeatureSpec) -> FeatureSpec {
-    match thesis {
-        FeatureSpec::Poly {
-            projection,
-            state_norm,
-            action_norm,
-            mut terms,
-            limit,
-        } => {
-            terms.extend([
-                vec![0, 0, 3],
-                vec![0, 0, 4],
-                vec![1, 1, 2],
-                vec![1, 0, 3],
-                vec![0, 1, 3],
-            ]);
-            FeatureSpec::Poly {
-                projection,
-                state_norm,
-                action_norm,
-                terms,
-                limit,
-            }
-        }
-        other => other,
+fn double_integrator_full(mut thesis: FeatureSpec) -> FeatureSpec {
+    if let FeatureSpec::Poly { terms, .. } = &mut thesis {
+        terms.extend([
+            vec![0, 0, 3],
+            vec![0, 0, 4],
+            vec![1, 1, 2],
+            vec![1, 0, 3],
+            vec![0, 1, 3],
+        ]);
     }
+    thesis
 }
 
 /// The thesis's feature map for a built-in domain, fitted to the training states.
@@ -455,19 +449,6 @@ pub fn train_domain(
     )
 }
 
-/// `data` with the mirror images of its transitions where the plant and its action grid are
-/// symmetric ([`with_mirror_images`]), and the provenance option that says which.
-pub fn mirror_images(plant: &dyn Plant, data: Vec<Transition>) -> (Vec<Transition>, String) {
-    let n = data.len();
-    match with_mirror_images(plant, data) {
-        Ok(all) => (all, format!("mirror=on ({n} mirror images)")),
-        Err(data) => (
-            data,
-            "mirror=off (the plant or its action grid is not symmetric about 0)".to_string(),
-        ),
-    }
-}
-
 /// Train on random transitions `data` of a built-in plant: `source` is how many episodes
 /// they are and the seed they came from (the coarse baseline's must come from
 /// [`collect_random_discrete`]).
@@ -486,10 +467,22 @@ pub fn train_on(
         None
     };
     let transitions = data.len();
+    // The mirror images where the plant and its action grid are symmetric, and the
+    // provenance option that says which.
     let data = if cfg.mirrors() {
-        let (data, option) = mirror_images(plant, data);
-        options.push(option);
-        data
+        match with_mirror_images(plant, data) {
+            Ok(all) => {
+                options.push(format!("mirror=on ({transitions} mirror images)"));
+                all
+            }
+            Err(data) => {
+                options.push(
+                    "mirror=off (the plant or its action grid is not symmetric about 0)"
+                        .to_string(),
+                );
+                data
+            }
+        }
     } else {
         data
     };
@@ -540,26 +533,16 @@ pub fn train_on(
         record_outcome(&mut model, &data, &learned, samples);
         Ok(model)
     };
-    let mut maps = maps;
-    if maps.len() == 1 {
-        if let Some((_, map)) = maps.pop() {
-            return fit_map(map);
-        }
+    if let [(_, map)] = maps.as_slice() {
+        return fit_map(map.clone());
     }
-    // Several maps (the pendulum's action widths, the bicycle's projections): the one whose controller earns most on
-    // the plant's validation episodes, as the learner is chosen (crate::select).
+    // Several maps (the pendulum's action widths, the bicycle's projections): the one whose
+    // controller earns most on the plant's validation episodes, as the learner is chosen.
     let mut best: Option<(f64, Model)> = None;
     let mut figures = Vec::new();
     for (label, map) in maps {
         let model = fit_map(map)?;
-        let policy = model.compile()?;
-        let validation = crate::eval::evaluate(
-            plant,
-            &crate::eval::f64_controller(&policy, &model.actions),
-            crate::select::VALIDATION_EPISODES,
-            crate::select::validation_seed(seed),
-        )
-        .mean_return;
+        let validation = validate(plant, &model, seed)?.mean_return;
         figures.push(format!("{label}:{validation:.1}"));
         if best.as_ref().is_none_or(|(v, _)| validation > *v) {
             best = Some((validation, model));
@@ -568,12 +551,10 @@ pub fn train_on(
     let Some((_, mut model)) = best else {
         bail!("no feature map to choose from");
     };
-    model.provenance.options.push(format!(
-        "feature map=chosen by validation ({} episodes, seed {}; {})",
-        crate::select::VALIDATION_EPISODES,
-        crate::select::validation_seed(seed),
-        figures.join(", ")
-    ));
+    model
+        .provenance
+        .options
+        .push(chosen_option("feature map", seed, &figures));
     Ok(model)
 }
 

@@ -21,6 +21,13 @@ fn fixed_eval(
     evaluate(plant.as_ref(), &ctl, tests, 7)
 }
 
+/// BAS-LSPI with the project's representation (`--features full`) on `domain`.
+fn full_map(domain: Domain) -> TrainConfig {
+    let mut cfg = TrainConfig::thesis(domain, Method::BasLspi);
+    cfg.features = FeatureSet::Full;
+    cfg
+}
+
 fn mean(xs: &[f64]) -> f64 {
     xs.iter().sum::<f64>() / xs.len() as f64
 }
@@ -57,8 +64,7 @@ fn pendulum_action_search_beats_both_baselines() {
 /// episodes; each width alone 2,889–2,919, the linear feedback 2,948).
 #[test]
 fn pendulum_full_features_beat_2930() {
-    let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
-    cfg.features = FeatureSet::Full;
+    let mut cfg = full_map(Domain::Pendulum);
     cfg.kernel = bas_embedded::Kernel::Gaussian;
     let r: Vec<f64> = (1..=5)
         .map(|s| fixed_eval(Domain::Pendulum, &cfg, 1000, s, 10).mean_return)
@@ -87,8 +93,7 @@ fn double_integrator_reaches_the_bar_from_one_zero() {
 /// discounted LQR earns −3.37).
 #[test]
 fn double_integrator_full_map_beats_the_thesis_map() {
-    let mut cfg = TrainConfig::thesis(Domain::DoubleIntegrator, Method::BasLspi);
-    cfg.features = FeatureSet::Full;
+    let cfg = full_map(Domain::DoubleIntegrator);
     let r: Vec<f64> = (1..=10)
         .map(|s| fixed_eval(Domain::DoubleIntegrator, &cfg, 1000, s, 1).mean_return)
         .collect();
@@ -109,8 +114,7 @@ fn bicycle_balances_after_50_episodes() {
 /// validation. Every controller of seeds 1–10 balances (the thesis's way: 7 of 10).
 #[test]
 fn bicycle_full_map_balances_after_20_episodes() {
-    let mut cfg = TrainConfig::thesis(Domain::Bicycle, Method::BasLspi);
-    cfg.features = FeatureSet::Full;
+    let cfg = full_map(Domain::Bicycle);
     let balanced: Vec<f64> = (1..=10)
         .map(|s| fixed_eval(Domain::Bicycle, &cfg, 20, s, 2).balanced_fraction)
         .collect();

@@ -215,10 +215,10 @@ impl Plant for Bicycle {
     fn test_horizon(&self) -> usize {
         30_000
     }
-    /// The next state without noise (linearisation for the references).
     fn mirror_symmetric(&self) -> bool {
         true
     }
+    /// The next state without noise (linearisation for the references).
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
         let s = [
             component(state, 0),

@@ -125,10 +125,10 @@ impl Plant for DoubleIntegrator {
     fn test_horizon(&self) -> usize {
         200
     }
-    /// The next state without noise (linearisation for the references).
     fn mirror_symmetric(&self) -> bool {
         true
     }
+    /// The next state without noise (linearisation for the references).
     fn nominal_next(&self, state: &[f64], action: &[f64]) -> Vec<f64> {
         self.integrate(
             [component(state, 0), component(state, 1)],
