@@ -18,7 +18,10 @@
 //! the node at its end (the table runs from large t to small, so that the address is one
 //! add and one subtract of shifted registers); every octave [2^e, 2^(e+1)) LSB has 32
 //! segments, and below 2^6 LSB each raw value has its own node. That resolves the thesis
-//! kernel's infinite slope at t = 0 without a runtime sqrt. Values are Q10.22 (u32).
+//! kernel's infinite slope at t = 0 without a runtime sqrt. Values are Q2.30 (u32) rounded to
+//! 25 fraction bits (so that a segment's difference fits 19 bits once shifted down: the
+//! Cortex-M0's interpolation); the f32 path reads a Q10.22 copy (`THESIS_F32`), whose nodes
+//! are exact in f32.
 use std::fmt::Write as _;
 use std::{env, fs, path::Path};
 
@@ -43,12 +46,19 @@ fn node(idx: usize) -> f64 {
     f64::from(i) * 2f64.powi(31 - c - SEG_BITS as i32)
 }
 
-fn table(name: &str, k: impl Fn(f64) -> f64, out: &mut String) {
-    writeln!(out, "/// Kernel `{name}` at the table's nodes, Q10.22.").unwrap();
+/// A kernel table: `k` at every node (k ≤ 1), rounded to `frac` fraction bits and stored in
+/// `Q(32 - frac - shift).(frac + shift)`: shifted up by `shift`.
+fn table(name: &str, frac: u32, shift: u32, k: impl Fn(f64) -> f64, out: &mut String) {
+    let (int, all) = (32 - frac - shift, frac + shift);
+    writeln!(
+        out,
+        "/// Kernel `{name}` at the table's nodes to {frac} fraction bits, Q{int}.{all}."
+    )
+    .unwrap();
     writeln!(out, "pub static {name}: [u32; {LEN}] = [").unwrap();
     for i in 0..LEN {
         let t = node(i) / f64::from(1u32 << T_FRAC);
-        let v = (k(t) * f64::from(1u32 << 22)).round() as u64;
+        let v = ((k(t) * f64::from(1u32 << frac)).round() as u64) << shift;
         write!(out, "{v},").unwrap();
         if i % 8 == 7 {
             out.push('\n');
@@ -61,7 +71,9 @@ fn main() {
     let mut out = String::new();
     writeln!(out, "/// Entries of a kernel table.").unwrap();
     writeln!(out, "pub const LEN: usize = {LEN};").unwrap();
-    table("THESIS", |t| (-t.sqrt() / 2.0).exp(), &mut out);
+    let thesis = |t: f64| (-t.sqrt() / 2.0).exp();
+    table("THESIS", 25, 5, thesis, &mut out);
+    table("THESIS_F32", 22, 0, thesis, &mut out);
     // The Gaussian needs no float-like index (it has no singular slope): exp(-t/2) =
     // 2^-(t·log2(e)/2), an integer shift and 2^-f for f in [0, 1), 128 interpolated segments.
     writeln!(out, "/// 2^(-i/128) for i = 0..=128, Q10.22.").unwrap();

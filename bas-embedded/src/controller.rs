@@ -282,7 +282,8 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
     /// classifies disagreements by.
     ///
     /// Node-table levels: the entries' rounding and the state factors' error times the
-    /// level's largest row (see the tables). Other levels: `2 ε Σ|w|`, with ε the largest
+    /// level's largest row (see the tables). Other levels: `2 ε Σ|w|` over the weights of
+    /// features other than the constant (which is exact), with ε the largest
     /// error of one feature: the kernel table's (tested in `num`), the coordinates'
     /// rounding times the kernel's steepest slope, and the squared distances' truncation.
     #[cfg(feature = "host")]
@@ -295,7 +296,9 @@ impl<'a, const S: usize, const D: usize, const F: usize> Controller<'a, S, D, F>
         let sum_w: f64 = p
             .weights
             .iter()
-            .map(|w| f64::from(w.unsigned_abs()))
+            .enumerate()
+            .filter(|(i, _)| !p.is_constant_weight(*i))
+            .map(|(_, w)| f64::from(w.unsigned_abs()))
             .sum::<f64>()
             * scale;
         let Rounding { state_dx, dx, dt } = self.rounding();

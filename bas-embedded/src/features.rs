@@ -70,6 +70,17 @@ impl<A: Arith> Features<A> {
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
+    /// The index of the constant feature within a weight block, if the map has one (an RBF
+    /// map's first; a polynomial's term with every exponent zero, in a build with them).
+    pub(crate) fn constant_index(&self) -> Option<usize> {
+        match self {
+            Features::Rbf { .. } => Some(0),
+            Features::Poly { terms } if cfg!(feature = "poly") => {
+                terms.iter().position(|t| t.iter().all(|&e| e == 0))
+            }
+            Features::Poly { .. } => None,
+        }
+    }
 }
 
 /// Number of cells of the grid over `axes` (product of centre counts).

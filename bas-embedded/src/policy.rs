@@ -269,6 +269,14 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
         self.features.len()
     }
 
+    /// Whether weight `i` (of any block) is the constant feature's (host tools: the firmware's
+    /// `validate` counts instead of dividing).
+    #[cfg_attr(not(feature = "host"), allow(dead_code))]
+    pub(crate) fn is_constant_weight(&self, i: usize) -> bool {
+        let n = self.feature_len();
+        i.checked_rem(n).is_some_and(|j| self.features.constant_index() == Some(j))
+    }
+
     /// Physical value of `code` in action dimension `dim` for a computed spacing (NaN for
     /// listed values, which only the blob holds: [`Controller::action_value`](crate::Controller::action_value)).
     /// For [`Search::Discrete`] the code is the action's index.
@@ -405,11 +413,32 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
                 capacity: EXHAUSTIVE_MAX_COMPARISONS as usize,
             });
         }
-        let want = self.feature_len().saturating_mul(self.search.blocks());
+        // At most 64 · 64 + 1 features (checked above) times 16 blocks: no overflow, and no
+        // 64-bit multiply routine on a Cortex-M0.
+        let want = self.feature_len().wrapping_mul(self.search.blocks());
         if self.weights.len() != want {
             return Err(Error::Invalid(
                 "weights: count differs from features × blocks",
             ));
+        }
+        // The weights' bounds, which the products of the general search and of the factor
+        // path need (a firmware that decides by node tables alone reads no weight; its blob
+        // was checked on the host when the firmware was built). Each block's features in
+        // turn: a counter, not `i % n` (no division routine on a Cortex-M0).
+        if cfg!(any(feature = "general-search", feature = "factor-tables")) {
+            let (n, constant) = (self.feature_len(), self.features.constant_index());
+            let mut j = 0usize;
+            for w in self.weights.iter() {
+                if !A::weight_ok(*w, Some(j) == constant) {
+                    return Err(Error::Invalid(
+                        "weights: beyond 2^23 raw (the constant's 2^28), or not finite",
+                    ));
+                }
+                j = j.wrapping_add(1);
+                if j == n {
+                    j = 0;
+                }
+            }
         }
         Ok(())
     }

@@ -1,13 +1,13 @@
 //! From the trainer's `f64` policy to the microcontroller's fixed point.
 //!
 //! Every field is rounded to nearest; the weights get one blob-wide exponent chosen so the
-//! largest weight uses 23 bits. Anything that would not fit its format is refused with the
+//! largest weight uses 23 bits (the constant feature's may use 28). Anything that would not fit its format is refused with the
 //! field's name rather than wrapped.
 use fixed::types::{I12F20, I24F40, I8F24};
 
 use crate::error::Error;
 use crate::features::Features;
-use crate::num::{Fixed, F64, WEIGHT_RAW_MAX};
+use crate::num::{Fixed, CONSTANT_WEIGHT_RAW_MAX, F64, WEIGHT_RAW_MAX};
 use crate::policy::{ActionAxis, Policy, StateAxis};
 
 fn fit<T: fixed::traits::Fixed>(x: f64, field: &'static str) -> Result<T, Error> {
@@ -15,6 +15,33 @@ fn fit<T: fixed::traits::Fixed>(x: f64, field: &'static str) -> Result<T, Error>
         return Err(Error::Invalid(field));
     }
     T::checked_from_num(x).ok_or(Error::Invalid(field))
+}
+
+/// The raw bound of weight `i` of `p`.
+fn raw_max<A: crate::num::Arith, const S: usize, const D: usize, const F: usize>(
+    p: &Policy<A, S, D, F>,
+    i: usize,
+) -> i32 {
+    if p.is_constant_weight(i) {
+        CONSTANT_WEIGHT_RAW_MAX
+    } else {
+        WEIGHT_RAW_MAX
+    }
+}
+
+/// The largest exponent e (within ±100) with round(w · 2^e) ≤ `max`, for w > 0.
+fn largest_exp(w: f64, max: i32) -> i32 {
+    let mut exp = (libm::floor(libm::log2(f64::from(max) / w)) as i32).clamp(-100, 100);
+    // log2 may round either way at a power of two, and the raw weight is rounded too: step
+    // down until the weight fits, then up while it still does.
+    let fits = |e: i32| libm::round(w * libm::exp2(f64::from(e))) <= f64::from(max);
+    while exp > -100 && !fits(exp) {
+        exp = exp.saturating_sub(1);
+    }
+    while exp < 100 && fits(exp.saturating_add(1)) {
+        exp = exp.saturating_add(1);
+    }
+    exp
 }
 
 impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
@@ -85,27 +112,23 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
                 }
             }
         };
-        let largest = p.weights.iter().fold(0.0f64, |m, w| m.max(w.abs()));
-        if !largest.is_finite() {
-            return Err(Error::Invalid("weights: not finite"));
+        // One exponent for the blob: the largest with every weight within its bound, the
+        // constant feature's weights within 2^28, the others within 2^23.
+        let mut exp: i32 = 100;
+        for (i, w) in p.weights.iter().enumerate() {
+            if !w.is_finite() {
+                return Err(Error::Invalid("weights: not finite"));
+            }
+            if *w != 0.0 {
+                exp = exp.min(largest_exp(w.abs(), raw_max(p, i)));
+            }
         }
-        // Largest exponent e with largest · 2^e ≤ 2^23.
-        let mut exp: i32 = 0;
-        if largest > 0.0 {
-            exp = libm::floor(libm::log2(f64::from(WEIGHT_RAW_MAX) / largest)) as i32;
-        }
-        let mut exp = exp.clamp(-100, 100);
-        // log2 may round up at a power of two: step down until the largest weight fits.
-        while exp > -100
-            && libm::round(largest * libm::exp2(f64::from(exp))) > f64::from(WEIGHT_RAW_MAX)
-        {
-            exp = exp.saturating_sub(1);
-        }
+        let exp = exp.clamp(-100, 100);
         let scale = libm::exp2(f64::from(exp));
         let mut weights = heapless::Vec::new();
-        for w in &p.weights {
+        for (i, w) in p.weights.iter().enumerate() {
             let raw = libm::round(w * scale);
-            if raw.abs() > f64::from(WEIGHT_RAW_MAX) {
+            if raw.abs() > f64::from(raw_max(p, i)) {
                 return Err(Error::Invalid("weights: scaling overflow"));
             }
             weights

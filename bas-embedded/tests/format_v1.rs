@@ -1,8 +1,12 @@
 //! Blobs of format version 1 (every dimension 2^bits codes, one schedule) still load and
-//! decide exactly as they did: the fixtures are blobs the exporter wrote before version 2
-//! (thesis, Gaussian node tables, the full Gaussian grid, the double integrator's Q form,
-//! the two-dimensional bicycle), each with the codes `bas-train act` answered then on
-//! closed-loop-like, saturated and non-finite readings.
+//! decide as recorded: the fixtures are blobs the exporter wrote before version 2 (thesis,
+//! Gaussian node tables, the full Gaussian grid, the double integrator's Q form, the
+//! two-dimensional bicycle), each with the codes `bas-train act` answered on
+//! closed-loop-like, saturated and non-finite readings. The codes were recorded then and
+//! changed once, on purpose: when the thesis kernel's lookup went to Q7.25 nodes, 4 of the
+//! pendulum's and 155 of the bicycle's codes moved by one, each to its f64 twin's decision
+//! (the fixtures' headers say so). The thesis kernel's fixtures now decide as their f64
+//! twins on every case.
 // Tests may panic and index: that is how they fail.
 #![allow(clippy::restriction)]
 
@@ -54,8 +58,14 @@ fn version_one_blobs_decide_as_they_did() {
             assert!(d.levels.is_power_of_two(), "{name}");
         }
         assert!(cases.len() > 300, "{name}");
+        let twin = AnyPolicy::from_blob(&blob).unwrap().dequantise();
         for (i, (s, want)) in cases.iter().enumerate() {
-            assert_eq!(&decide(&controller, s), want, "{name}, line {}", i + 2);
+            assert_eq!(&decide(&controller, s), want, "{name}, case {}", i + 1);
+            if matches!(name, "pendulum" | "bicycle") {
+                let r: Vec<f64> = s.iter().map(|&x| input_from_f64(x).to_num()).collect();
+                let f64_codes = twin.decide(&r).unwrap().codes;
+                assert_eq!(want[..], f64_codes[..], "{name}, case {}: f64", i + 1);
+            }
         }
     }
 }

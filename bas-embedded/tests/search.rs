@@ -140,16 +140,54 @@ fn wrong_state_length_is_an_error_not_a_panic() {
 
 #[test]
 fn weights_at_power_of_two_boundaries_quantise() {
-    // The blob-wide exponent must leave the largest weight within 23 bits even where log2
-    // rounds at a power of two.
+    // The blob-wide exponent must leave every weight within its bound (the constant
+    // feature's 28 bits, the others' 23) even where log2 rounds at a power of two, and it is
+    // the largest that does: the bound is met with less than a factor of 2 to spare.
     for k in -30..60 {
         for eps in [-1e-15, 0.0, 1e-15, 1e-9] {
-            let mut parts = peaked(16, 0.2, Search::BinaryV).into_parts();
             let big = 2f64.powi(k) * (1.0 + eps);
-            parts.weights = [big, -0.5 * big, 0.25].into_iter().collect();
-            let p = Policy::from_parts(parts).unwrap();
-            let q = PFx::quantise(&p).unwrap_or_else(|e| panic!("2^{k}·(1{eps:+e}): {e}"));
-            assert!(q.weights().iter().all(|w| w.unsigned_abs() <= 1 << 23));
+            for (weights, constant_rules) in [
+                ([0.25 * big, big, -0.5 * big], false),
+                ([64.0 * big, -0.5 * big, big], true),
+            ] {
+                let mut parts = peaked(16, 0.2, Search::BinaryV).into_parts();
+                parts.weights = weights.into_iter().collect();
+                let p = Policy::from_parts(parts).unwrap();
+                let q = PFx::quantise(&p).unwrap_or_else(|e| panic!("2^{k}·(1{eps:+e}): {e}"));
+                let raw: Vec<u32> = q.weights().iter().map(|w| w.unsigned_abs()).collect();
+                assert!(raw[0] <= 1 << 28 && raw[1..].iter().all(|&w| w <= 1 << 23));
+                let tight = if constant_rules {
+                    raw[0] > 1 << 27
+                } else {
+                    raw[1] > 1 << 22
+                };
+                assert!(tight, "2^{k}·(1{eps:+e}): {raw:?} leaves a bit unused");
+            }
+        }
+    }
+}
+
+#[test]
+fn weights_beyond_their_bound_are_refused() {
+    // What the Cortex-M0's products by halves compute exactly: 2^23 raw, the constant
+    // feature's 2^28. A blob beyond either is refused on loading, naming the field.
+    let q = PFx::quantise(&peaked(16, 0.2, Search::BinaryV)).unwrap();
+    for (i, bound) in [(0usize, 1i32 << 28), (1, 1 << 23)] {
+        for (raw, ok) in [
+            (bound, true),
+            (-bound, true),
+            (bound + 1, false),
+            (-bound - 1, false),
+        ] {
+            let mut parts = q.clone().into_parts();
+            parts.weights[i] = raw;
+            match Policy::from_parts(parts) {
+                Ok(_) => assert!(ok, "weight {i} = {raw} accepted"),
+                Err(bas_embedded::Error::Invalid(m)) => {
+                    assert!(!ok && m.starts_with("weights:"), "weight {i} = {raw}: {m}")
+                }
+                Err(e) => panic!("weight {i} = {raw}: {e}"),
+            }
         }
     }
 }

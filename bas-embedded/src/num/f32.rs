@@ -39,7 +39,8 @@
 //! # The kernels, from the fixed-point tables
 //!
 //! - **Thesis kernel** — the function *is* its table (see `kernel.rs`): exp(-√t / 2) at the
-//!   nodes of `kernel::generated::THESIS` (Q10.22, exact in f32), linear between them.
+//!   nodes of `kernel::generated::THESIS_F32` (the fixed path's table to Q10.22, exact in
+//!   f32), linear between them.
 //!   With t ≥ 2^-18 (raw t ≥ 64 LSB of Q8.24) the node pair comes straight from the float:
 //!   its exponent is the octave, its top 5 mantissa bits the segment, the other 18 bits the
 //!   position in it (exact). Below, one node per integer raw t as in `kernel::thesis_f64`: the
@@ -246,8 +247,8 @@ fn thesis_raw(t: f32) -> f32 {
     let start = (start_b & small) | (start_a & !small);
     let end = (end_b & small) | (start_a.wrapping_sub(1) & !small);
     let f = select_f32(small, f_b, f_a);
-    let a = entry(&tables::THESIS, start);
-    let b = entry(&tables::THESIS, end);
+    let a = entry(&tables::THESIS_F32, start);
+    let b = entry(&tables::THESIS_F32, end);
     a + (b - a) * f
 }
 
@@ -339,6 +340,9 @@ impl Arith for F32 {
     }
     fn coord_ok(c: f32) -> bool {
         F32Ext::abs(c) <= 64.0
+    }
+    fn weight_ok(w: f32, _constant: bool) -> bool {
+        w.is_finite()
     }
     #[inline(always)]
     fn sq_zero() -> f32 {
@@ -547,8 +551,8 @@ mod tests {
         assert_eq!(gaussian_f32(T_MAX_F32 + T_MAX_F32), 0.0);
     }
 
-    /// At every integer raw t (Q8.24) the f32 thesis kernel is the fixed-point table's node
-    /// interpolation to within the fixed path's own rounding: the same function.
+    /// At every integer raw t (Q8.24) the f32 thesis kernel is the fixed-point lookup to
+    /// within the f32 path's own rounding (its nodes in Q10.22): the same function.
     #[test]
     fn thesis_kernel_is_the_fixed_point_table() {
         let mut raw = 0u32;
@@ -557,15 +561,15 @@ mod tests {
             let t = (raw as f32) * LSB_I8F24;
             // The f32 argument is the raw t rounded to 24 bits: compare at that raw t.
             let r = (f64::from(t) * 16_777_216.0) as u32;
-            let fx = f64::from(crate::kernel::thesis_q22(r)) / 4_194_304.0;
+            let fx = f64::from(crate::kernel::thesis_q30(r)) / f64::from(1u32 << 30);
             worst = worst.max((f64::from(thesis_f32(t)) - fx).abs());
             if raw == u32::MAX {
                 break;
             }
             raw = raw.saturating_add(1 + raw / 5_000);
         }
-        println!("thesis kernel, f32 against Q10.22: {worst:e}");
-        assert!(worst <= 5e-7, "{worst:e}");
+        println!("thesis kernel, f32 against Q2.30: {worst:e}");
+        assert!(worst <= THESIS_KERNEL_ERROR_F32, "{worst:e}");
     }
 
     #[test]

@@ -2,12 +2,12 @@
 use fixed::types::{I12F20, I16F16, I24F40, I2F30, I8F24};
 
 use super::branchless::*;
-use super::Arith;
+use super::{Arith, CONSTANT_WEIGHT_RAW_MAX, WEIGHT_RAW_MAX};
 #[cfg(feature = "kernel-gaussian")]
-use crate::kernel::gaussian_q22;
+use crate::kernel::gaussian_q30;
 #[cfg(feature = "kernel-thesis")]
-use crate::kernel::thesis_q22;
-use crate::kernel::{kernel_q22, Kernel};
+use crate::kernel::thesis_q30;
+use crate::kernel::{kernel_q30, Kernel};
 
 /// The microcontroller's arithmetic: integers only, branch-free. Formats in the module docs.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -67,6 +67,15 @@ impl Arith for Fixed {
         // 64 in Q8.24 (a constant; COORD_MAX is its f64 twin).
         c.unsigned_abs() <= fixed::types::U8F24::from_bits(64 << 24)
     }
+    fn weight_ok(w: i32, constant: bool) -> bool {
+        // The Cortex-M0's products by halves are exact within these bounds.
+        let max = if constant {
+            CONSTANT_WEIGHT_RAW_MAX
+        } else {
+            WEIGHT_RAW_MAX
+        };
+        w.unsigned_abs() <= max.unsigned_abs()
+    }
     #[inline(always)]
     fn sq_zero() -> I8F24 {
         I8F24::ZERO
@@ -79,9 +88,9 @@ impl Arith for Fixed {
     }
     #[inline(always)]
     fn kernel_sum(kernel: Kernel, s: I8F24, a: I8F24) -> I2F30 {
-        // Both parts lie in [0, 2^31): their u32 sum does not wrap. Q10.22 << 8 = Q2.30.
+        // Both parts lie in [0, 2^31): their u32 sum does not wrap. The kernel is ≤ 2^30.
         let t = (s.to_bits() as u32).wrapping_add(a.to_bits() as u32);
-        I2F30::from_bits((kernel_q22(kernel, t) << 8) as i32)
+        I2F30::from_bits(kernel_q30(kernel, t) as i32)
     }
     #[inline(always)]
     fn one() -> I2F30 {
@@ -139,9 +148,9 @@ impl Arith for Fixed {
         // One copy of the loop per kernel linked, the kernel chosen once per call.
         match kernel {
             #[cfg(feature = "kernel-thesis")]
-            Kernel::Thesis => rbf_diff_with(thesis_q22, w, state, left, right),
+            Kernel::Thesis => rbf_diff_with(thesis_q30, w, state, left, right),
             #[cfg(feature = "kernel-gaussian")]
-            Kernel::Gaussian => rbf_diff_with(gaussian_q22, w, state, left, right),
+            Kernel::Gaussian => rbf_diff_with(gaussian_q30, w, state, left, right),
             #[allow(unreachable_patterns)]
             _ => 0,
         }
@@ -155,16 +164,16 @@ impl Arith for Fixed {
     fn rbf_sum(kernel: Kernel, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
         match kernel {
             #[cfg(feature = "kernel-thesis")]
-            Kernel::Thesis => rbf_sum_with(thesis_q22, w, state, action),
+            Kernel::Thesis => rbf_sum_with(thesis_q30, w, state, action),
             #[cfg(feature = "kernel-gaussian")]
-            Kernel::Gaussian => rbf_sum_with(gaussian_q22, w, state, action),
+            Kernel::Gaussian => rbf_sum_with(gaussian_q30, w, state, action),
             #[allow(unreachable_patterns)]
             _ => 0,
         }
     }
 }
 
-/// [`Fixed`]'s `rbf_diff` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
+/// [`Fixed`]'s `rbf_diff` with the kernel evaluator `kernel` (Q2.30 of a raw sum).
 #[inline(always)]
 #[cfg_attr(
     not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
@@ -177,8 +186,8 @@ fn rbf_diff_with(
     left: &[I8F24],
     right: &[I8F24],
 ) -> i64 {
-    // Σ w · (k_left - k_right) << 8, the difference of the two rbf_sum values (w_0
-    // cancels), exact; the kernels differ by at most 2^22.
+    // Σ w · (k_left - k_right), the difference of the two rbf_sum values (w_0 cancels),
+    // exact; the kernels differ by at most 2^30.
     let w = w.get(1..).unwrap_or(&[]);
     let na = left.len().min(right.len());
     let mut start = 0usize;
@@ -197,14 +206,13 @@ fn rbf_diff_with(
                 acc = acc.wrapping_add(mul_i32(*wi, kl.wrapping_sub(kr) as i32));
             }
         }
-        acc << 8
+        acc
     }
     #[cfg(any(armv6m, armv8m_base))]
     {
         // ARMv6-M: the row's kernel differences into a small buffer, then Σ w·d by halves
-        // (mac_halves).
-        let mut hi = 0i64;
-        let mut lo = 0u64;
+        // (Halves).
+        let mut acc = Halves::default();
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
         // entries it reads).
         let mut ds = [0i32; 8];
@@ -224,10 +232,10 @@ fn rbf_diff_with(
                     *d = kl.wrapping_sub(kr) as i32;
                 }
                 for (d, wi) in ds.iter().zip(row) {
-                    mac_halves(&mut hi, &mut lo, *wi, *d);
+                    acc.mac(*wi, *d);
                 }
             }
-            return (hi << 16).wrapping_add(lo as i64) << 8;
+            return acc.sum();
         }
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
@@ -251,43 +259,62 @@ fn rbf_diff_with(
                     *d = kl.wrapping_sub(kr) as i32;
                 }
                 for (d, wi) in ds.iter().zip(wc) {
-                    mac_halves(&mut hi, &mut lo, *wi, *d);
+                    acc.mac(*wi, *d);
                 }
             }
         }
-        (hi << 16).wrapping_add(lo as i64) << 8
+        acc.sum()
     }
 }
 
-/// `w·d` added to the split sum `hi · 2^16 + lo` without a long multiply (ARMv6-M): with
-/// w = wh 2^16 + wl and d = dh 2^16 + dl (wh, dh signed), w·d = (wh·d + wl·dh) 2^16 + wl·dl.
-/// For weights (|w| ≤ 2^23) and kernel values or their differences (|d| ≤ 2^22) the first
-/// part is below 2^30 in magnitude (an i64 sum), the second below 2^32 (a u64 sum).
+/// A sum of products `w·d` without a long multiply (ARMv6-M), split as
+/// `top · 2^32 + mid · 2^16 + lo`: with w = wh 2^16 + wl and d = dh 2^16 + dl (wh, dh
+/// signed), w·d = wh·dh 2^32 + (wh·dl + wl·dh) 2^16 + wl·dl. For weights (|w| ≤ 2^23, so
+/// |wh| ≤ 2^7) and kernel values or their differences (|d| ≤ 2^30, |dh| ≤ 2^14) the first
+/// part is below 2^21 in magnitude (512 of them fit an i32), the second below 2^31 (an i64
+/// sum), the third below 2^32 (a u64 sum).
 #[cfg(any(armv6m, armv8m_base))]
-#[inline(always)]
+#[derive(Default)]
+struct Halves {
+    top: i32,
+    mid: i64,
+    lo: u64,
+}
+
+#[cfg(any(armv6m, armv8m_base))]
 #[cfg_attr(
     not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
     allow(dead_code)
 )]
-fn mac_halves(hi: &mut i64, lo: &mut u64, w: i32, d: i32) {
-    let (dh, dl) = (d >> 16, (d as u32) & 0xFFFF);
-    let (wh, wl) = (w >> 16, (w as u32) & 0xFFFF);
-    let x = wh
-        .wrapping_mul(d)
-        .wrapping_add((wl as i32).wrapping_mul(dh));
-    *hi = hi.wrapping_add(i64::from(x));
-    *lo = lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
+impl Halves {
+    #[inline(always)]
+    fn mac(&mut self, w: i32, d: i32) {
+        let (dh, dl) = (d >> 16, (d as u32) & 0xFFFF);
+        let (wh, wl) = (w >> 16, (w as u32) & 0xFFFF);
+        self.top = self.top.wrapping_add(wh.wrapping_mul(dh));
+        let x = wh
+            .wrapping_mul(dl as i32)
+            .wrapping_add((wl as i32).wrapping_mul(dh));
+        self.mid = self.mid.wrapping_add(i64::from(x));
+        self.lo = self.lo.wrapping_add(u64::from(wl.wrapping_mul(dl)));
+    }
+    #[inline(always)]
+    fn sum(&self) -> i64 {
+        (i64::from(self.top) << 32)
+            .wrapping_add(self.mid << 16)
+            .wrapping_add(self.lo as i64)
+    }
 }
 
-/// [`Fixed`]'s `rbf_sum` with the kernel evaluator `kernel` (Q10.22 of a raw sum).
+/// [`Fixed`]'s `rbf_sum` with the kernel evaluator `kernel` (Q2.30 of a raw sum).
 #[inline(always)]
 #[cfg_attr(
     not(any(feature = "kernel-thesis", feature = "kernel-gaussian")),
     allow(dead_code)
 )]
 fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action: &[I8F24]) -> i64 {
-    // The generic definition's value, Σ w · (k << 8) + w_0 · 2^30, computed as
-    // (Σ w · k + w_0 · 2^22) << 8 with the Q10.22 kernel k: exact (|Σ| < 2^54).
+    // The generic definition's value, Σ w · k + w_0 · 2^30 with the Q2.30 kernel k: exact
+    // (|w · k| ≤ 2^53, |w_0| 2^30 ≤ 2^58).
     let mut w = w.iter();
     let Some(w0) = w.next() else {
         return 0;
@@ -299,7 +326,7 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
     let mut start = 0usize;
     #[cfg(not(any(armv6m, armv8m_base)))]
     {
-        let mut acc = i64::from(*w0) << 22;
+        let mut acc = i64::from(*w0) << 30;
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
                 break;
@@ -311,14 +338,13 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
                 acc = acc.wrapping_add(mul_i32(*wi, k as i32));
             }
         }
-        acc << 8
+        acc
     }
     #[cfg(any(armv6m, armv8m_base))]
     {
         // ARMv6-M (no long multiply): per state cell, first the row's kernels into a
-        // buffer (few live registers), then Σ w·k by halves (mac_halves).
-        let mut hi = 0i64;
-        let mut lo = 0u64;
+        // buffer (few live registers), then Σ w·k by halves.
+        let mut acc = Halves::default();
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
         // entries it reads).
         let mut ks = [0u32; 8];
@@ -340,12 +366,12 @@ fn rbf_sum_with(kernel: impl Fn(u32) -> u32, w: &[i32], state: &[I8F24], action:
                     *k = kernel(s.wrapping_add(a.to_bits() as u32));
                 }
                 for (k, wi) in ks.iter().zip(wc) {
-                    // k ≤ 2^22: as an i32 its halves are the unsigned ones.
-                    mac_halves(&mut hi, &mut lo, *wi, *k as i32);
+                    // k ≤ 2^30: as an i32 its halves are the unsigned ones.
+                    acc.mac(*wi, *k as i32);
                 }
             }
         }
-        ((i64::from(*w0) << 22).wrapping_add(hi << 16)).wrapping_add(lo as i64) << 8
+        (i64::from(*w0) << 30).wrapping_add(acc.sum())
     }
 }
 

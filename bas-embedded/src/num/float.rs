@@ -36,6 +36,9 @@ impl Arith for F64 {
     fn coord_ok(c: f64) -> bool {
         c.abs() <= COORD_MAX
     }
+    fn weight_ok(w: f64, _constant: bool) -> bool {
+        w.is_finite()
+    }
     fn sq_zero() -> f64 {
         0.0
     }

@@ -16,7 +16,7 @@
 //! | kernel argument (state cell + action cell) | `u32`, Q8.24 | [0, 256) | 6.0e-8 | the sum of two saturated distances is not saturated again: no instruction for it |
 //! | kernel value | Q10.22 in `u32` | [0, 1] | 2.4e-7 | table nodes exact to 1.2e-7; 23 bits keep the children's small differences (a Q0.16 kernel lost 0.8 % of the closed-loop agreement with f64) |
 //! | feature value | `I2F30` | ±2 | 9.3e-10 | kernels lie in (0, 1]; polynomial terms are kept below 2 by their limit |
-//! | weight | `i32` with a blob-wide exponent | ±2^23 raw | 2^-23 of the largest weight | keeps 23 significant bits whatever the weights' scale |
+//! | weight | `i32` with a blob-wide exponent | ±2^23 raw (the constant feature's ±2^28) | 2^-23 of the largest weight | keeps 23 significant bits whatever the weights' scale, and whatever the constant's |
 //! | node value | `i64` | | | exact sum of up to 512 products (2^54 each) |
 //!
 //! Every operation on the decision path is branch-free or has a fixed trip count, so a
@@ -55,6 +55,12 @@ pub const MAX_WEIGHTS: usize = 512;
 
 /// Largest weight magnitude, raw, after the exporter's scaling (2^23).
 pub const WEIGHT_RAW_MAX: i32 = 1 << 23;
+
+/// Largest raw magnitude of a weight of the constant feature (2^28). It multiplies 1, not a
+/// feature, so no product of it needs bounding: the five more bits let the other weights keep
+/// theirs when the constant is the largest weight (a value's offset, which no comparison of
+/// the V search even sees).
+pub const CONSTANT_WEIGHT_RAW_MAX: i32 = 1 << 28;
 
 /// The sealed supertrait of [`Arith`]: the crate's instances are the only ones (the
 /// controller's error bounds are stated for them).
@@ -98,6 +104,9 @@ pub trait Arith: sealed::Sealed {
     fn sq_dist(a: Self::Coord, c: Self::Coord) -> Self::Sq;
     /// Whether a coordinate lies in [-64, 64] (every coordinate of a valid policy does).
     fn coord_ok(c: Self::Coord) -> bool;
+    /// Whether a weight is within what the arithmetic computes exactly (finite; in fixed
+    /// point [`WEIGHT_RAW_MAX`], or [`CONSTANT_WEIGHT_RAW_MAX`] for the constant feature's).
+    fn weight_ok(w: Self::Weight, constant: bool) -> bool;
     /// The zero squared distance.
     fn sq_zero() -> Self::Sq;
     /// `min(a + b, T_MAX)`.

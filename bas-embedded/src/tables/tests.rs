@@ -84,8 +84,9 @@ fn peaked_weights(mut p: AnyPolicy) -> AnyPolicy {
     for i in 0..5 {
         for j in 0..6 {
             let (s, a) = (grid(5, i), grid(6, j));
-            let w = 4e8 * (1.0 - 2.0 * (a - 0.6 * s).powi(2));
-            p.weights[1 + i * 6 + j] = w as i32 + noise[1 + i * 6 + j] / 64;
+            // |1 - 2 (a - 0.6 s)²| ≤ 4.12: within the weights' 2^23.
+            let w = 2e6 * (1.0 - 2.0 * (a - 0.6 * s).powi(2));
+            p.weights[1 + i * 6 + j] = w as i32 + noise[1 + i * 6 + j] / 12_800;
         }
     }
     p
@@ -247,13 +248,17 @@ fn node_diffs_are_within_the_controllers_bound() {
     }
 }
 
-/// The policies the node-difference tests sweep: random weights (LSPI-like and at the i32
-/// extremes) and a peaked policy, with their seed and a label.
+/// The policies the node-difference tests sweep: random weights (LSPI-like and at the
+/// validated bound) and a peaked policy, with their seed and a label.
 fn error_policies() -> [(u64, std::string::String, AnyPolicy); 3] {
     [
         (1, "|w| ≤ 8e6".into(), policy_scaled(1, 1, 8e6)),
         (2, "peaked".into(), policy_peaked(2)),
-        (3, "|w| ≤ 2.1e9".into(), policy_scaled(3, 1, 2.1e9)),
+        (
+            3,
+            "|w| ≤ 2^23".into(),
+            policy_scaled(3, 1, f64::from(1 << 23)),
+        ),
     ]
 }
 
