@@ -274,7 +274,8 @@ impl<A: Arith, const S: usize, const D: usize, const F: usize> Policy<A, S, D, F
     #[cfg_attr(not(feature = "host"), allow(dead_code))]
     pub(crate) fn is_constant_weight(&self, i: usize) -> bool {
         let n = self.feature_len();
-        i.checked_rem(n).is_some_and(|j| self.features.constant_index() == Some(j))
+        i.checked_rem(n)
+            .is_some_and(|j| self.features.constant_index() == Some(j))
     }
 
     /// Physical value of `code` in action dimension `dim` for a computed spacing (NaN for
