@@ -216,27 +216,6 @@ fn rbf_diff_with(
         // Eight cells at a time through a small buffer, cleared once (every chunk writes the
         // entries it reads).
         let mut ds = [0i32; 8];
-        if let (true, Some(lc), Some(rc)) = (na <= 8, left.get(..na), right.get(..na)) {
-            // Up to eight action cells (the thesis grids): one chunk a row, no chunk loop.
-            // (The body is the chunk loop's below, written out twice on purpose: as a shared
-            // closure it costs more instructions on the Cortex-M0, measured under QEMU.)
-            for s in state {
-                let Some(row) = w.get(start..start.wrapping_add(na)) else {
-                    break;
-                };
-                start = start.wrapping_add(na);
-                let s = s.to_bits() as u32;
-                for ((d, l), r) in ds.iter_mut().zip(lc).zip(rc) {
-                    let kl = kernel(s.wrapping_add(l.to_bits() as u32));
-                    let kr = kernel(s.wrapping_add(r.to_bits() as u32));
-                    *d = kl.wrapping_sub(kr) as i32;
-                }
-                for (d, wi) in ds.iter().zip(row) {
-                    acc.mac(*wi, *d);
-                }
-            }
-            return acc.sum();
-        }
         for s in state {
             let Some(row) = w.get(start..start.wrapping_add(na)) else {
                 break;
