@@ -13,10 +13,9 @@
 //! the trainer optimises the function the firmware computes; it is within 2.5e-5 of the
 //! printed form everywhere (tested). In fixed point the nodes keep 25 fraction bits, the
 //! position within a segment is every bit of t and the value is Q2.30, within 1.6e-8 of the
-//! definition,
-//! because a V search's last levels compare children whose values differ by 1e-8 (a bicycle
-//! controller's displacement: Q10.22 nodes and a 14-bit position put 0.5 % of its
-//! closed-loop decisions more than a code from f64's). The Gaussian stays
+//! definition, because a V search's last levels compare children whose values differ by
+//! 1e-8 (a bicycle controller's displacement: Q10.22 nodes and a 14-bit position put 0.5 %
+//! of its closed-loop decisions more than a code from f64's). The Gaussian stays
 //! exp(-t / 2) exactly: its node tables rest on exp(-(a + b)/2) = exp(-a/2) exp(-b/2), which
 //! an interpolant does not have.
 use serde::{Deserialize, Serialize};
