@@ -113,17 +113,19 @@ impl<const S: usize, const D: usize, const F: usize> Policy<Fixed, S, D, F> {
             }
         };
         // One exponent for the blob: the largest with every weight within its bound, the
-        // constant feature's weights within 2^28, the others within 2^23.
-        let mut exp: i32 = 100;
+        // constant feature's weights within 2^28, the others within 2^23 (0 when every
+        // weight is 0).
+        let mut exp: Option<i32> = None;
         for (i, w) in p.weights.iter().enumerate() {
             if !w.is_finite() {
                 return Err(Error::Invalid("weights: not finite"));
             }
             if *w != 0.0 {
-                exp = exp.min(largest_exp(w.abs(), raw_max(p, i)));
+                let e = largest_exp(w.abs(), raw_max(p, i));
+                exp = Some(exp.map_or(e, |x| x.min(e)));
             }
         }
-        let exp = exp.clamp(-100, 100);
+        let exp = exp.unwrap_or(0);
         let scale = libm::exp2(f64::from(exp));
         let mut weights = heapless::Vec::new();
         for (i, w) in p.weights.iter().enumerate() {
