@@ -7,7 +7,10 @@
 //! statistics where it changed) and w = (A + λI)⁻¹ b, one policy-iteration step on every
 //! sample so far. (Buşoniu et al. keep each sample's next as it was when the sample came;
 //! measured here, that left every pendulum controller of seeds 1–3 falling within 11 steps:
-//! the random stretch's samples stayed evaluated under the first policy.) Exploration is
+//! the random stretch's samples stayed evaluated under the first policy.) Policy iteration
+//! need not converge, so the controller, the one that explores and the one returned, is the
+//! recent iterate that the policy improvement theorem promises most ([`Recent`]), not
+//! simply the last. Exploration is
 //! per level of the tree: at each binary decision, with probability ε a random child,
 //! otherwise the better one, ε decaying from fully random. The feature map (its principal
 //! component and grid) is fitted to the states of the first, purely random stretch, whose
@@ -208,6 +211,22 @@ impl Lstd {
         }
     }
 
+    /// The mean over the samples' next states s′ (non-terminal leaves) of max_c Q̂(s′, c)
+    /// under w: for w the evaluation of a policy π, what the policy improvement theorem
+    /// guarantees the policy greedy in w at least earns there, were the evaluation exact.
+    fn improved_value(&self, w: &DVector<f64>) -> f64 {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for s in self
+            .samples
+            .iter()
+            .filter(|s| s.discount > 0.0 && s.discount < 1.0)
+        {
+            sum += Self::value(self.f, s, 0, w).max(Self::value(self.f, s, 1, w));
+            n += 1;
+        }
+        sum / n.max(1) as f64
+    }
+
     /// `(P − G + λI)⁻¹ b` with λ = `delta` times P's mean eigenvalue.
     fn solve(&self, delta: f64) -> DVector<f64> {
         let n = self.p.nrows();
@@ -217,6 +236,46 @@ impl Lstd {
             a[(i, i)] += delta * scale;
         }
         learn::solve(&a, &self.b, 1e-6).0
+    }
+}
+
+/// How many of policy iteration's latest iterates the controller is chosen from: twice the
+/// longest cycle measured (3).
+const RECENT: usize = 6;
+
+/// Policy iteration's last [`RECENT`] iterates (newest last) and the choice among them.
+///
+/// On a narrow map policy iteration need not converge: with `--features full` the pendulum's
+/// iterates cycled with period 3 (seeds 1, 2, 4: one of the three balances, 2,827–2,947;
+/// one falls at once, its evaluation's values negative where every reward is ≥ 0; one
+/// falls within 13 steps), and the controller was whichever the budget ended on, on four
+/// seeds of five one that falls. The controller is the recent iterate w whose greedy
+/// policy the policy improvement theorem promises most: the largest mean over the samples'
+/// next states of max_c Q̂_w(s′, c) (w is the evaluation of the policy before it; greedy in
+/// w, the next policy earns at least that, were the evaluation exact). In each measured
+/// cycle that was the one that balances.
+#[derive(Default)]
+struct Recent(Vec<DVector<f64>>);
+
+impl Recent {
+    fn push(&mut self, w: DVector<f64>) {
+        if self.0.len() == RECENT {
+            self.0.remove(0);
+        }
+        self.0.push(w);
+    }
+
+    /// The iterate with the largest [`Lstd::improved_value`] on every sample so far (ties
+    /// to the newest).
+    fn best(&self, lstd: &Lstd) -> Option<&DVector<f64>> {
+        let mut best: Option<(f64, &DVector<f64>)> = None;
+        for w in &self.0 {
+            let v = lstd.improved_value(w);
+            if best.is_none_or(|(top, _)| v >= top) {
+                best = Some((v, w));
+            }
+        }
+        best.map(|(_, w)| w)
     }
 }
 
@@ -242,6 +301,7 @@ pub fn train_online(
     let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
     let mut episodes = 0usize;
     let mut improvements = 0usize;
+    let mut recent = Recent::default();
     let mut state = plant.training_start(&mut rng);
     let mut in_episode = 0usize;
     episodes += 1;
@@ -312,10 +372,12 @@ pub fn train_online(
         }
         if let Some((sk, policy, lstd, w)) = &mut learner {
             if (t + 1 - opts.warmup.min(t + 1)).is_multiple_of(opts.improve_every.max(1)) {
-                // One policy-iteration step on every sample so far.
+                // One policy-iteration step on every sample so far (its iterate picks the
+                // samples' nexts); the controller is the best recent iterate.
                 lstd.repick(w);
                 *w = lstd.solve(opts.delta);
-                sk.weights = w.iter().copied().collect();
+                recent.push(w.clone());
+                sk.weights = recent.best(lstd).unwrap_or(w).iter().copied().collect();
                 *policy = sk.compile()?;
                 improvements += 1;
                 progress(t + 1);
@@ -347,7 +409,8 @@ pub fn train_online(
     };
     lstd.repick(&w);
     let w = lstd.solve(opts.delta);
-    model.weights = w.iter().copied().collect();
+    recent.push(w.clone());
+    model.weights = recent.best(&lstd).unwrap_or(&w).iter().copied().collect();
     model.compile()?;
     model.provenance = Provenance {
         method: "online-lspi".to_string(),
@@ -371,4 +434,65 @@ pub fn train_online(
         ridge_used: opts.delta,
     };
     Ok((model, learned))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A one-feature leaf sample whose two nexts have features `a` and `b`.
+    fn sample(a: f64, b: f64, discount: f64) -> Sample {
+        Sample {
+            phi: DVector::from_element(1, 1.0),
+            block: 0,
+            cand: [
+                (DVector::from_element(1, a), 0),
+                (DVector::from_element(1, b), 0),
+            ],
+            reward: 0.0,
+            discount,
+            pick: 1,
+        }
+    }
+
+    fn lstd(samples: Vec<Sample>) -> Lstd {
+        let mut l = Lstd::new(1, Formulation::V);
+        l.samples = samples;
+        l
+    }
+
+    /// The improved value is the mean of the better next's value over the non-terminal
+    /// leaves; internal nodes (discount 1) and terminal leaves (0) do not count.
+    #[test]
+    fn improved_value_averages_the_leaves_best_next() {
+        let l = lstd(vec![
+            sample(1.0, 2.0, 0.98),
+            sample(-3.0, -1.0, 0.98),
+            sample(100.0, 100.0, 1.0),
+            sample(100.0, 100.0, 0.0),
+        ]);
+        let w = DVector::from_element(1, 2.0);
+        assert_eq!(l.improved_value(&w), (4.0 + -2.0) / 2.0);
+        assert_eq!(lstd(vec![]).improved_value(&w), 0.0);
+    }
+
+    /// Of a cycle's iterates the one promising most is chosen, whatever its place; equal
+    /// ones go to the newest; only the last [`RECENT`] are kept.
+    #[test]
+    fn the_controller_is_the_recent_iterate_promising_most() {
+        let l = lstd(vec![sample(1.0, 0.5, 0.98)]);
+        let w = |x: f64| DVector::from_element(1, x);
+        let mut recent = Recent::default();
+        assert!(recent.best(&l).is_none());
+        for x in [-4.0, 3.0, 1.0, -4.0, 3.0, 1.0] {
+            recent.push(w(x));
+        }
+        assert_eq!(recent.best(&l), Some(&w(3.0)));
+        assert!(std::ptr::eq(recent.best(&l).unwrap(), &recent.0[4]));
+        for x in [2.0, 2.5, 0.0, 1.0, 0.5] {
+            recent.push(w(x));
+        }
+        assert_eq!(recent.0.len(), RECENT);
+        assert_eq!(recent.best(&l), Some(&w(2.5)));
+    }
 }

@@ -4,11 +4,24 @@ use bas_train::eval::{blob_controller, evaluate, load_controller};
 use bas_train::export::export;
 use bas_train::online::{train_online, OnlineOptions};
 use bas_train::plant::Domain;
-use bas_train::train::{Method, TrainConfig};
+use bas_train::train::{FeatureSet, Method, TrainConfig};
 
 fn learn(domain: Domain, steps: usize, seed: u64) -> bas_train::model::Model {
+    learn_with(
+        TrainConfig::thesis(domain, Method::OnlineLspi),
+        domain,
+        steps,
+        seed,
+    )
+}
+
+fn learn_with(
+    cfg: TrainConfig,
+    domain: Domain,
+    steps: usize,
+    seed: u64,
+) -> bas_train::model::Model {
     let plant = domain.plant();
-    let cfg = TrainConfig::thesis(domain, Method::OnlineLspi);
     let (model, _) = train_online(
         domain,
         plant.as_ref(),
@@ -35,6 +48,23 @@ fn online_lspi_balances_the_pendulum() {
     let report = evaluate(plant.as_ref(), &blob_controller(&controller), 10, 7);
     assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
     assert!(report.mean_return >= 2600.0, "{report:?}");
+}
+
+/// The project's pendulum map online: its policy iteration cycles (one iterate in three
+/// balances), and the controller is the recent iterate that promises most. With the last
+/// iterate instead, this run's controller fell in every test episode within 7 steps (and at
+/// 10,000 steps, seeds 1 and 2 within a few steps too).
+#[test]
+fn online_lspi_on_the_full_map_keeps_a_balancing_controller() {
+    let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::OnlineLspi);
+    cfg.features = FeatureSet::Full;
+    cfg.kernel = bas_embedded::Kernel::Gaussian;
+    let model = learn_with(cfg, Domain::Pendulum, 6000, 1);
+    let (blob, _) = export(&model).unwrap();
+    let controller = load_controller(&blob).unwrap();
+    let plant = Domain::Pendulum.plant();
+    let report = evaluate(plant.as_ref(), &blob_controller(&controller), 10, 7);
+    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
 }
 
 /// The bicycle within 10,000 steps: both action variables searched online, every test
