@@ -104,6 +104,8 @@ struct Sample {
 /// sample at every improvement (a rank-one correction where the pick changed).
 struct Lstd {
     samples: Vec<Sample>,
+    /// The samples that are non-terminal leaves (their nexts are the root's children of s′).
+    leaves: Vec<usize>,
     f: usize,
     p: DMatrix<f64>,
     g: DMatrix<f64>,
@@ -116,6 +118,7 @@ impl Lstd {
         let n = f * if formulation == Formulation::Q { 2 } else { 1 };
         Lstd {
             samples: Vec::new(),
+            leaves: Vec::new(),
             f,
             p: DMatrix::zeros(n, n),
             g: DMatrix::zeros(n, n),
@@ -193,6 +196,9 @@ impl Lstd {
                 .ger(1.0, &s.phi, &s.phi, 1.0);
             self.b.rows_mut(o, f).axpy(s.reward, &s.phi, 1.0);
             Self::g_update(&mut self.g, f, &s, 1.0);
+            if s.discount > 0.0 && s.discount < 1.0 {
+                self.leaves.push(self.samples.len());
+            }
             self.samples.push(s);
         }
         Ok(())
@@ -211,20 +217,10 @@ impl Lstd {
         }
     }
 
-    /// The mean over the samples' next states s′ (non-terminal leaves) of max_c Q̂(s′, c)
-    /// under w: for w the evaluation of a policy π, what the policy improvement theorem
-    /// guarantees the policy greedy in w at least earns there, were the evaluation exact.
-    fn improved_value(&self, w: &DVector<f64>) -> f64 {
-        let (mut sum, mut n) = (0.0, 0usize);
-        for s in self
-            .samples
-            .iter()
-            .filter(|s| s.discount > 0.0 && s.discount < 1.0)
-        {
-            sum += Self::value(self.f, s, 0, w).max(Self::value(self.f, s, 1, w));
-            n += 1;
-        }
-        sum / n.max(1) as f64
+    /// max_c Q̂_w(s′, c) at leaf sample `i`'s next state s′ (V̂_w(s′)).
+    fn next_value(&self, i: usize, w: &DVector<f64>) -> f64 {
+        let s = &self.samples[i];
+        Self::value(self.f, s, 0, w).max(Self::value(self.f, s, 1, w))
     }
 
     /// `(P − G + λI)⁻¹ b` with λ = `delta` times P's mean eigenvalue.
@@ -255,27 +251,43 @@ const RECENT: usize = 6;
 /// w, the next policy earns at least that, were the evaluation exact). In each measured
 /// cycle that was the one that balances.
 #[derive(Default)]
-struct Recent(Vec<DVector<f64>>);
+struct Recent(Vec<Iterate>);
+
+/// One iterate and its sum of [`Lstd::next_value`] over the first `seen` leaves (the sum is
+/// brought up to date as samples come, in their order, so it equals a pass over all of them).
+struct Iterate {
+    w: DVector<f64>,
+    sum: f64,
+    seen: usize,
+}
 
 impl Recent {
     fn push(&mut self, w: DVector<f64>) {
         if self.0.len() == RECENT {
             self.0.remove(0);
         }
-        self.0.push(w);
+        self.0.push(Iterate {
+            w,
+            sum: 0.0,
+            seen: 0,
+        });
     }
 
-    /// The iterate with the largest [`Lstd::improved_value`] on every sample so far (ties
-    /// to the newest).
-    fn best(&self, lstd: &Lstd) -> Option<&DVector<f64>> {
-        let mut best: Option<(f64, &DVector<f64>)> = None;
-        for w in &self.0 {
-            let v = lstd.improved_value(w);
+    /// The iterate with the largest improved value on every sample so far, the mean of
+    /// [`Lstd::next_value`] over the leaves (ties to the newest).
+    fn best(&mut self, lstd: &Lstd) -> Option<&DVector<f64>> {
+        let mut best: Option<(f64, usize)> = None;
+        for (k, it) in self.0.iter_mut().enumerate() {
+            for &i in &lstd.leaves[it.seen..] {
+                it.sum += lstd.next_value(i, &it.w);
+            }
+            it.seen = lstd.leaves.len();
+            let v = it.sum / it.seen.max(1) as f64;
             if best.is_none_or(|(top, _)| v >= top) {
-                best = Some((v, w));
+                best = Some((v, k));
             }
         }
-        best.map(|(_, w)| w)
+        best.map(|(_, k)| &self.0[k].w)
     }
 }
 
@@ -457,23 +469,44 @@ mod tests {
 
     fn lstd(samples: Vec<Sample>) -> Lstd {
         let mut l = Lstd::new(1, Formulation::V);
-        l.samples = samples;
+        for s in samples {
+            if s.discount > 0.0 && s.discount < 1.0 {
+                l.leaves.push(l.samples.len());
+            }
+            l.samples.push(s);
+        }
         l
     }
 
     /// The improved value is the mean of the better next's value over the non-terminal
-    /// leaves; internal nodes (discount 1) and terminal leaves (0) do not count.
+    /// leaves (internal nodes, discount 1, and terminal leaves, 0, do not count), brought up
+    /// to date as samples come.
     #[test]
     fn improved_value_averages_the_leaves_best_next() {
-        let l = lstd(vec![
+        let mut l = lstd(vec![
             sample(1.0, 2.0, 0.98),
-            sample(-3.0, -1.0, 0.98),
             sample(100.0, 100.0, 1.0),
             sample(100.0, 100.0, 0.0),
         ]);
-        let w = DVector::from_element(1, 2.0);
-        assert_eq!(l.improved_value(&w), (4.0 + -2.0) / 2.0);
-        assert_eq!(lstd(vec![]).improved_value(&w), 0.0);
+        // Two iterates: 2 promises max(2, 4) = 4, -1 promises max(-1, -2) = -1.
+        let mut recent = Recent::default();
+        recent.push(DVector::from_element(1, 2.0));
+        recent.push(DVector::from_element(1, -1.0));
+        assert_eq!(recent.best(&l), Some(&DVector::from_element(1, 2.0)));
+        // A leaf with nexts (-10, -20): w = 2 promises max(-20, -40) = -20 there, w = -1
+        // max(10, 20) = 20, so the means become (4 - 20)/2 and (-1 + 20)/2.
+        let extra = lstd(vec![sample(-10.0, -20.0, 0.98)]).samples.remove(0);
+        l.leaves.push(l.samples.len());
+        l.samples.push(extra);
+        assert_eq!(recent.best(&l), Some(&DVector::from_element(1, -1.0)));
+        assert_eq!(
+            recent.0[0].sum / recent.0[0].seen as f64,
+            (4.0 - 20.0) / 2.0
+        );
+        assert_eq!(
+            recent.0[1].sum / recent.0[1].seen as f64,
+            (-1.0 + 20.0) / 2.0
+        );
     }
 
     /// Of a cycle's iterates the one promising most is chosen, whatever its place; equal
@@ -488,7 +521,8 @@ mod tests {
             recent.push(w(x));
         }
         assert_eq!(recent.best(&l), Some(&w(3.0)));
-        assert!(std::ptr::eq(recent.best(&l).unwrap(), &recent.0[4]));
+        let chosen: *const DVector<f64> = recent.best(&l).unwrap();
+        assert!(std::ptr::eq(chosen, &recent.0[4].w));
         for x in [2.0, 2.5, 0.0, 1.0, 0.5] {
             recent.push(w(x));
         }
