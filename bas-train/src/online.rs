@@ -9,13 +9,12 @@
 //! measured here, that left every pendulum controller of seeds 1–3 falling within 11 steps:
 //! the random stretch's samples stayed evaluated under the first policy.) Policy iteration
 //! need not converge, so the controller, the one that explores and the one returned, is the
-//! recent iterate that the policy improvement theorem promises most, not
-//! simply the last. Exploration is
-//! per level of the tree: at each binary decision, with probability ε a random child,
-//! otherwise the better one, ε decaying from fully random. The feature map (its principal
-//! component and grid) is fitted to the states of the first, purely random stretch, whose
-//! episodes are the plant's random-collection ones; later episodes end at a fall or at the
-//! test horizon.
+//! recent iterate that the policy improvement theorem promises most, not simply the last.
+//! Exploration is per level of the tree: at each binary decision, with probability ε a
+//! random child, otherwise the better one, ε decaying from fully random. The feature map
+//! (its principal component and grid) is fitted to the states of the first, purely random
+//! stretch, whose episodes are the plant's random-collection ones; later episodes end at a
+//! fall or at the test horizon.
 use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
