@@ -9,7 +9,7 @@ use bas_embedded::blob::{FORMAT_VERSION, OLDEST_FORMAT_VERSION};
 use bas_embedded::{AnyPolicy, BicyclePolicy, Error, Kernel, PendulumPolicy};
 use bas_train::export::export;
 use bas_train::plant::Domain;
-use bas_train::train::{train_domain, Method, TrainConfig};
+use bas_train::train::{train_domain, FeatureSet, Method, TrainConfig};
 
 fn train_blob(domain: Domain, episodes: usize, seed: u64) -> Vec<u8> {
     train_blob_with(domain, episodes, seed, Kernel::Thesis)
@@ -202,4 +202,30 @@ fn a_firmware_build_reads_each_real_blob() {
         assert!(src.contains("WEIGHTS, bas_embedded::F32>;"), "{src}");
     }
     assert!(Embedding::of(b"not a blob").is_err());
+}
+
+/// The pendulum's `--features full` map under either kernel exports a blob the loader takes.
+/// Its readings saturate 8 units out, which with the thesis kernel (unit σ², σ = 0.35) was 65
+/// kernel units, beyond the firmware's ±64: `train --features full --kernel thesis` failed
+/// with "state_axes.limit: beyond 64"; the limit now stays within range.
+#[test]
+fn the_full_pendulum_map_exports_under_either_kernel() {
+    for kernel in [Kernel::Thesis, Kernel::Gaussian] {
+        let plant = Domain::Pendulum.plant();
+        let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::BasLspi);
+        cfg.features = FeatureSet::Full;
+        cfg.kernel = kernel;
+        let model = train_domain(
+            Domain::Pendulum,
+            plant.as_ref(),
+            100,
+            1,
+            &cfg,
+            vec![],
+            |_| {},
+        )
+        .unwrap_or_else(|e| panic!("{kernel:?}: {e}"));
+        let (blob, _) = export(&model).unwrap();
+        AnyPolicy::from_blob(&blob).unwrap_or_else(|e| panic!("{kernel:?}: {e:?}"));
+    }
 }
