@@ -18,6 +18,10 @@ pub struct BenchArgs {
 enum BenchKind {
     /// Training and decision time against the number of actions, 2^4 to 2^16.
     Scaling,
+    /// The pendulum's best achievable return (value iteration on a dense grid) beside the
+    /// tuned linear feedback, on 20 test episodes from seed 7 (`--episodes`, `--seed` are
+    /// for `scaling`).
+    Optimum,
 }
 
 pub fn run(args: &BenchArgs) -> Result<()> {
@@ -25,6 +29,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchKind::Scaling => print!(
             "{}",
             bas_train::study::bench::scaling(args.episodes, args.seed)?
+        ),
+        BenchKind::Optimum => print!(
+            "{}",
+            bas_train::study::optimum::report(Default::default(), 20, 7)?
         ),
     }
     Ok(())
