@@ -7,7 +7,7 @@ use fixed::types::{I12F20, I24F40, I8F24};
 
 use crate::error::Error;
 use crate::features::Features;
-use crate::num::{Fixed, CONSTANT_WEIGHT_RAW_MAX, F64, WEIGHT_RAW_MAX};
+use crate::num::{weight_raw_max, Fixed, F64};
 use crate::policy::{ActionAxis, Policy, StateAxis};
 
 fn fit<T: fixed::traits::Fixed>(x: f64, field: &'static str) -> Result<T, Error> {
@@ -22,11 +22,7 @@ fn raw_max<A: crate::num::Arith, const S: usize, const D: usize, const F: usize>
     p: &Policy<A, S, D, F>,
     i: usize,
 ) -> i32 {
-    if p.is_constant_weight(i) {
-        CONSTANT_WEIGHT_RAW_MAX
-    } else {
-        WEIGHT_RAW_MAX
-    }
+    weight_raw_max(p.is_constant_weight(i))
 }
 
 /// The largest exponent e (within ±100) with round(w · 2^e) ≤ `max`, for w > 0.

@@ -215,7 +215,17 @@ impl FeatureSpec {
             action_centres,
             sigma,
             kernel,
-            limit: 8.0,
+            limit: FeatureSpec::rbf_limit(sigma, kernel),
+        }
+    }
+
+    /// Where an RBF map's readings saturate: 8 units out (the grid spans ±1), or nearer where
+    /// the kernel's units would put that beyond the firmware's coordinate range of ±64 (the
+    /// thesis kernel's unit is σ²: 8 units of σ = 0.35 are 65 of them).
+    pub fn rbf_limit(sigma: f64, kernel: Kernel) -> f64 {
+        match kernel {
+            Kernel::Thesis => 8.0f64.min(64.0 * sigma * sigma),
+            Kernel::Gaussian => 8.0f64.min(64.0 * sigma),
         }
     }
 

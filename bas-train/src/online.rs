@@ -98,12 +98,20 @@ struct Sample {
     pick: usize,
 }
 
+impl Sample {
+    /// A non-terminal leaf: its nexts are the root's children of s′ (discount γ; an internal
+    /// node's is 1, a terminal leaf's 0).
+    fn is_open_leaf(&self) -> bool {
+        self.discount > 0.0 && self.discount < 1.0
+    }
+}
+
 /// The LSTD statistics of every sample so far, `A = P − G`, `b`: P = Σ φφᵀ and b = Σ r φ grow
 /// with the samples; G = Σ d φ xᵀ follows each sample's greedy next x, re-evaluated for every
 /// sample at every improvement (a rank-one correction where the pick changed).
 struct Lstd {
     samples: Vec<Sample>,
-    /// The samples that are non-terminal leaves (their nexts are the root's children of s′).
+    /// The indices of the samples that are [`Sample::is_open_leaf`].
     leaves: Vec<usize>,
     f: usize,
     p: DMatrix<f64>,
@@ -195,7 +203,7 @@ impl Lstd {
                 .ger(1.0, &s.phi, &s.phi, 1.0);
             self.b.rows_mut(o, f).axpy(s.reward, &s.phi, 1.0);
             Self::g_update(&mut self.g, f, &s, 1.0);
-            if s.discount > 0.0 && s.discount < 1.0 {
+            if s.is_open_leaf() {
                 self.leaves.push(self.samples.len());
             }
             self.samples.push(s);
@@ -469,7 +477,7 @@ mod tests {
     fn lstd(samples: Vec<Sample>) -> Lstd {
         let mut l = Lstd::new(1, Formulation::V);
         for s in samples {
-            if s.discount > 0.0 && s.discount < 1.0 {
+            if s.is_open_leaf() {
                 l.leaves.push(l.samples.len());
             }
             l.samples.push(s);

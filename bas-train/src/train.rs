@@ -242,22 +242,12 @@ fn pendulum_full(data: &[Transition], cfg: &TrainConfig) -> Result<FeatureSpec> 
         action_centres: vec![grid(8)],
         sigma: PENDULUM_FULL_SIGMA,
         kernel: cfg.kernel,
-        limit: rbf_limit(PENDULUM_FULL_SIGMA, cfg.kernel),
+        limit: FeatureSpec::rbf_limit(PENDULUM_FULL_SIGMA, cfg.kernel),
     })
 }
 
 /// The width of the pendulum's `--features full` Gaussians, in units of n_pc and n_u.
 const PENDULUM_FULL_SIGMA: f64 = 0.35;
-
-/// Where an RBF map's readings saturate: 8 units out (the grid spans ±1), or nearer where
-/// the kernel's units would put that beyond the firmware's coordinate range of ±64 (the
-/// thesis kernel's unit is σ²: 8 units of σ = 0.35 are 65 of them).
-fn rbf_limit(sigma: f64, kernel: Kernel) -> f64 {
-    match kernel {
-        Kernel::Thesis => 8.0f64.min(64.0 * sigma * sigma),
-        Kernel::Gaussian => 8.0f64.min(64.0 * sigma),
-    }
-}
 
 /// The width of the thesis's pendulum grid (5 × 6 centres, spaced 0.5 and 0.4) with the
 /// Gaussian kernel, in units of n_pc and n_u. The thesis's σ = 1 belongs to its own kernel,

@@ -2,7 +2,7 @@
 use fixed::types::{I12F20, I16F16, I24F40, I2F30, I8F24};
 
 use super::branchless::*;
-use super::{Arith, CONSTANT_WEIGHT_RAW_MAX, WEIGHT_RAW_MAX};
+use super::{weight_raw_max, Arith};
 #[cfg(feature = "kernel-gaussian")]
 use crate::kernel::gaussian_q30;
 #[cfg(feature = "kernel-thesis")]
@@ -69,12 +69,7 @@ impl Arith for Fixed {
     }
     fn weight_ok(w: i32, constant: bool) -> bool {
         // The Cortex-M0's products by halves are exact within these bounds.
-        let max = if constant {
-            CONSTANT_WEIGHT_RAW_MAX
-        } else {
-            WEIGHT_RAW_MAX
-        };
-        w.unsigned_abs() <= max.unsigned_abs()
+        w.unsigned_abs() <= weight_raw_max(constant).unsigned_abs()
     }
     #[inline(always)]
     fn sq_zero() -> I8F24 {

@@ -14,10 +14,10 @@
 //! | search-point step | `I24F40` | ±2^23 | 9.1e-13 | 16-bit dimensions step by ~1.5e-5; the product with a 17-bit half-code stays exact to 1 LSB of a coordinate |
 //! | squared distance | `I8F24`, 0 ≤ t < 128 | [0, 128) | 6.0e-8 | saturates at 128, where the thesis kernel is 0.0035 and the Gaussian 1.6e-28 |
 //! | kernel argument (state cell + action cell) | `u32`, Q8.24 | [0, 256) | 6.0e-8 | the sum of two saturated distances is not saturated again: no instruction for it |
-//! | kernel value | Q10.22 in `u32` | [0, 1] | 2.4e-7 | table nodes exact to 1.2e-7; 23 bits keep the children's small differences (a Q0.16 kernel lost 0.8 % of the closed-loop agreement with f64) |
+//! | kernel value | Q2.30 in `u32` | [0, 1] | 9.3e-10 | the thesis kernel's nodes keep 25 fraction bits, within 1.6e-8 of its definition: a V search's deepest children differ by 1e-8 (Q10.22 nodes put 0.5 % of a bicycle's closed-loop decisions more than a code from f64's; a Q0.16 kernel lost 0.8 % of a pendulum's); the Gaussian's 22 bits shifted up |
 //! | feature value | `I2F30` | ±2 | 9.3e-10 | kernels lie in (0, 1]; polynomial terms are kept below 2 by their limit |
 //! | weight | `i32` with a blob-wide exponent | ±2^23 raw (the constant feature's ±2^28) | 2^-23 of the largest weight | keeps 23 significant bits whatever the weights' scale, and whatever the constant's |
-//! | node value | `i64` | | | exact sum of up to 512 products (2^54 each) |
+//! | node value | `i64` | | | exact sum of up to 512 products (2^54 each, the constant's 2^58) |
 //!
 //! Every operation on the decision path is branch-free or has a fixed trip count, so a
 //! decision costs the same instructions for every state.
@@ -61,6 +61,16 @@ pub const WEIGHT_RAW_MAX: i32 = 1 << 23;
 /// theirs when the constant is the largest weight (a value's offset, which no comparison of
 /// the V search even sees).
 pub const CONSTANT_WEIGHT_RAW_MAX: i32 = 1 << 28;
+
+/// The raw bound of a weight: [`CONSTANT_WEIGHT_RAW_MAX`] for the constant feature's,
+/// [`WEIGHT_RAW_MAX`] for the others'.
+pub(crate) const fn weight_raw_max(constant: bool) -> i32 {
+    if constant {
+        CONSTANT_WEIGHT_RAW_MAX
+    } else {
+        WEIGHT_RAW_MAX
+    }
+}
 
 /// The sealed supertrait of [`Arith`]: the crate's instances are the only ones (the
 /// controller's error bounds are stated for them).

@@ -173,8 +173,9 @@ impl PendulumOptimum {
                 alive[m] = 1.0;
             }
         }
-        let (mut sv, mut sa): (f64, f64) = (after[..NOISE_POINTS].iter().sum(), 0.0);
-        sa += alive[..NOISE_POINTS].iter().sum::<f64>();
+        // Sums over action 0's noise points, slid one applied force along per action.
+        let mut sv: f64 = after[..NOISE_POINTS].iter().sum();
+        let mut sa: f64 = alive[..NOISE_POINTS].iter().sum();
         let mut best = (f64::NEG_INFINITY, 0);
         for k in 0..ACTIONS {
             if k > 0 {
