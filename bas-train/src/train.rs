@@ -100,6 +100,14 @@ pub enum FeatureSet {
     /// (see [`full_feature_candidates`]: several maps are chosen between by validation on the
     /// plant). On every plant symmetric under x ↦ −x (all three), each transition is learned
     /// with its mirror image too ([`TrainConfig::mirrors`]).
+    #[value(
+        help = "The project's representation: for the pendulum a 7 × 8 grid of narrow \
+        Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features, at three action widths; the \
+        double integrator five more monomials; the bicycle the thesis's map on two projections \
+        (several maps are trained and the one that earns most on the plant's validation \
+        episodes kept). On every plant symmetric under x ↦ −x (all three), each transition is \
+        learned with its mirror image too"
+    )]
     Full,
 }
 

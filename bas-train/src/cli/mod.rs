@@ -71,3 +71,38 @@ pub fn run() -> Result<ExitCode> {
     }
     Ok(ExitCode::SUCCESS)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Every command's `--help`, subcommands included, is plain text: the doc comments clap
+    /// shows must not carry rustdoc's link syntax (`[`name`]`) that reads as noise in a
+    /// terminal (`train --features full` showed three before its text was its own).
+    #[test]
+    fn help_has_no_rustdoc_links() {
+        fn walk(cmd: &mut clap::Command, path: &str, bad: &mut Vec<String>) {
+            let text = cmd.render_long_help().to_string();
+            for line in text
+                .lines()
+                .filter(|l| l.contains("[`") || l.contains("`]"))
+            {
+                bad.push(format!("{path}: {}", line.trim()));
+            }
+            for sub in cmd.get_subcommands_mut() {
+                let name = format!("{path} {}", sub.get_name());
+                walk(sub, &name, bad);
+            }
+        }
+        let mut cmd = Cli::command();
+        cmd.build();
+        let mut bad = Vec::new();
+        walk(&mut cmd, "bas-train", &mut bad);
+        assert!(
+            bad.is_empty(),
+            "rustdoc links in --help:\n{}",
+            bad.join("\n")
+        );
+    }
+}
