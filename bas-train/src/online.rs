@@ -15,6 +15,11 @@
 //! (its principal component and grid) is fitted to the states of the first, purely random
 //! stretch, whose episodes are the plant's random-collection ones; later episodes end at a
 //! fall or at the test horizon.
+//!
+//! With the project's map (`--features full`, online-lspi's default) the learner explores
+//! with the thesis's map and, at the end of the budget, fits the project's map to every
+//! transition it gathered by BAS-FQI ([`fit_project_map`]): the narrow map's LSTD fixed
+//! point is not safe off-policy, its early-stopped fitted iteration is.
 use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector};
 use rand::SeedableRng;
@@ -23,11 +28,11 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::{code_values, has_mirror_images, mirror, random_codes, Transition};
 use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
-use crate::model::{Model, Provenance};
+use crate::model::{FeatureSpec, Model, Provenance};
 use crate::plant::{Domain, Plant};
 use crate::train::{
-    calibration_sample, full_features, skeleton, thesis_features, FeatureSet, Formulation,
-    TrainConfig,
+    calibration_sample, fit, full_features, skeleton, thesis_features, FeatureSet, Formulation,
+    Method, TrainConfig, PENDULUM_ACTION_WIDTHS,
 };
 use crate::tree;
 use bas_embedded::AnyPolicyF64;
@@ -318,6 +323,14 @@ pub fn train_online(
     // Whether the mirror images are learned too (as `train_on` decides it).
     let mirror_grid = cfg.mirrors() && has_mirror_images(plant);
     let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
+    // The map the learner explores with: the thesis's (its own kernel) when the model is to
+    // be the project's map, which is fitted at the end.
+    let explore_cfg = match cfg.features {
+        FeatureSet::Thesis => cfg.clone(),
+        FeatureSet::Full => TrainConfig::thesis(domain, cfg.method),
+    };
+    // The random stretch's transitions (and mirror images): what both maps are fitted to.
+    let mut warm_len = 0usize;
     let mut episodes = 0usize;
     let mut improvements = 0usize;
     let mut recent = Recent::default();
@@ -362,10 +375,8 @@ pub fn train_online(
         data.extend(mirrored);
         if learner.is_none() && t + 1 >= opts.warmup {
             // The feature map from the random stretch's states, then its samples.
-            let features = match cfg.features {
-                FeatureSet::Full => full_features(domain, &data, cfg)?,
-                FeatureSet::Thesis => thesis_features(domain, &data, cfg)?,
-            };
+            warm_len = data.len();
+            let features = thesis_features(domain, &data, &explore_cfg)?;
             let mut sk = skeleton(
                 plant.state_names(),
                 vars.clone(),
@@ -374,15 +385,15 @@ pub fn train_online(
                 features,
                 Provenance::default(),
             );
-            sk.search = cfg.formulation.search();
+            sk.search = explore_cfg.formulation.search();
             let policy = sk.compile()?;
             let f = policy.feature_len();
-            let blocks = if cfg.formulation == Formulation::Q {
+            let blocks = if explore_cfg.formulation == Formulation::Q {
                 2
             } else {
                 1
             };
-            let mut lstd = Lstd::new(f, cfg.formulation);
+            let mut lstd = Lstd::new(f, explore_cfg.formulation);
             let w0 = DVector::zeros(blocks * f);
             for tr in &data {
                 lstd.add(&policy, tr, gamma, &w0)?;
@@ -452,7 +463,67 @@ pub fn train_online(
         converged: false,
         ridge_used: opts.delta,
     };
+    if cfg.features == FeatureSet::Full {
+        if let Some(project) = fit_project_map(domain, &model, &data, warm_len, cfg)? {
+            return Ok(project);
+        }
+    }
     Ok((model, learned))
+}
+
+/// The project's map fitted by BAS-FQI to every transition the online learner gathered
+/// (`data`, mirror images included; its first `warm_len` the random stretch, whose states
+/// fit the map as they fit the exploring one), or `None` where the project's map is the
+/// thesis's (the bicycle's): the online learner's own controller is then the model.
+/// `online` is that controller's model, whose provenance the fitted one keeps.
+///
+/// Why not the online learner's LSTD on the project's map: measured on the pendulum (seeds
+/// 1–5, 10,000 steps, fixed point, 20 test episodes), online LSPI with the narrow map
+/// explores with chattering controllers (2,185–2,242, 43–46 N a step), and batch LSPI on the
+/// transitions the thesis map's online learner gathered fell at once on three seeds of four
+/// (2,495 on the fourth), its map fitted to the random stretch or to all of them; BAS-FQI,
+/// stopped early as in batch training, earned 2,942–2,944 on the same transitions, and
+/// 2,937 on the narrow map's own. The pendulum's map takes the widest of
+/// [`PENDULUM_ACTION_WIDTHS`]: without validation episodes to choose (they would be plant
+/// steps beyond the budget), the one FQI did best with on every seed (validation means on
+/// those transitions: n_u = 50 2,809–2,889, 56 2,923–2,943, 62.5 2,936–2,943).
+fn fit_project_map(
+    domain: Domain,
+    online: &Model,
+    data: &[Transition],
+    warm_len: usize,
+    cfg: &TrainConfig,
+) -> Result<Option<(Model, Learned)>> {
+    let mut map = full_features(domain, &data[..warm_len.min(data.len())], cfg)?;
+    if map == online.features {
+        return Ok(None);
+    }
+    if let (Domain::Pendulum, FeatureSpec::Rbf { action_norm, .. }) = (domain, &mut map) {
+        *action_norm = vec![PENDULUM_ACTION_WIDTHS[PENDULUM_ACTION_WIDTHS.len() - 1]];
+    }
+    let fqi = TrainConfig {
+        method: Method::BasFqi,
+        ..cfg.clone()
+    };
+    let sk = Model {
+        features: map,
+        weights: Vec::new(),
+        ..online.clone()
+    };
+    let (mut model, learned, samples) = fit(sk, data, &fqi, |_| {})?;
+    model.calibration_states = calibration_sample(data);
+    let p = &mut model.provenance;
+    p.samples = samples;
+    p.options.push(format!(
+        "map=the project's, fitted by bas-fqi to every transition ({} iterations{}); explored with the thesis's map ({} improvements)",
+        learned.iterations,
+        if learned.converged { ", converged" } else { "" },
+        online.provenance.iterations,
+    ));
+    if learned.ridge_used > 0.0 {
+        p.options.push(format!("ridge={:e}", learned.ridge_used));
+    }
+    Ok(Some((model, learned)))
 }
 
 #[cfg(test)]

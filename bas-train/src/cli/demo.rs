@@ -32,7 +32,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         formulation: None,
         kernel: Some(KernelArg::Thesis),
         raw_pca: false,
-        features: FeatureSet::Thesis,
+        features: Some(FeatureSet::Thesis),
     };
     println!(
         "1/4 training the inverted pendulum with binary action search + LSPI and + FQI ({episodes} random episodes, seed {seed}), keeping the better"

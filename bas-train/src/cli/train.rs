@@ -60,9 +60,10 @@ pub(super) struct Learner {
     /// PCA on raw units instead of z-scored states (the spec explains why the default is z-scored).
     #[arg(long)]
     pub(super) raw_pca: bool,
-    /// The feature set: the thesis's, or the project's richer map.
-    #[arg(long, value_enum, default_value = "thesis")]
-    pub(super) features: FeatureSet,
+    /// The feature set: the thesis's, or the project's richer map [default: thesis; full for
+    /// online-lspi, which explores with the thesis's map and fits the project's at the end]
+    #[arg(long, value_enum)]
+    pub(super) features: Option<FeatureSet>,
 }
 
 impl Learner {
@@ -73,12 +74,23 @@ impl Learner {
     /// thesis kernel's general search and beyond the firmware budgets (the README has the
     /// figures).
     fn kernel(&self, domain: Domain) -> bas_embedded::Kernel {
-        match (self.kernel, self.features, domain) {
+        match (self.kernel, self.features(), domain) {
             (Some(KernelArg::Gaussian), _, _) | (None, FeatureSet::Full, Domain::Pendulum) => {
                 bas_embedded::Kernel::Gaussian
             }
             _ => bas_embedded::Kernel::Thesis,
         }
+    }
+
+    /// The feature set asked for, or the learner's default: the project's map for
+    /// online-lspi (the thesis has no online experiment; measured, its map's online
+    /// controllers stay near 2,835 on the pendulum where the project's reach 2,94x, the
+    /// README has the figures), the thesis's for the thesis's learners.
+    fn features(&self) -> FeatureSet {
+        self.features.unwrap_or(match self.method {
+            Some(Method::OnlineLspi) => FeatureSet::Full,
+            _ => FeatureSet::Thesis,
+        })
     }
 }
 
@@ -216,7 +228,7 @@ fn config(domain: Domain, learner: &Learner) -> TrainConfig {
     }
     cfg.kernel = learner.kernel(domain);
     cfg.zscore = !learner.raw_pca;
-    cfg.features = learner.features;
+    cfg.features = learner.features();
     cfg
 }
 
@@ -313,8 +325,24 @@ mod tests {
             formulation: None,
             kernel,
             raw_pca: false,
-            features,
+            features: Some(features),
         }
+    }
+
+    /// Without `--features`, the thesis's learners take the thesis's map and online-lspi the
+    /// project's, with the kernel that map takes.
+    #[test]
+    fn the_default_features_are_the_learners_own() {
+        let mut l = learner(None, FeatureSet::Thesis);
+        l.features = None;
+        assert_eq!(l.features(), FeatureSet::Thesis);
+        l.method = Some(Method::BasFqi);
+        assert_eq!(l.features(), FeatureSet::Thesis);
+        l.method = Some(Method::OnlineLspi);
+        assert_eq!(l.features(), FeatureSet::Full);
+        assert_eq!(l.kernel(Domain::Pendulum), bas_embedded::Kernel::Gaussian);
+        l.features = Some(FeatureSet::Thesis);
+        assert_eq!(l.features(), FeatureSet::Thesis);
     }
 
     #[test]
