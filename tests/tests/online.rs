@@ -2,6 +2,7 @@
 //! fixed point, and the same seed gives the same bits.
 use bas_train::eval::{blob_controller, evaluate, load_controller};
 use bas_train::export::export;
+use bas_train::model::FeatureSpec;
 use bas_train::online::{train_online, OnlineOptions};
 use bas_train::plant::Domain;
 use bas_train::train::{FeatureSet, Method, TrainConfig};
@@ -50,21 +51,56 @@ fn online_lspi_balances_the_pendulum() {
     assert!(report.mean_return >= 2600.0, "{report:?}");
 }
 
-/// The project's pendulum map online: its policy iteration cycles (one iterate in three
-/// balances), and the controller is the recent iterate that promises most. With the last
-/// iterate instead, this run's controller fell in every test episode within 7 steps (and at
-/// 10,000 steps, seeds 1 and 2 within a few steps too).
+/// The project's pendulum map online (online-lspi's default): the learner explores with the
+/// thesis's map and fits the project's, the widest action width, by BAS-FQI to every
+/// transition at the end. Within 6,000 steps that controller balances every test episode
+/// and earns at least 2,900 (at 10,000 steps seeds 1–5 earn 2,943–2,945 in fixed point,
+/// the optimum 2,948), and more than the thesis map's online controller of the same run
+/// (2,835 on average at 10,000 steps). The project's map by the online learner's own LSTD
+/// instead chattered at 2,185–2,242.
 #[test]
-fn online_lspi_on_the_full_map_keeps_a_balancing_controller() {
+fn online_lspi_fits_the_project_map_to_what_it_gathered() {
     let mut cfg = TrainConfig::thesis(Domain::Pendulum, Method::OnlineLspi);
     cfg.features = FeatureSet::Full;
     cfg.kernel = bas_embedded::Kernel::Gaussian;
-    let model = learn_with(cfg, Domain::Pendulum, 6000, 1);
-    let (blob, _) = export(&model).unwrap();
-    let controller = load_controller(&blob).unwrap();
+    let model = learn_with(cfg.clone(), Domain::Pendulum, 6000, 1);
+    match &model.features {
+        FeatureSpec::Rbf {
+            state_centres,
+            action_norm,
+            ..
+        } => {
+            assert_eq!(state_centres[0].len(), 7, "{:?}", model.features);
+            assert_eq!(action_norm, &vec![62.5]);
+        }
+        other => panic!("not the project's map: {other:?}"),
+    }
+    assert!(
+        model
+            .provenance
+            .options
+            .iter()
+            .any(|o| o.starts_with("map=the project's")),
+        "{:?}",
+        model.provenance.options
+    );
     let plant = Domain::Pendulum.plant();
-    let report = evaluate(plant.as_ref(), &blob_controller(&controller), 10, 7);
-    assert_eq!(report.balanced_fraction, 1.0, "{report:?}");
+    let test = |m: &bas_train::model::Model| {
+        let (blob, _) = export(m).unwrap();
+        let controller = load_controller(&blob).unwrap();
+        let report = evaluate(plant.as_ref(), &blob_controller(&controller), 10, 7);
+        report
+    };
+    let project = test(&model);
+    assert_eq!(project.balanced_fraction, 1.0, "{project:?}");
+    assert!(project.mean_return >= 2900.0, "{project:?}");
+    cfg.features = FeatureSet::Thesis;
+    cfg.kernel = bas_embedded::Kernel::Thesis;
+    let thesis = test(&learn_with(cfg, Domain::Pendulum, 6000, 1));
+    assert!(
+        project.mean_return > thesis.mean_return,
+        "{project:?} against {thesis:?}"
+    );
 }
 
 /// The bicycle within 10,000 steps: both action variables searched online, every test

@@ -274,6 +274,9 @@ pub(super) fn print_train(model: &Model, out: &Path) {
             "trained {} on {}: {} episodes, {} transitions (interaction steps), {} tree samples, {} policy improvements, {} weights -> {}",
             p.method, p.source, p.episodes, p.transitions, p.samples, p.iterations, model.weights.len(), out.display()
         );
+        if let Some(map) = p.options.iter().find_map(|o| o.strip_prefix("map=")) {
+            println!("  model: {map}");
+        }
         return;
     }
     println!(
