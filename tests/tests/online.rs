@@ -132,9 +132,10 @@ fn online_lspi_is_deterministic_in_its_seed() {
     }
 }
 
-/// `experiment --online`'s run: online LSPI and batch LSPI at the same interaction budgets,
-/// the batch learner's random transitions cut at exactly the budget, the summary's x column
-/// in steps.
+/// `experiment --online`'s run: online LSPI (its own controller and its default model, the
+/// project's map) and batch LSPI and FQI at the same interaction budgets, the batch
+/// learners' random transitions cut at exactly the budget, the summary's x column in steps,
+/// one row per curve.
 #[test]
 fn the_online_experiment_compares_at_equal_interaction_steps() {
     use bas_train::study::experiment::{run, ExperimentConfig};
@@ -142,7 +143,7 @@ fn the_online_experiment_compares_at_equal_interaction_steps() {
     let mut cfg = ExperimentConfig::online(Domain::Pendulum, 2, out.clone());
     cfg.points = vec![1500, 3000];
     let o = run(&cfg).unwrap();
-    assert_eq!(o.runs.len(), 2 * 2 * 2);
+    assert_eq!(o.runs.len(), 4 * 2 * 2);
     assert!(o.runs.iter().all(|r| r.failed.is_none()), "{:?}", o.runs);
     let (data, episodes) =
         bas_train::data::collect_random_steps(Domain::Pendulum.plant().as_ref(), 1500, 1);
@@ -153,9 +154,29 @@ fn the_online_experiment_compares_at_equal_interaction_steps() {
     );
     let summary = std::fs::read_to_string(out.join("online-pendulum-summary.csv")).unwrap();
     assert!(summary.starts_with("method,steps,reps"), "{summary}");
+    for row in [
+        "online-lspi,3000,2",
+        "online-lspi+full,3000,2",
+        "bas-lspi,1500,2",
+        "bas-fqi+full,1500,2",
+    ] {
+        assert!(summary.contains(row), "{row} not in {summary}");
+    }
+    // The project's map, fitted to the online transitions, beats the thesis map's own
+    // online controller on average (measured at 10,000 steps: 2,944 against 2,825).
+    let mean = |m: &str| {
+        let v: Vec<f64> = o
+            .runs
+            .iter()
+            .filter(|r| r.method == m && r.episodes == 3000)
+            .map(|r| r.return_fixed)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
     assert!(
-        summary.contains("online-lspi,3000,2") && summary.contains("bas-lspi,1500,2"),
-        "{summary}"
+        mean("online-lspi+full") > mean("online-lspi"),
+        "{:?}",
+        o.points
     );
     let _ = std::fs::remove_dir_all(&out);
 }

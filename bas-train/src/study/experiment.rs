@@ -20,7 +20,26 @@ use crate::online::{train_online, OnlineOptions};
 use crate::plant::{Domain, Plant};
 use crate::study::plot::{learning_curves, Curve};
 use crate::study::reference::{evaluate_reference, reference};
-use crate::train::{train_domain, train_on, Method, TrainConfig};
+use crate::train::{train_domain, train_on, FeatureSet, Method, TrainConfig};
+
+/// A curve's name in the CSVs: the method's, with `+full` for the project's map.
+pub fn curve_key(tc: &TrainConfig) -> String {
+    match tc.features {
+        FeatureSet::Thesis => tc.method.name().to_string(),
+        FeatureSet::Full => format!("{}+full", tc.method.name()),
+    }
+}
+
+/// `domain`'s thesis configuration of `method` with the project's map (and the kernel that
+/// map takes: the pendulum's is Gaussian, as `train --features full` has it).
+fn with_full_map(domain: Domain, method: Method) -> TrainConfig {
+    let mut tc = TrainConfig::thesis(domain, method);
+    tc.features = FeatureSet::Full;
+    if domain == Domain::Pendulum {
+        tc.kernel = bas_embedded::Kernel::Gaussian;
+    }
+    tc
+}
 
 /// What to run.
 #[derive(Clone, Debug)]
@@ -64,17 +83,22 @@ impl Axis {
 }
 
 impl ExperimentConfig {
-    /// Online LSPI beside batch LSPI from random episodes, against interaction steps.
+    /// Online LSPI beside batch learning from random episodes, against interaction steps:
+    /// online LSPI's own controller (the thesis's map) and its default model (the project's
+    /// map fitted to what it gathered), batch LSPI with the thesis's map and batch FQI with
+    /// the project's (what does the work in the default model).
     pub fn online(domain: Domain, reps: usize, out: PathBuf) -> ExperimentConfig {
         ExperimentConfig {
             domain,
             reps,
             points: vec![1000, 2000, 4000, 6000, 10_000],
             axis: Axis::Steps,
-            methods: [Method::OnlineLspi, Method::BasLspi]
-                .into_iter()
-                .map(|m| TrainConfig::thesis(domain, m))
-                .collect(),
+            methods: vec![
+                TrainConfig::thesis(domain, Method::OnlineLspi),
+                with_full_map(domain, Method::OnlineLspi),
+                TrainConfig::thesis(domain, Method::BasLspi),
+                with_full_map(domain, Method::BasFqi),
+            ],
             eval_episodes: 1,
             out,
             actions: ActionOptions::default(),
@@ -222,7 +246,7 @@ fn run_one(
     .with_context(|| {
         format!(
             "{} at {episodes} {}, seed {seed}",
-            tc.method.name(),
+            curve_key(tc),
             cfg.axis.names().0
         )
     })?;
@@ -246,7 +270,7 @@ fn run_one(
         test_seed,
     );
     Ok(Run {
-        method: tc.method.name().to_string(),
+        method: curve_key(tc),
         episodes,
         rep,
         seed,
@@ -301,7 +325,7 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
         .zip(&jobs)
         .map(|(r, &(m, p, rep))| {
             r.unwrap_or_else(|e| Run {
-                method: cfg.methods[m].method.name().to_string(),
+                method: curve_key(&cfg.methods[m]),
                 episodes: cfg.points[p],
                 rep,
                 seed: seed_of(p, rep),
@@ -318,7 +342,7 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
         for &episodes in &cfg.points {
             let all = runs
                 .iter()
-                .filter(|r| r.method == tc.method.name() && r.episodes == episodes);
+                .filter(|r| r.method == curve_key(tc) && r.episodes == episodes);
             let failed = all.clone().filter(|r| r.failed.is_some()).count();
             let sel: Vec<&Run> = all.filter(|r| r.failed.is_none()).collect();
             let (mean_fixed, ci95_fixed) =
@@ -326,7 +350,7 @@ pub fn run(cfg: &ExperimentConfig) -> Result<Outcome> {
             let (mean_f64, ci95_f64) =
                 mean_ci95(&sel.iter().map(|r| r.return_f64).collect::<Vec<_>>());
             points.push(Point {
-                method: tc.method.name().to_string(),
+                method: curve_key(tc),
                 episodes,
                 reps: sel.len(),
                 mean_fixed,
@@ -419,11 +443,15 @@ fn write(
             Method::CoarseLspi => "3-action LSPI",
             Method::OnlineLspi => "action search + online LSPI",
         };
+        let label = match tc.features {
+            FeatureSet::Thesis => label.to_string(),
+            FeatureSet::Full => format!("{label}, the project's map"),
+        };
         curves.push(Curve {
-            label: label.to_string(),
+            label,
             points: points
                 .iter()
-                .filter(|p| p.method == tc.method.name())
+                .filter(|p| p.method == curve_key(tc))
                 .map(|p| (p.episodes as f64, p.mean_fixed, p.ci95_fixed))
                 .collect(),
         });
