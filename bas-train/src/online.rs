@@ -18,7 +18,7 @@
 //!
 //! With the project's map (`--features full`, online-lspi's default) the learner explores
 //! with the thesis's map and, at the end of the budget, fits the project's map to every
-//! transition it gathered by BAS-FQI ([`fit_project_map`]): the narrow map's LSTD fixed
+//! transition it gathered by BAS-FQI (`fit_project_map`): the narrow map's LSTD fixed
 //! point is not safe off-policy, its early-stopped fitted iteration is.
 use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector};
