@@ -18,7 +18,7 @@
 //!
 //! With the project's map (`--features full`, online-lspi's default) the learner explores
 //! with the thesis's map and, at the end of the budget, fits the project's map to every
-//! transition it gathered by BAS-FQI (`fit_project_map`): the narrow map's LSTD fixed
+//! transition it gathered by BAS-FQI (`project_map`): the narrow map's LSTD fixed
 //! point is not safe off-policy, its early-stopped fitted iteration is.
 use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector};
@@ -28,14 +28,16 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::{code_values, has_mirror_images, mirror, random_codes, Transition};
 use crate::explore::{explore_search, left_better};
 use crate::learn::{self, Learned};
-use crate::model::{FeatureSpec, Model, Provenance};
+use crate::model::{Model, Provenance};
 use crate::plant::{Domain, Plant};
 use crate::train::{
-    calibration_sample, fit, full_features, skeleton, thesis_features, FeatureSet, Formulation,
-    Method, TrainConfig, PENDULUM_ACTION_WIDTHS,
+    calibration_sample, skeleton, thesis_features, FeatureSet, Formulation, TrainConfig,
 };
 use crate::tree;
 use bas_embedded::AnyPolicyF64;
+
+mod project_map;
+use project_map::fit_project_map;
 
 /// How the online learner interacts with the plant.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -469,61 +471,6 @@ pub fn train_online(
         }
     }
     Ok((model, learned))
-}
-
-/// The project's map fitted by BAS-FQI to every transition the online learner gathered
-/// (`data`, mirror images included; its first `warm_len` the random stretch, whose states
-/// fit the map as they fit the exploring one), or `None` where the project's map is the
-/// thesis's (the bicycle's): the online learner's own controller is then the model.
-/// `online` is that controller's model, whose provenance the fitted one keeps.
-///
-/// Why not the online learner's LSTD on the project's map: measured on the pendulum (seeds
-/// 1–5, 10,000 steps, fixed point, 20 test episodes), online LSPI with the narrow map
-/// explores with chattering controllers (2,185–2,242, 43–46 N a step), and batch LSPI on the
-/// transitions the thesis map's online learner gathered fell at once on three seeds of four
-/// (2,495 on the fourth), its map fitted to the random stretch or to all of them; BAS-FQI,
-/// stopped early as in batch training, earned 2,942–2,944 on the same transitions, and
-/// 2,937 on the narrow map's own. The pendulum's map takes the widest of
-/// [`PENDULUM_ACTION_WIDTHS`]: without validation episodes to choose (they would be plant
-/// steps beyond the budget), the one FQI did best with on every seed (validation means on
-/// those transitions: n_u = 50 2,809–2,889, 56 2,923–2,943, 62.5 2,936–2,943).
-fn fit_project_map(
-    domain: Domain,
-    online: &Model,
-    data: &[Transition],
-    warm_len: usize,
-    cfg: &TrainConfig,
-) -> Result<Option<(Model, Learned)>> {
-    let mut map = full_features(domain, &data[..warm_len.min(data.len())], cfg)?;
-    if map == online.features {
-        return Ok(None);
-    }
-    if let (Domain::Pendulum, FeatureSpec::Rbf { action_norm, .. }) = (domain, &mut map) {
-        *action_norm = vec![PENDULUM_ACTION_WIDTHS[PENDULUM_ACTION_WIDTHS.len() - 1]];
-    }
-    let fqi = TrainConfig {
-        method: Method::BasFqi,
-        ..cfg.clone()
-    };
-    let sk = Model {
-        features: map,
-        weights: Vec::new(),
-        ..online.clone()
-    };
-    let (mut model, learned, samples) = fit(sk, data, &fqi, |_| {})?;
-    model.calibration_states = calibration_sample(data);
-    let p = &mut model.provenance;
-    p.samples = samples;
-    p.options.push(format!(
-        "map=the project's, fitted by bas-fqi to every transition ({} iterations{}); explored with the thesis's map ({} improvements)",
-        learned.iterations,
-        if learned.converged { ", converged" } else { "" },
-        online.provenance.iterations,
-    ));
-    if learned.ridge_used > 0.0 {
-        p.options.push(format!("ridge={:e}", learned.ridge_used));
-    }
-    Ok(Some((model, learned)))
 }
 
 #[cfg(test)]
