@@ -111,6 +111,21 @@ pub enum FeatureSet {
     Full,
 }
 
+impl FeatureSet {
+    /// The kernel this set's map takes on `domain` when none is asked for: Gaussian for the
+    /// pendulum's `full` map, the thesis's wherever the thesis's map is used (`thesis`, and
+    /// `full` on the bicycle and the double integrator, whose maps are the thesis's RBF grid
+    /// and polynomial ones). A Gaussian bicycle decides by its factor tables, slower and
+    /// larger than the thesis kernel's general search and beyond the firmware budgets (the
+    /// README has the figures).
+    pub fn kernel(self, domain: Domain) -> Kernel {
+        match (self, domain) {
+            (FeatureSet::Full, Domain::Pendulum) => Kernel::Gaussian,
+            _ => Kernel::Thesis,
+        }
+    }
+}
+
 impl TrainConfig {
     /// Whether this configuration learns from its transitions' mirror images too: the
     /// project's map (`--features full`) does, on a symmetric plant, for every learner but

@@ -165,13 +165,11 @@ fn the_online_experiment_compares_at_equal_interaction_steps() {
     // The project's map, fitted to the online transitions, beats the thesis map's own
     // online controller on average (measured at 10,000 steps: 2,944 against 2,825).
     let mean = |m: &str| {
-        let v: Vec<f64> = o
-            .runs
+        o.points
             .iter()
-            .filter(|r| r.method == m && r.episodes == 3000)
-            .map(|r| r.return_fixed)
-            .collect();
-        v.iter().sum::<f64>() / v.len() as f64
+            .find(|p| p.method == m && p.episodes == 3000)
+            .map(|p| p.mean_fixed)
+            .unwrap()
     };
     assert!(
         mean("online-lspi+full") > mean("online-lspi"),

@@ -67,18 +67,12 @@ pub(super) struct Learner {
 }
 
 impl Learner {
-    /// The kernel asked for, or the map's own: Gaussian for the pendulum's `full` map, the
-    /// thesis's wherever the thesis's map is used (`--features thesis`, and `full` on the
-    /// bicycle and the double integrator, whose maps are the thesis's RBF grid and polynomial
-    /// ones). A Gaussian bicycle decides by its factor tables, slower and larger than the
-    /// thesis kernel's general search and beyond the firmware budgets (the README has the
-    /// figures).
+    /// The kernel asked for, or the map's own ([`FeatureSet::kernel`]).
     fn kernel(&self, domain: Domain) -> bas_embedded::Kernel {
-        match (self.kernel, self.features(), domain) {
-            (Some(KernelArg::Gaussian), _, _) | (None, FeatureSet::Full, Domain::Pendulum) => {
-                bas_embedded::Kernel::Gaussian
-            }
-            _ => bas_embedded::Kernel::Thesis,
+        match self.kernel {
+            Some(KernelArg::Gaussian) => bas_embedded::Kernel::Gaussian,
+            Some(KernelArg::Thesis) => bas_embedded::Kernel::Thesis,
+            None => self.features().kernel(domain),
         }
     }
 

@@ -6,9 +6,7 @@ use crate::data::Transition;
 use crate::learn::Learned;
 use crate::model::{FeatureSpec, Model};
 use crate::plant::Domain;
-use crate::train::{
-    calibration_sample, fit, full_features, Method, TrainConfig, PENDULUM_ACTION_WIDTHS,
-};
+use crate::train::{fit, full_features, Method, TrainConfig, PENDULUM_ACTION_WIDTHS};
 
 /// The project's map fitted by BAS-FQI to every transition the online learner gathered
 /// (`data`, mirror images included; its first `warm_len` the random stretch, whose states
@@ -49,8 +47,8 @@ pub(super) fn fit_project_map(
         weights: Vec::new(),
         ..online.clone()
     };
+    // `online` was learned from the same transitions: its calibration states are kept.
     let (mut model, learned, samples) = fit(sk, data, &fqi, |_| {})?;
-    model.calibration_states = calibration_sample(data);
     let p = &mut model.provenance;
     p.samples = samples;
     p.options.push(format!(

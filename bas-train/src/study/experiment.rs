@@ -30,14 +30,12 @@ pub fn curve_key(tc: &TrainConfig) -> String {
     }
 }
 
-/// `domain`'s thesis configuration of `method` with the project's map (and the kernel that
-/// map takes: the pendulum's is Gaussian, as `train --features full` has it).
+/// `domain`'s thesis configuration of `method` with the project's map and the kernel that
+/// map takes, as `train --features full` has it.
 fn with_full_map(domain: Domain, method: Method) -> TrainConfig {
     let mut tc = TrainConfig::thesis(domain, method);
     tc.features = FeatureSet::Full;
-    if domain == Domain::Pendulum {
-        tc.kernel = bas_embedded::Kernel::Gaussian;
-    }
+    tc.kernel = FeatureSet::Full.kernel(domain);
     tc
 }
 
