@@ -165,31 +165,29 @@ fn collect(
     out
 }
 
-/// The mirror image of a plant's code grid: code k ↦ L − 1 − k on every action variable,
-/// if that negates the value (every code of every variable: an evenly spaced, cubic or
-/// logarithmic grid over a range symmetric about 0, or a listed set symmetric about 0);
-/// `None` otherwise.
-fn mirror_grid(vars: &[ActionVariable]) -> Option<()> {
-    for v in vars {
-        let top = v.max_code();
-        let scale = v
-            .value(0)
-            .abs()
-            .max(v.value(top).abs())
-            .max(f64::MIN_POSITIVE);
-        for k in 0..=top {
-            if (v.value(k) + v.value(top - k)).abs() > 1e-9 * scale {
-                return None;
-            }
-        }
-    }
-    Some(())
+/// Whether code k ↦ L − 1 − k negates the value on every action variable (every code of
+/// every variable: an evenly spaced, cubic or logarithmic grid over a range symmetric about
+/// 0, or a listed set symmetric about 0), the condition for a transition to have a mirror
+/// image.
+pub fn symmetric_grid(vars: &[ActionVariable]) -> bool {
+    vars.iter().all(|v| asymmetric_code(v).is_none())
+}
+
+/// The first code k of `v` whose value is not the negative of code L − 1 − k's, if any.
+pub fn asymmetric_code(v: &ActionVariable) -> Option<u16> {
+    let top = v.max_code();
+    let scale = v
+        .value(0)
+        .abs()
+        .max(v.value(top).abs())
+        .max(f64::MIN_POSITIVE);
+    (0..=top).find(|&k| (v.value(k) + v.value(top - k)).abs() > 1e-9 * scale)
 }
 
 /// Whether a transition of `plant` has a mirror image: the plant is symmetric under x ↦ −x
 /// and so is its action grid (see [`with_mirror_images`]).
 pub fn has_mirror_images(plant: &dyn Plant) -> bool {
-    plant.mirror_symmetric() && mirror_grid(&plant.action_variables()).is_some()
+    plant.mirror_symmetric() && symmetric_grid(&plant.action_variables())
 }
 
 /// `data` followed by the mirror image of every transition — state, action and next state
@@ -205,11 +203,17 @@ pub fn with_mirror_images(
     if !has_mirror_images(plant) {
         return Err(data);
     }
-    let vars = plant.action_variables();
-    let mirrored: Vec<Transition> = data.iter().map(|t| mirror(t, &vars)).collect();
+    Ok(append_mirror_images(&plant.action_variables(), data))
+}
+
+/// `data` followed by the mirror image of every transition, on a code grid that
+/// [`symmetric_grid`] accepts (the caller knows the plant is symmetric: a built-in plant's
+/// [`Plant::mirror_symmetric`], or a spec's `mirror = true`).
+pub fn append_mirror_images(vars: &[ActionVariable], data: Vec<Transition>) -> Vec<Transition> {
+    let mirrored: Vec<Transition> = data.iter().map(|t| mirror(t, vars)).collect();
     let mut out = data;
     out.extend(mirrored);
-    Ok(out)
+    out
 }
 
 /// The mirror image of one transition on a symmetric code grid (see [`with_mirror_images`]).

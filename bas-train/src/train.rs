@@ -231,6 +231,23 @@ pub fn full_feature_candidates(
     }
 }
 
+/// The project's map where no validation episodes choose among [`full_feature_candidates`]
+/// (online learning, whose budget has no steps to spare, and logged data, with no plant to
+/// run): [`full_features`], the pendulum's with the widest of [`PENDULUM_ACTION_WIDTHS`], the
+/// one BAS-FQI did best with on every seed of the online measurements (online/project_map.rs
+/// has them).
+pub fn full_features_without_validation(
+    domain: Domain,
+    data: &[Transition],
+    cfg: &TrainConfig,
+) -> Result<FeatureSpec> {
+    let mut map = full_features(domain, data, cfg)?;
+    if let (Domain::Pendulum, FeatureSpec::Rbf { action_norm, .. }) = (domain, &mut map) {
+        *action_norm = vec![PENDULUM_ACTION_WIDTHS[PENDULUM_ACTION_WIDTHS.len() - 1]];
+    }
+    Ok(map)
+}
+
 /// The second projection of the bicycle's `--features full` candidates: equal weights on the
 /// z-scored (θ, θ̇, ω, ω̇), the handlebar's against the tilt's. It is the direction the first
 /// principal component of random episodes' states settles on with enough of them (within

@@ -5,8 +5,10 @@ use std::path::PathBuf;
 use anyhow::Result;
 use bas_train::eval::load_controller;
 use bas_train::export::load_blob;
+use bas_train::import::SpecOut;
 use bas_train::plant::options::ActionOptions;
 use bas_train::plant::Domain;
+use bas_train::train::FeatureSet;
 
 use super::Collection;
 
@@ -28,6 +30,11 @@ pub struct SampleArgs {
     /// Where to write the plant spec (default: --out with the extension .toml).
     #[arg(long)]
     spec_out: Option<PathBuf>,
+    /// The map and learner the spec describes: the thesis's, or the project's recipe for
+    /// improving a controller from its own exploring runs (BAS-FQI on the project's map,
+    /// fitted to the first log of `train --data`, with mirror images on a symmetric plant).
+    #[arg(long, value_enum, default_value = "thesis")]
+    features: FeatureSet,
     /// Drive the plant with this blob's controller instead of random actions (the built-in
     /// plant standing in for yours, driven as `act --policy BLOB --explore EPS` drives it).
     #[arg(long)]
@@ -50,7 +57,10 @@ pub fn run(args: &SampleArgs) -> Result<()> {
         episodes,
         seed,
         out,
-        args.spec_out.as_deref(),
+        SpecOut {
+            path: args.spec_out.as_deref(),
+            features: args.features,
+        },
         explorer,
     )?;
     let how = match &args.policy {

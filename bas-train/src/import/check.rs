@@ -246,6 +246,23 @@ impl PlantSpec {
                 }
             }
         }
+        if let Some(m) = self.mirror.as_ref().filter(|m| *m.get_ref()) {
+            for v in self.action_variables() {
+                if let Some(k) = crate::data::asymmetric_code(&v) {
+                    let top = v.max_code();
+                    return Err(at(
+                        m.span(),
+                        format!(
+                            "mirror: needs every action's levels symmetric about 0, and action {:?} has level {k} = {} but level {} = {}",
+                            v.name,
+                            v.value(k),
+                            top - k,
+                            v.value(top - k)
+                        ),
+                    ));
+                }
+            }
+        }
         if let Some(e) = &self.learn.epsilon {
             let v = *e.get_ref();
             if !(v.is_finite() && v > 0.0) {
@@ -474,5 +491,34 @@ mod tests {
         );
         let e = err(&good.replace("column = \"force\"", "column = \"theta\""));
         assert!(e.contains("column \"theta\" is named twice"), "{e}");
+    }
+
+    /// `mirror = true` needs a grid symmetric about 0, refused at the field otherwise with
+    /// the first pair of levels that are not opposite; `fit` takes its two values.
+    #[test]
+    fn mirror_and_fit_are_checked() {
+        let good = pendulum_spec().replace("[columns]", "mirror = true\n\n[columns]");
+        let spec = PlantSpec::parse(&good, Path::new("p.toml")).unwrap();
+        assert!(spec.mirrors());
+        let line = good.lines().position(|l| l.starts_with("mirror")).unwrap() + 1;
+        let e = err(&good.replace("min = -50.0", "min = -40.0"));
+        assert!(
+            e.starts_with(&format!("p.toml:{line}:10: mirror: needs every action's levels symmetric about 0, and action \"force [N]\" has level 0 = -40 but level 255 = 50")),
+            "{e}"
+        );
+        let listed = good.replace("levels = 256\n", "").replace(
+            "min = -50.0\nmax = 50.0\n",
+            "values = [-50, -10, 0, 12, 50]\n",
+        );
+        let e = err(&listed);
+        assert!(e.contains("has level 1 = -10 but level 3 = 12"), "{e}");
+        let first = good.replace("[features]\n", "[features]\nfit = \"first-file\"\n");
+        let spec = PlantSpec::parse(&first, Path::new("p.toml")).unwrap();
+        assert_eq!(
+            *spec.features.get_ref().coordinates().fit,
+            crate::import::FitStates::FirstFile
+        );
+        let e = err(&good.replace("[features]\n", "[features]\nfit = \"last\"\n"));
+        assert!(e.contains("unknown variant `last`"), "{e}");
     }
 }

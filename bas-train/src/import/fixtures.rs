@@ -10,7 +10,13 @@ use crate::plant::Domain;
 /// The spec `bas-train sample --domain pendulum` writes.
 pub(super) fn pendulum_spec() -> String {
     let data = collect_random(Domain::Pendulum.plant().as_ref(), 5, 1);
-    spec_for_domain(Domain::Pendulum, Domain::Pendulum.plant().as_ref(), &data).unwrap()
+    spec_for_domain(
+        Domain::Pendulum,
+        Domain::Pendulum.plant().as_ref(),
+        &data,
+        crate::train::FeatureSet::Thesis,
+    )
+    .unwrap()
 }
 
 /// Read `csv` (named `d.csv`) with [`pendulum_spec`].

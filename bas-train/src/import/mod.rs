@@ -82,10 +82,11 @@ pub use monomials::monomials;
 pub use report::Report;
 pub use snap::{SnapReport, ON_GRID};
 pub use spec::{
-    ActionSpec, CentreAxis, Centres, Columns, FeaturesSpec, LearnSpec, PerAxis, PlantSpec,
-    ProjectionKind, SpecFormulation, SpecKernel, SpecMethod, StateSpec,
+    ActionSpec, CentreAxis, Centres, Columns, FeaturesSpec, FitStates, LearnSpec, PerAxis,
+    PlantSpec, ProjectionKind, SpecFormulation, SpecKernel, SpecMethod, StateSpec,
 };
 pub use train::{train_from_files, train_spec};
 pub use write::{
     column_name, default_spec_path, sample_to_csv, spec_for_domain, transitions_csv, SampleReport,
+    SpecOut,
 };

@@ -63,6 +63,18 @@ pub enum ProjectionKind {
     Identity,
 }
 
+/// Which logs' states the map's projection and z-scores are fitted to.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitStates {
+    /// Every file of `--data`.
+    #[default]
+    All,
+    /// The first file of `--data` only: later logs, an exploring controller's near its
+    /// operating point, leave the map where the first (random) log put it.
+    FirstFile,
+}
+
 /// One number for every axis, or one per axis.
 #[derive(Clone, Debug, PartialEq)]
 pub enum PerAxis {
@@ -355,6 +367,9 @@ pub enum FeaturesSpec {
         /// Saturation of the normalised state coordinates (default 8).
         #[serde(default = "rbf_limit")]
         limit: f64,
+        /// The logs the projection and z-scores are fitted to (default all).
+        #[serde(default)]
+        fit: FitStates,
     },
     /// Monomials of the coordinates and the actions.
     Polynomial {
@@ -379,6 +394,9 @@ pub enum FeaturesSpec {
         /// Saturation of the normalised state coordinates (default 1.25, the most allowed).
         #[serde(default = "poly_limit")]
         limit: f64,
+        /// The logs the projection and z-scores are fitted to (default all).
+        #[serde(default)]
+        fit: FitStates,
     },
 }
 
@@ -425,6 +443,11 @@ pub struct PlantSpec {
     /// Learner settings.
     #[serde(default)]
     pub learn: LearnSpec,
+    /// The plant is symmetric under x ↦ −x (state, action and next state negated give an
+    /// equally likely transition with the same reward): learn each transition's mirror image
+    /// too. Needs an action grid symmetric about 0.
+    #[serde(default)]
+    pub mirror: Option<Spanned<bool>>,
 }
 
 /// The fields both feature families have: how the state becomes coordinates.
@@ -441,6 +464,8 @@ pub struct Coordinates<'a> {
     pub action_norm: &'a Option<PerAxis>,
     /// Saturation of the normalised state coordinates.
     pub limit: &'a f64,
+    /// The logs the projection and z-scores are fitted to.
+    pub fit: &'a FitStates,
 }
 
 impl FeaturesSpec {
@@ -454,6 +479,7 @@ impl FeaturesSpec {
                 state_norm,
                 action_norm,
                 limit,
+                fit,
                 ..
             }
             | FeaturesSpec::Polynomial {
@@ -463,6 +489,7 @@ impl FeaturesSpec {
                 state_norm,
                 action_norm,
                 limit,
+                fit,
                 ..
             } => Coordinates {
                 projection,
@@ -471,12 +498,18 @@ impl FeaturesSpec {
                 state_norm,
                 action_norm,
                 limit,
+                fit,
             },
         }
     }
 }
 
 impl PlantSpec {
+    /// Whether each transition is learned with its mirror image too (`mirror = true`).
+    pub fn mirrors(&self) -> bool {
+        self.mirror.as_ref().is_some_and(|m| *m.get_ref())
+    }
+
     /// Number of state coordinates the feature map has.
     pub fn coordinates(&self) -> usize {
         let c = self.features.get_ref().coordinates();

@@ -6,14 +6,14 @@ use anyhow::{Context, Result};
 use super::check::located;
 use super::csv::read_transitions;
 use super::report::Report;
-use super::spec::PlantSpec;
-use crate::data::Transition;
+use super::spec::{FitStates, PlantSpec};
+use crate::data::{append_mirror_images, Transition};
 use crate::model::{Model, Provenance};
 use crate::train;
 
 /// Read `spec` and the transitions in every file of `data` (logs of one plant: random ones,
 /// exploring ones, in any number; each file's episodes stay its own), and learn a model with
-/// [`train::fit`]. Returns each file's report.
+/// [`train_spec`]. Returns each file's report.
 ///
 /// Nothing is written: the caller saves the model (atomically) if it wants it.
 pub fn train_from_files(
@@ -22,7 +22,7 @@ pub fn train_from_files(
     progress: impl FnMut(usize),
 ) -> Result<(Model, Vec<Report>)> {
     let plant = PlantSpec::load(spec)?;
-    let mut transitions = Vec::new();
+    let mut logs = Vec::with_capacity(data.len());
     let mut reports = Vec::with_capacity(data.len());
     for path in data {
         let text = std::fs::read(path)
@@ -33,10 +33,10 @@ pub fn train_from_files(
             located(path, &s, good, "expected UTF-8 text, found an invalid byte")
         })?;
         let (t, report) = read_transitions(&text, path, &plant)?;
-        transitions.extend(t);
+        logs.push(t);
         reports.push(report);
     }
-    let model = train_spec(&plant, &transitions, data, spec, progress)?;
+    let model = train_spec(&plant, &logs, data, spec, progress)?;
     Ok((model, reports))
 }
 
@@ -46,16 +46,41 @@ fn names(paths: &[PathBuf]) -> String {
     names.join(",")
 }
 
-/// Learn a model for `spec` from `transitions` (the files are named in the provenance).
+/// Learn a model for `spec` from `logs`, the transitions of each file of `data_paths` (named
+/// in the provenance), with [`train::fit`]: the map fitted to the states of every log or of
+/// the first (the spec's `fit`), each transition learned with its mirror image too if the
+/// spec says `mirror = true`.
 pub fn train_spec(
     spec: &PlantSpec,
-    transitions: &[Transition],
+    logs: &[Vec<Transition>],
     data_paths: &[PathBuf],
     spec_path: &Path,
     progress: impl FnMut(usize),
 ) -> Result<Model> {
     let cfg = spec.train_config();
-    let states: Vec<Vec<f64>> = transitions.iter().map(|t| t.state.clone()).collect();
+    let fit = *spec.features.get_ref().coordinates().fit;
+    let fitted_to = match fit {
+        FitStates::All => logs,
+        FitStates::FirstFile => &logs[..logs.len().min(1)],
+    };
+    // With mirror images, the map is fitted to the mirrored states too (as a built-in
+    // plant's is): a symmetric projection, its mean 0.
+    let mut states: Vec<Vec<f64>> = fitted_to
+        .iter()
+        .flatten()
+        .map(|t| t.state.clone())
+        .collect();
+    let logged = logs.iter().map(Vec::len).sum::<usize>();
+    let mut transitions: Vec<Transition> = logs.concat();
+    if spec.mirrors() {
+        let negated: Vec<Vec<f64>> = states
+            .iter()
+            .map(|x| x.iter().map(|v| -v).collect())
+            .collect();
+        states.extend(negated);
+        transitions = append_mirror_images(&spec.action_variables(), transitions);
+    }
+    let transitions = &transitions[..];
     let features = spec
         .feature_spec(&states)
         .with_context(|| format!("{}: cannot fit the feature map", spec_path.display()))?;
@@ -67,7 +92,7 @@ pub fn train_spec(
             .unwrap_or_else(|| format!("logged data {}", names(data_paths))),
         episodes: 0,
         seed: 0,
-        transitions: transitions.len(),
+        transitions: logged,
         samples: 0,
         iterations: 0,
         converged: false,
@@ -75,7 +100,21 @@ pub fn train_spec(
             format!("data={}", names(data_paths)),
             format!("spec={}", spec_path.display()),
             format!("formulation={:?}", cfg.formulation),
-        ],
+        ]
+        .into_iter()
+        .chain((fit == FitStates::FirstFile).then(|| {
+            format!(
+                "map fitted to {}",
+                data_paths
+                    .first()
+                    .map_or(String::new(), |p| p.display().to_string())
+            )
+        }))
+        .chain(
+            spec.mirrors()
+                .then(|| format!("mirror=on ({logged} mirror images)")),
+        )
+        .collect(),
         tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
     };
     let sk = train::skeleton(
@@ -94,4 +133,71 @@ pub fn train_spec(
         .with_context(|| format!("{}: cannot learn", spec_path.display()))?;
     train::record_outcome(&mut model, transitions, &learned, samples);
     Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::collect_random;
+    use crate::model::{FeatureSpec, Projection};
+    use crate::plant::Domain;
+    use crate::train::FeatureSet;
+
+    fn projection(m: &Model) -> &Projection {
+        match &m.features {
+            FeatureSpec::Rbf { projection, .. } => projection,
+            other => panic!("not an RBF map: {other:?}"),
+        }
+    }
+
+    /// `fit = "first-file"` fits the projection to the first log's states (and their mirror
+    /// images with `mirror = true`); every log's transitions, and their mirror images, are
+    /// learned. `fit = "all"` without `mirror` fits it to every log's states alone.
+    #[test]
+    fn the_map_is_fitted_to_the_logs_the_spec_names() {
+        let plant = Domain::Pendulum.plant();
+        let logs = [
+            collect_random(plant.as_ref(), 8, 1),
+            collect_random(plant.as_ref(), 8, 2),
+        ];
+        let text = crate::import::spec_for_domain(
+            Domain::Pendulum,
+            plant.as_ref(),
+            &logs[0],
+            FeatureSet::Full,
+        )
+        .unwrap();
+        let paths = [PathBuf::from("a.csv"), PathBuf::from("b.csv")];
+        let states = |logs: &[Vec<Transition>], mirrored: bool| -> Vec<Vec<f64>> {
+            let s: Vec<Vec<f64>> = logs.iter().flatten().map(|t| t.state.clone()).collect();
+            let neg = s.iter().map(|x| x.iter().map(|v| -v).collect());
+            let neg: Vec<Vec<f64>> = if mirrored { neg.collect() } else { Vec::new() };
+            s.iter().cloned().chain(neg).collect()
+        };
+        let n = logs[0].len() + logs[1].len();
+
+        let spec = PlantSpec::parse(&text, Path::new("s.toml")).unwrap();
+        let m = train_spec(&spec, &logs, &paths, Path::new("s.toml"), |_| {}).unwrap();
+        let first = Projection::pca(&states(&logs[..1], true), 1, true).unwrap();
+        assert_eq!(projection(&m), &first);
+        assert_eq!(m.provenance.transitions, n);
+        assert_eq!(m.provenance.samples, 2 * n * 8, "mirror images learned");
+        let opts = m.provenance.options.join("; ");
+        assert!(opts.contains("map fitted to a.csv"), "{opts}");
+        assert!(
+            opts.contains(&format!("mirror=on ({n} mirror images)")),
+            "{opts}"
+        );
+
+        let plain = text
+            .replace("mirror = true", "")
+            .replace("fit = \"first-file\"", "fit = \"all\"");
+        let spec = PlantSpec::parse(&plain, Path::new("s.toml")).unwrap();
+        let m = train_spec(&spec, &logs, &paths, Path::new("s.toml"), |_| {}).unwrap();
+        let all = Projection::pca(&states(&logs, false), 1, true).unwrap();
+        assert_eq!(projection(&m), &all);
+        assert_ne!(all, first);
+        assert_eq!(m.provenance.samples, n * 8);
+        assert!(!m.provenance.options.join(";").contains("mirror"));
+    }
 }

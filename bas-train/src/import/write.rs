@@ -6,10 +6,10 @@ use bas_embedded::action::{Schedule, Spacing};
 use bas_embedded::{AnyController, Kernel};
 
 use super::config::spread;
-use crate::data::{code_value, collect_exploring, collect_random, Transition};
+use crate::data::{code_value, collect_exploring, collect_random, has_mirror_images, Transition};
 use crate::model::{grid, FeatureSpec, Projection};
 use crate::plant::{Domain, Plant};
-use crate::train::{self, Formulation, Method, TrainConfig};
+use crate::train::{self, FeatureSet, Formulation, Method, TrainConfig};
 
 /// A CSV column name for a variable name with a unit: `"theta_dot [rad/s]"` → `theta_dot`.
 pub fn column_name(name: &str) -> String {
@@ -50,19 +50,54 @@ fn toml_list(xs: &[f64]) -> String {
     format!("[{}]", items.join(", "))
 }
 
-/// The spec of a built-in plant in the TOML format, with the thesis's feature map (the one
-/// `bas-train train --domain` fits), fitted to nothing: a starting point for your own.
+/// The spec of a built-in plant in the TOML format, fitted to nothing: a starting point for
+/// your own. With [`FeatureSet::Thesis`], the thesis's map and learner (what
+/// `bas-train train --domain` fits); with [`FeatureSet::Full`], the recipe for improving a
+/// controller from logs of its own exploring runs: the project's map
+/// ([`train::full_features_without_validation`]: no plant to choose among candidates) learned
+/// by BAS-FQI, which stays robust on an exploring controller's data where LSTD's fixed point
+/// on a narrow map breaks (online/project_map.rs has the figures), with mirror images on a
+/// symmetric plant and the map fitted to the first log only (`fit = "first-file"`).
 ///
-/// `states` are the training states, used only to read the shape of the thesis's map.
-pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition]) -> Result<String> {
-    let cfg = TrainConfig::thesis(domain, Method::BasLspi);
-    let features = train::thesis_features(domain, states, &cfg)?;
+/// `states` are the training states, used only to read the shape of the map.
+pub fn spec_for_domain(
+    domain: Domain,
+    plant: &dyn Plant,
+    states: &[Transition],
+    features: FeatureSet,
+) -> Result<String> {
+    let full = features == FeatureSet::Full;
+    let cfg = TrainConfig {
+        features,
+        kernel: features.kernel(domain),
+        ..TrainConfig::thesis(
+            domain,
+            if full {
+                Method::BasFqi
+            } else {
+                Method::BasLspi
+            },
+        )
+    };
+    let map = if full {
+        train::full_features_without_validation(domain, states, &cfg)?
+    } else {
+        train::thesis_features(domain, states, &cfg)?
+    };
+    let mirror = full && has_mirror_images(plant);
     let mut t = String::new();
     t.push_str(&format!(
         "# Plant spec for `bas-train train --data {name}.csv --spec {name}.toml`: written by\n\
          # `bas-train sample --domain {name}`. It describes the columns of the CSV and the\n\
-         # controller to learn; the feature map is the thesis's for this plant.\n\n",
-        name = plant.name()
+         # controller to learn; {what}.\n\n",
+        name = plant.name(),
+        what = if full {
+            "the feature map is the project's for this plant (`--features full`),\n\
+             # fitted to the first log of `--data` only, and each transition is learned with its\n\
+             # mirror image too where the plant is symmetric"
+        } else {
+            "the feature map is the thesis's for this plant"
+        }
     ));
     t.push_str(&format!("name = {}\n", toml_str(plant.name())));
     t.push_str(&format!("gamma = {:?}\n", plant.gamma()));
@@ -72,7 +107,10 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
             plant.schedule().name()
         ));
     }
-    t.push_str("method = \"bas-lspi\"        # bas-lspi | bas-fqi\n");
+    t.push_str(&format!(
+        "method = \"{}\"        # bas-lspi | bas-fqi\n",
+        cfg.method.name()
+    ));
     t.push_str(&format!(
         "formulation = \"{}\"          # v | q\n\n",
         match cfg.formulation {
@@ -80,6 +118,9 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
             Formulation::Q => "q",
         }
     ));
+    if mirror {
+        t.push_str("mirror = true            # the plant is symmetric under x -> -x\n\n");
+    }
     t.push_str(
         "[columns]\nreward = \"reward\"\nterminal = \"terminal\"      # 0/1 or true/false\n\n",
     );
@@ -113,7 +154,12 @@ pub fn spec_for_domain(domain: Domain, plant: &dyn Plant, states: &[Transition])
         t.push('\n');
     }
     t.push_str("[features]\n");
-    match &features {
+    if full {
+        t.push_str(
+            "fit = \"first-file\"         # all | first-file: the states the map is fitted to\n",
+        );
+    }
+    match &map {
         FeatureSpec::Rbf {
             projection,
             state_norm,
@@ -267,9 +313,18 @@ pub fn default_spec_path(csv: &Path) -> std::path::PathBuf {
     csv.with_extension("toml")
 }
 
+/// Where [`sample_to_csv`] writes the spec, and with which map ([`spec_for_domain`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SpecOut<'a> {
+    /// The spec's path (default: the CSV's with the extension `.toml`).
+    pub path: Option<&'a Path>,
+    /// The feature map and learner it describes.
+    pub features: FeatureSet,
+}
+
 /// Log `episodes` random-policy episodes of a built-in plant (as `bas-train train --domain`
 /// collects them, same seed, same transitions) to a CSV at `out`, and write the matching
-/// spec to `spec_out` (default: `out` with the extension `.toml`). Both files are written
+/// spec as `spec_out` says. Both files are written
 /// whole or not at all; an existing file is replaced. With `explorer`, the episodes are a
 /// blob's controller exploring instead ([`collect_exploring`]).
 pub fn sample_to_csv(
@@ -278,13 +333,14 @@ pub fn sample_to_csv(
     episodes: usize,
     seed: u64,
     out: &Path,
-    spec_out: Option<&Path>,
+    spec_out: SpecOut<'_>,
     explorer: Option<(&AnyController<'_>, f64)>,
 ) -> Result<SampleReport> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let spec_path = spec_out
+        .path
         .map(Path::to_path_buf)
         .unwrap_or_else(|| default_spec_path(out));
     if spec_path == out {
@@ -297,7 +353,7 @@ pub fn sample_to_csv(
         None => collect_random(plant, episodes, seed),
         Some((controller, eps)) => collect_exploring(plant, controller, eps, episodes, seed)?,
     };
-    let spec = spec_for_domain(domain, plant, &data)?;
+    let spec = spec_for_domain(domain, plant, &data, spec_out.features)?;
     let csv = transitions_csv(plant, &data);
     let spec_existed = spec_path.exists();
     crate::write_atomic(&spec_path, spec.as_bytes())?;
@@ -322,7 +378,7 @@ mod tests {
     fn generated_specs_parse() {
         for d in [Domain::Pendulum, Domain::Bicycle, Domain::DoubleIntegrator] {
             let data = collect_random(d.plant().as_ref(), 20, 1);
-            let text = spec_for_domain(d, d.plant().as_ref(), &data).unwrap();
+            let text = spec_for_domain(d, d.plant().as_ref(), &data, FeatureSet::Thesis).unwrap();
             let spec = PlantSpec::parse(&text, Path::new("x.toml"))
                 .unwrap_or_else(|e| panic!("{d:?}: {e:#}\n{text}"));
             let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
@@ -333,6 +389,41 @@ mod tests {
                 "{d:?}"
             );
             assert_eq!(spec.train_config().formulation, cfg.formulation);
+        }
+    }
+
+    /// `--features full`: the project's map as `train` fits it without validation, learned by
+    /// BAS-FQI, with mirror images (all three built-in plants are symmetric) and the map
+    /// fitted to the first log.
+    #[test]
+    fn generated_full_specs_are_the_project_recipe() {
+        for d in [Domain::Pendulum, Domain::Bicycle, Domain::DoubleIntegrator] {
+            let data = collect_random(d.plant().as_ref(), 20, 1);
+            let text = spec_for_domain(d, d.plant().as_ref(), &data, FeatureSet::Full).unwrap();
+            let spec = PlantSpec::parse(&text, Path::new("x.toml"))
+                .unwrap_or_else(|e| panic!("{d:?}: {e:#}\n{text}"));
+            let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
+            let cfg = TrainConfig {
+                features: FeatureSet::Full,
+                kernel: FeatureSet::Full.kernel(d),
+                ..TrainConfig::thesis(d, Method::BasFqi)
+            };
+            assert_eq!(
+                spec.feature_spec(&states).unwrap(),
+                train::full_features_without_validation(d, &data, &cfg).unwrap(),
+                "{d:?}"
+            );
+            let got = spec.train_config();
+            assert_eq!(
+                (got.method, got.formulation, got.kernel),
+                (Method::BasFqi, cfg.formulation, cfg.kernel),
+                "{d:?}"
+            );
+            assert!(spec.mirrors(), "{d:?}");
+            assert_eq!(
+                *spec.features.get_ref().coordinates().fit,
+                crate::import::FitStates::FirstFile
+            );
         }
     }
 
@@ -374,7 +465,7 @@ mod tests {
             let plant = grid.apply(d.plant()).unwrap();
             let plant = plant.as_ref();
             let data = collect_random(plant, 10, 4);
-            let text = spec_for_domain(d, plant, &data).unwrap();
+            let text = spec_for_domain(d, plant, &data, FeatureSet::Thesis).unwrap();
             assert!(want.iter().all(|w| text.contains(w)), "{text}");
             let spec = PlantSpec::parse(&text, Path::new("b.toml")).unwrap();
             assert_eq!(spec.schedule, grid.schedule);
@@ -391,7 +482,7 @@ mod tests {
         let d = Domain::Bicycle;
         let data = collect_random(d.plant().as_ref(), 30, 2);
         let spec = PlantSpec::parse(
-            &spec_for_domain(d, d.plant().as_ref(), &data).unwrap(),
+            &spec_for_domain(d, d.plant().as_ref(), &data, FeatureSet::Thesis).unwrap(),
             Path::new("b.toml"),
         )
         .unwrap();

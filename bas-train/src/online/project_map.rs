@@ -4,9 +4,9 @@ use anyhow::Result;
 
 use crate::data::Transition;
 use crate::learn::Learned;
-use crate::model::{FeatureSpec, Model};
+use crate::model::Model;
 use crate::plant::Domain;
-use crate::train::{fit, full_features, Method, TrainConfig, PENDULUM_ACTION_WIDTHS};
+use crate::train::{fit, full_features_without_validation, Method, TrainConfig};
 
 /// The project's map fitted by BAS-FQI to every transition the online learner gathered
 /// (`data`, mirror images included; its first `warm_len` the random stretch, whose states
@@ -20,9 +20,9 @@ use crate::train::{fit, full_features, Method, TrainConfig, PENDULUM_ACTION_WIDT
 /// transitions the thesis map's online learner gathered fell at once on three seeds of four
 /// (2,495 on the fourth), its map fitted to the random stretch or to all of them; BAS-FQI,
 /// stopped early as in batch training, earned 2,942–2,944 on the same transitions, and
-/// 2,937 on the narrow map's own. The pendulum's map takes the widest of
-/// [`PENDULUM_ACTION_WIDTHS`]: without validation episodes to choose (they would be plant
-/// steps beyond the budget), the one FQI did best with on every seed (validation means on
+/// 2,937 on the narrow map's own. The map is [`full_features_without_validation`] (validation
+/// episodes would be plant steps beyond the budget): the pendulum's takes the widest of
+/// [`crate::train::PENDULUM_ACTION_WIDTHS`], the one FQI did best with on every seed (validation means on
 /// those transitions: n_u = 50 2,809–2,889, 56 2,923–2,943, 62.5 2,936–2,943).
 pub(super) fn fit_project_map(
     domain: Domain,
@@ -31,12 +31,9 @@ pub(super) fn fit_project_map(
     warm_len: usize,
     cfg: &TrainConfig,
 ) -> Result<Option<(Model, Learned)>> {
-    let mut map = full_features(domain, &data[..warm_len.min(data.len())], cfg)?;
+    let map = full_features_without_validation(domain, &data[..warm_len.min(data.len())], cfg)?;
     if map == online.features {
         return Ok(None);
-    }
-    if let (Domain::Pendulum, FeatureSpec::Rbf { action_norm, .. }) = (domain, &mut map) {
-        *action_norm = vec![PENDULUM_ACTION_WIDTHS[PENDULUM_ACTION_WIDTHS.len() - 1]];
     }
     let fqi = TrainConfig {
         method: Method::BasFqi,
@@ -67,8 +64,8 @@ pub(super) fn fit_project_map(
 mod tests {
     use super::*;
     use crate::data::{collect_random, with_mirror_images};
-    use crate::model::Provenance;
-    use crate::train::{skeleton, thesis_features, FeatureSet};
+    use crate::model::{FeatureSpec, Provenance};
+    use crate::train::{full_features, skeleton, thesis_features, FeatureSet};
 
     /// The exploring learner's model (the thesis's map, no weights) and the full-map
     /// configuration, on `episodes` random episodes of `domain` with their mirror images.
