@@ -174,7 +174,7 @@ pub fn symmetric_grid(vars: &[ActionVariable]) -> bool {
 }
 
 /// The first code k of `v` whose value is not the negative of code L − 1 − k's, if any.
-pub fn asymmetric_code(v: &ActionVariable) -> Option<u16> {
+pub(crate) fn asymmetric_code(v: &ActionVariable) -> Option<u16> {
     let top = v.max_code();
     let scale = v
         .value(0)
@@ -194,8 +194,8 @@ pub fn has_mirror_images(plant: &dyn Plant) -> bool {
 /// negated, the same reward and termination — for a plant that is symmetric under x ↦ −x
 /// ([`Plant::mirror_symmetric`]), where a transition's mirror image is an equally likely
 /// transition. Learning from both fits a value function with the plant's symmetry, from
-/// twice the samples. `None` (and `data` unchanged) when the plant is not symmetric or its
-/// action grid is not symmetric about 0.
+/// twice the samples. `Err(data)`, unchanged, when the plant is not symmetric or its action
+/// grid is not symmetric about 0.
 pub fn with_mirror_images(
     plant: &dyn Plant,
     data: Vec<Transition>,
@@ -210,6 +210,10 @@ pub fn with_mirror_images(
 /// [`symmetric_grid`] accepts (the caller knows the plant is symmetric: a built-in plant's
 /// [`Plant::mirror_symmetric`], or a spec's `mirror = true`).
 pub fn append_mirror_images(vars: &[ActionVariable], data: Vec<Transition>) -> Vec<Transition> {
+    debug_assert!(
+        symmetric_grid(vars),
+        "mirror images need a symmetric code grid"
+    );
     let mirrored: Vec<Transition> = data.iter().map(|t| mirror(t, vars)).collect();
     let mut out = data;
     out.extend(mirrored);

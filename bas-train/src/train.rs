@@ -141,6 +141,16 @@ impl TrainConfig {
             .unwrap_or_else(|| self.method.learn_options(comparisons))
     }
 
+    /// The thesis's choices for a domain with the map `features` and the kernel that map
+    /// takes there ([`FeatureSet::kernel`]), as `train --features` has them.
+    pub fn with_features(domain: Domain, method: Method, features: FeatureSet) -> TrainConfig {
+        TrainConfig {
+            features,
+            kernel: features.kernel(domain),
+            ..TrainConfig::thesis(domain, method)
+        }
+    }
+
     /// The thesis's choices for a domain.
     pub fn thesis(domain: Domain, method: Method) -> TrainConfig {
         TrainConfig {

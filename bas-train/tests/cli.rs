@@ -320,19 +320,8 @@ fn exploring_answers_and_several_logs() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("not a probability from 0 to 1"));
     // The plant driven by the exploring blob, then both logs together.
     let r2 = d.join("r2.csv");
-    let s = ok(bin()
-        .args([
-            "sample",
-            "--domain",
-            "pendulum",
-            "--episodes",
-            "2",
-            "--seed",
-            "2",
-            "--explore",
-            "0.05",
-            "--policy",
-        ])
+    let s = ok(common::sample_pendulum(2, 2)
+        .args(["--explore", "0.05", "--policy"])
         .arg(&b1)
         .arg("--out")
         .arg(&r2)

@@ -36,24 +36,17 @@ fn train(dir: &Path, round: usize, logs: &[PathBuf], spec: &Path) -> PathBuf {
 
 /// From 10 random episodes (seed 2: 83 transitions) and the spec `sample --features full`
 /// writes, three rounds of 10 episodes exploring with ε = 0.5 each: the last controller
-/// balances every test episode and earns at least 2,900 and 50 more than the first.
-/// Measured (20 test episodes): 2,777 → 2,909, 2,912, 2,930 on this seed; over seeds 1–5 the
-/// first round's 2,777–2,912 (mean 2,850) become 2,907–2,938 (mean 2,928) at the fourth.
+/// balances every test episode and earns at least 2,850 and 50 more than the first.
+/// Measured (these 10 test episodes): 2,777 at round 1, 2,930 at round 4; over seeds 1–5
+/// (20 test episodes, the README's table) round 1's 2,777–2,912 (mean 2,850) become
+/// 2,907–2,939 (mean 2,928) at round 4. The loop is sensitive to every bit (seed 3's round 2
+/// falls at once and its round 3 recovers), so the bars leave room: 80 and 100 here.
 #[test]
 fn the_loop_improves_a_controller_from_ten_random_episodes() {
     let dir = common::tmp("bas-improve", "loop");
     let r1 = dir.join("r1.csv");
     let spec = dir.join("r1.toml");
-    let s = ok(bin()
-        .args([
-            "sample",
-            "--domain",
-            "pendulum",
-            "--episodes",
-            "10",
-            "--seed",
-            "2",
-        ])
+    let s = ok(common::sample_pendulum(10, 2)
         .args(["--features", "full", "--out"])
         .arg(&r1));
     assert!(s.contains("83 transitions"), "{s}");
@@ -70,9 +63,7 @@ fn the_loop_improves_a_controller_from_ten_random_episodes() {
     let (first, _) = score(&blob, 10);
     for round in 1..=3 {
         let log = dir.join(format!("r{}.csv", round + 1));
-        ok(bin()
-            .args(["sample", "--domain", "pendulum", "--episodes", "10"])
-            .args(["--seed", &(200 + round + 1).to_string()])
+        ok(common::sample_pendulum(10, 200 + round as u64 + 1)
             .args(["--explore", "0.5", "--policy"])
             .arg(&blob)
             .arg("--out")
@@ -85,7 +76,8 @@ fn the_loop_improves_a_controller_from_ten_random_episodes() {
     let (last, balanced) = score(&blob, 10);
     assert_eq!(balanced, 1.0, "round 4: {last}");
     assert!(
-        last >= 2900.0 && last >= first + 50.0,
+        last >= 2850.0 && last >= first + 50.0,
         "round 1 {first}, round 4 {last}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -30,10 +30,17 @@ pub struct SampleArgs {
     /// Where to write the plant spec (default: --out with the extension .toml).
     #[arg(long)]
     spec_out: Option<PathBuf>,
-    /// The map and learner the spec describes: the thesis's, or the project's recipe for
-    /// improving a controller from its own exploring runs (BAS-FQI on the project's map,
-    /// fitted to the first log of `train --data`, with mirror images on a symmetric plant).
-    #[arg(long, value_enum, default_value = "thesis")]
+    /// The map and learner the spec describes: `thesis` (the thesis's map, BAS-LSPI: what
+    /// `train --domain` fits), or `full`, the project's recipe for improving a controller from
+    /// its own exploring runs: BAS-FQI on the project's map (one map, no validation; the
+    /// pendulum's at n_u = 62.5), fitted to the first log of `train --data`, with mirror
+    /// images where the action grid is symmetric.
+    #[arg(
+        long,
+        value_enum,
+        default_value = "thesis",
+        hide_possible_values = true
+    )]
     features: FeatureSet,
     /// Drive the plant with this blob's controller instead of random actions (the built-in
     /// plant standing in for yours, driven as `act --policy BLOB --explore EPS` drives it).

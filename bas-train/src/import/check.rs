@@ -253,7 +253,7 @@ impl PlantSpec {
                     return Err(at(
                         m.span(),
                         format!(
-                            "mirror: needs every action's levels symmetric about 0, and action {:?} has level {k} = {} but level {} = {}",
+                            "mirror: needs every action's values symmetric about 0, and action {:?} has code {k} = {} but code {} = {}",
                             v.name,
                             v.value(k),
                             top - k,
@@ -494,7 +494,7 @@ mod tests {
     }
 
     /// `mirror = true` needs a grid symmetric about 0, refused at the field otherwise with
-    /// the first pair of levels that are not opposite; `fit` takes its two values.
+    /// the first pair of codes whose values are not opposite; `fit` takes its two values.
     #[test]
     fn mirror_and_fit_are_checked() {
         let good = pendulum_spec().replace("[columns]", "mirror = true\n\n[columns]");
@@ -503,7 +503,7 @@ mod tests {
         let line = good.lines().position(|l| l.starts_with("mirror")).unwrap() + 1;
         let e = err(&good.replace("min = -50.0", "min = -40.0"));
         assert!(
-            e.starts_with(&format!("p.toml:{line}:10: mirror: needs every action's levels symmetric about 0, and action \"force [N]\" has level 0 = -40 but level 255 = 50")),
+            e.starts_with(&format!("p.toml:{line}:10: mirror: needs every action's values symmetric about 0, and action \"force [N]\" has code 0 = -40 but code 255 = 50")),
             "{e}"
         );
         let listed = good.replace("levels = 256\n", "").replace(
@@ -511,7 +511,7 @@ mod tests {
             "values = [-50, -10, 0, 12, 50]\n",
         );
         let e = err(&listed);
-        assert!(e.contains("has level 1 = -10 but level 3 = 12"), "{e}");
+        assert!(e.contains("has code 1 = -10 but code 3 = 12"), "{e}");
         let first = good.replace("[features]\n", "[features]\nfit = \"first-file\"\n");
         let spec = PlantSpec::parse(&first, Path::new("p.toml")).unwrap();
         assert_eq!(

@@ -5,14 +5,18 @@
 //! allowed and ignored). The spec names those columns and describes the plant: state
 //! variables, action dimensions (range and number of levels), γ, the feature map, the
 //! formulation and the learner. Learning reuses [`crate::train::fit`] — the same code that
-//! trains the built-in plants — so a log of a built-in plant with its generated spec gives
-//! the same model, bit for bit, as training on the plant directly.
+//! trains the built-in plants — so a log of a built-in plant with the spec `sample` writes
+//! (`--features thesis`, its default) gives the same model, bit for bit, as training on the
+//! plant directly. (`sample --features full` writes the project's map without the
+//! validation among candidate maps that `train --domain --features full` runs on the plant.)
 //!
 //! ```toml
 //! name = "pendulum"
 //! gamma = 0.98
 //! method = "bas-lspi"        # bas-lspi | bas-fqi
 //! formulation = "v"          # v | q
+//! mirror = true              # optional, before the first table: the plant is symmetric
+//!                            # under x -> -x; learn each transition's mirror image too
 //!
 //! [columns]                  # the defaults
 //! reward = "reward"
@@ -35,6 +39,7 @@
 //! levels = 256             # evenly spaced values, 2 to 65536 (older specs: bits = 8)
 //!
 //! [features]
+//! fit = "all"                # all | first-file: the logs of --data the projection is fitted to
 //! family = "rbf"             # rbf | polynomial
 //! projection = "pca"         # pca | identity
 //! zscore = true              # standardise each state variable first
@@ -53,6 +58,11 @@
 //! defaults to `projection = "identity"`, `zscore = false` and `limit = 1.25` (the most the
 //! fixed-point format takes). An optional `[learn]` table sets `epsilon`, `max_iterations`
 //! and `ridge` of the learner (a fixed ridge instead of the one chosen from the data).
+//!
+//! `mirror = true` is refused unless every action's values are symmetric about 0 (code k's
+//! value the negative of code L − 1 − k's). `fit = "first-file"` keeps the map where the
+//! first log (a random one) puts it when later logs come from an exploring controller near
+//! its operating point, whose states would otherwise swing the principal component to them.
 //!
 //! Every error names the file, line and column and says what was expected; NaN, infinite
 //! and missing values are errors, never dropped. Logged actions are snapped to the nearest

@@ -36,7 +36,7 @@ pub fn train_from_files(
         logs.push(t);
         reports.push(report);
     }
-    let model = train_spec(&plant, &logs, data, spec, progress)?;
+    let model = train_spec(&plant, logs, data, spec, progress)?;
     Ok((model, reports))
 }
 
@@ -49,41 +49,43 @@ fn names(paths: &[PathBuf]) -> String {
 /// Learn a model for `spec` from `logs`, the transitions of each file of `data_paths` (named
 /// in the provenance), with [`train::fit`]: the map fitted to the states of every log or of
 /// the first (the spec's `fit`), each transition learned with its mirror image too if the
-/// spec says `mirror = true`.
+/// spec says `mirror = true` (the logs' transitions, then their mirror images, as a built-in
+/// plant's are).
 pub fn train_spec(
     spec: &PlantSpec,
-    logs: &[Vec<Transition>],
+    logs: Vec<Vec<Transition>>,
     data_paths: &[PathBuf],
     spec_path: &Path,
     progress: impl FnMut(usize),
 ) -> Result<Model> {
+    debug_assert_eq!(logs.len(), data_paths.len(), "one log per file");
     let cfg = spec.train_config();
     let fit = *spec.features.get_ref().coordinates().fit;
-    let fitted_to = match fit {
-        FitStates::All => logs,
-        FitStates::FirstFile => &logs[..logs.len().min(1)],
-    };
-    // With mirror images, the map is fitted to the mirrored states too (as a built-in
-    // plant's is): a symmetric projection, its mean 0.
-    let mut states: Vec<Vec<f64>> = fitted_to
-        .iter()
-        .flatten()
-        .map(|t| t.state.clone())
-        .collect();
     let logged = logs.iter().map(Vec::len).sum::<usize>();
-    let mut transitions: Vec<Transition> = logs.concat();
+    let first = logs.first().map_or(0, Vec::len);
+    let mut transitions: Vec<Transition> = logs.into_iter().flatten().collect();
     if spec.mirrors() {
-        let negated: Vec<Vec<f64>> = states
-            .iter()
-            .map(|x| x.iter().map(|v| -v).collect())
-            .collect();
-        states.extend(negated);
         transitions = append_mirror_images(&spec.action_variables(), transitions);
     }
-    let transitions = &transitions[..];
-    let features = spec
-        .feature_spec(&states)
-        .with_context(|| format!("{}: cannot fit the feature map", spec_path.display()))?;
+    // The map is fitted to the mirror images of its logs' states too, as a built-in plant's
+    // is: a symmetric projection, its mean 0.
+    let fitted_to: Vec<&Transition> = match fit {
+        FitStates::All => transitions.iter().collect(),
+        FitStates::FirstFile => {
+            let mirrored = transitions.get(logged..logged + first).unwrap_or_default();
+            transitions[..first].iter().chain(mirrored).collect()
+        }
+    };
+    let states: Vec<Vec<f64>> = fitted_to.iter().map(|t| t.state.clone()).collect();
+    let first_path = data_paths.first().map(|p| p.display().to_string());
+    let features = spec.feature_spec(&states).with_context(|| match fit {
+        FitStates::All => format!("{}: cannot fit the feature map", spec_path.display()),
+        FitStates::FirstFile => format!(
+            "{}: cannot fit the feature map to the states of the first log, {} (fit = \"first-file\")",
+            spec_path.display(),
+            first_path.clone().unwrap_or_default()
+        ),
+    })?;
     let provenance = Provenance {
         method: cfg.method.name().to_string(),
         source: spec
@@ -102,14 +104,10 @@ pub fn train_spec(
             format!("formulation={:?}", cfg.formulation),
         ]
         .into_iter()
-        .chain((fit == FitStates::FirstFile).then(|| {
-            format!(
-                "map fitted to {}",
-                data_paths
-                    .first()
-                    .map_or(String::new(), |p| p.display().to_string())
-            )
-        }))
+        .chain(
+            (fit == FitStates::FirstFile)
+                .then(|| format!("fit=first-file ({})", first_path.unwrap_or_default())),
+        )
         .chain(
             spec.mirrors()
                 .then(|| format!("mirror=on ({logged} mirror images)")),
@@ -129,9 +127,9 @@ pub fn train_spec(
         features,
         provenance,
     );
-    let (mut model, learned, samples) = train::fit(sk, transitions, &cfg, progress)
+    let (mut model, learned, samples) = train::fit(sk, &transitions, &cfg, progress)
         .with_context(|| format!("{}: cannot learn", spec_path.display()))?;
-    train::record_outcome(&mut model, transitions, &learned, samples);
+    train::record_outcome(&mut model, &transitions, &learned, samples);
     Ok(model)
 }
 
@@ -177,13 +175,13 @@ mod tests {
         let n = logs[0].len() + logs[1].len();
 
         let spec = PlantSpec::parse(&text, Path::new("s.toml")).unwrap();
-        let m = train_spec(&spec, &logs, &paths, Path::new("s.toml"), |_| {}).unwrap();
+        let m = train_spec(&spec, logs.to_vec(), &paths, Path::new("s.toml"), |_| {}).unwrap();
         let first = Projection::pca(&states(&logs[..1], true), 1, true).unwrap();
         assert_eq!(projection(&m), &first);
         assert_eq!(m.provenance.transitions, n);
         assert_eq!(m.provenance.samples, 2 * n * 8, "mirror images learned");
         let opts = m.provenance.options.join("; ");
-        assert!(opts.contains("map fitted to a.csv"), "{opts}");
+        assert!(opts.contains("fit=first-file (a.csv)"), "{opts}");
         assert!(
             opts.contains(&format!("mirror=on ({n} mirror images)")),
             "{opts}"
@@ -193,7 +191,7 @@ mod tests {
             .replace("mirror = true", "")
             .replace("fit = \"first-file\"", "fit = \"all\"");
         let spec = PlantSpec::parse(&plain, Path::new("s.toml")).unwrap();
-        let m = train_spec(&spec, &logs, &paths, Path::new("s.toml"), |_| {}).unwrap();
+        let m = train_spec(&spec, logs.to_vec(), &paths, Path::new("s.toml"), |_| {}).unwrap();
         let all = Projection::pca(&states(&logs, false), 1, true).unwrap();
         assert_eq!(projection(&m), &all);
         assert_ne!(all, first);

@@ -67,60 +67,69 @@ pub fn spec_for_domain(
     features: FeatureSet,
 ) -> Result<String> {
     let full = features == FeatureSet::Full;
-    let cfg = TrainConfig {
-        features,
-        kernel: features.kernel(domain),
-        ..TrainConfig::thesis(
-            domain,
-            if full {
-                Method::BasFqi
-            } else {
-                Method::BasLspi
-            },
-        )
+    let method = if full {
+        Method::BasFqi
+    } else {
+        Method::BasLspi
     };
+    let cfg = TrainConfig::with_features(domain, method, features);
     let map = if full {
         train::full_features_without_validation(domain, states, &cfg)?
     } else {
         train::thesis_features(domain, states, &cfg)?
     };
     let mirror = full && has_mirror_images(plant);
+    let what = match (full, mirror) {
+        (false, _) => "the feature map is the thesis's for this plant",
+        (true, true) => {
+            "the feature map is the project's for this plant (`--features full`),\n\
+             # fitted to the first log of `--data` only, and each transition is learned with its\n\
+             # mirror image too"
+        }
+        (true, false) => {
+            "the feature map is the project's for this plant (`--features full`),\n\
+             # fitted to the first log of `--data` only (no mirror images: the action grid is\n\
+             # not symmetric about 0)"
+        }
+    };
     let mut t = String::new();
     t.push_str(&format!(
         "# Plant spec for `bas-train train --data {name}.csv --spec {name}.toml`: written by\n\
          # `bas-train sample --domain {name}`. It describes the columns of the CSV and the\n\
          # controller to learn; {what}.\n\n",
         name = plant.name(),
-        what = if full {
-            "the feature map is the project's for this plant (`--features full`),\n\
-             # fitted to the first log of `--data` only, and each transition is learned with its\n\
-             # mirror image too where the plant is symmetric"
-        } else {
-            "the feature map is the thesis's for this plant"
-        }
     ));
+    // Every line's comment starts in one column.
+    let line = |key: String, comment: &str| format!("{key:<27}# {comment}\n");
     t.push_str(&format!("name = {}\n", toml_str(plant.name())));
     t.push_str(&format!("gamma = {:?}\n", plant.gamma()));
     if plant.schedule() != Schedule::Sequential {
-        t.push_str(&format!(
-            "schedule = \"{}\"   # sequential | interleaved\n",
-            plant.schedule().name()
+        t.push_str(&line(
+            format!("schedule = \"{}\"", plant.schedule().name()),
+            "sequential | interleaved",
         ));
     }
-    t.push_str(&format!(
-        "method = \"{}\"        # bas-lspi | bas-fqi\n",
-        cfg.method.name()
+    t.push_str(&line(
+        format!("method = \"{}\"", cfg.method.name()),
+        "bas-lspi | bas-fqi",
     ));
-    t.push_str(&format!(
-        "formulation = \"{}\"          # v | q\n\n",
-        match cfg.formulation {
-            Formulation::V => "v",
-            Formulation::Q => "q",
-        }
+    t.push_str(&line(
+        format!(
+            "formulation = \"{}\"",
+            match cfg.formulation {
+                Formulation::V => "v",
+                Formulation::Q => "q",
+            }
+        ),
+        "v | q",
     ));
     if mirror {
-        t.push_str("mirror = true            # the plant is symmetric under x -> -x\n\n");
+        t.push_str(&line(
+            "mirror = true".into(),
+            "the plant is symmetric under x -> -x",
+        ));
     }
+    t.push('\n');
     t.push_str(
         "[columns]\nreward = \"reward\"\nterminal = \"terminal\"      # 0/1 or true/false\n\n",
     );
@@ -155,9 +164,10 @@ pub fn spec_for_domain(
     }
     t.push_str("[features]\n");
     if full {
-        t.push_str(
-            "fit = \"first-file\"         # all | first-file: the states the map is fitted to\n",
-        );
+        t.push_str(&line(
+            "fit = \"first-file\"".into(),
+            "all | first-file: the logs the map is fitted to",
+        ));
     }
     match &map {
         FeatureSpec::Rbf {
@@ -403,11 +413,7 @@ mod tests {
             let spec = PlantSpec::parse(&text, Path::new("x.toml"))
                 .unwrap_or_else(|e| panic!("{d:?}: {e:#}\n{text}"));
             let states: Vec<Vec<f64>> = data.iter().map(|t| t.state.clone()).collect();
-            let cfg = TrainConfig {
-                features: FeatureSet::Full,
-                kernel: FeatureSet::Full.kernel(d),
-                ..TrainConfig::thesis(d, Method::BasFqi)
-            };
+            let cfg = TrainConfig::with_features(d, Method::BasFqi, FeatureSet::Full);
             assert_eq!(
                 spec.feature_spec(&states).unwrap(),
                 train::full_features_without_validation(d, &data, &cfg).unwrap(),

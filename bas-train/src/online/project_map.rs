@@ -20,10 +20,11 @@ use crate::train::{fit, full_features_without_validation, Method, TrainConfig};
 /// transitions the thesis map's online learner gathered fell at once on three seeds of four
 /// (2,495 on the fourth), its map fitted to the random stretch or to all of them; BAS-FQI,
 /// stopped early as in batch training, earned 2,942–2,944 on the same transitions, and
-/// 2,937 on the narrow map's own. The map is [`full_features_without_validation`] (validation
-/// episodes would be plant steps beyond the budget): the pendulum's takes the widest of
-/// [`crate::train::PENDULUM_ACTION_WIDTHS`], the one FQI did best with on every seed (validation means on
-/// those transitions: n_u = 50 2,809–2,889, 56 2,923–2,943, 62.5 2,936–2,943).
+/// 2,937 on the narrow map's own. The map is [`full_features_without_validation`]
+/// (validation episodes would be plant steps beyond the budget): the pendulum's takes the
+/// widest of [`crate::train::PENDULUM_ACTION_WIDTHS`], the one FQI did best with on every
+/// seed (validation means on those transitions: n_u = 50 2,809–2,889, 56 2,923–2,943, 62.5
+/// 2,936–2,943).
 pub(super) fn fit_project_map(
     domain: Domain,
     online: &Model,

@@ -30,15 +30,6 @@ pub fn curve_key(tc: &TrainConfig) -> String {
     }
 }
 
-/// `domain`'s thesis configuration of `method` with the project's map and the kernel that
-/// map takes, as `train --features full` has it.
-fn with_full_map(domain: Domain, method: Method) -> TrainConfig {
-    let mut tc = TrainConfig::thesis(domain, method);
-    tc.features = FeatureSet::Full;
-    tc.kernel = FeatureSet::Full.kernel(domain);
-    tc
-}
-
 /// What to run.
 #[derive(Clone, Debug)]
 pub struct ExperimentConfig {
@@ -93,9 +84,9 @@ impl ExperimentConfig {
             axis: Axis::Steps,
             methods: vec![
                 TrainConfig::thesis(domain, Method::OnlineLspi),
-                with_full_map(domain, Method::OnlineLspi),
+                TrainConfig::with_features(domain, Method::OnlineLspi, FeatureSet::Full),
                 TrainConfig::thesis(domain, Method::BasLspi),
-                with_full_map(domain, Method::BasFqi),
+                TrainConfig::with_features(domain, Method::BasFqi, FeatureSet::Full),
             ],
             eval_episodes: 1,
             out,

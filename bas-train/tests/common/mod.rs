@@ -25,3 +25,14 @@ pub fn ok(cmd: &mut Command) -> String {
     );
     String::from_utf8(out.stdout).unwrap()
 }
+
+/// `bas-train sample --domain pendulum --episodes N --seed S`, to which a test adds the rest.
+#[allow(dead_code)] // not every test file samples
+pub fn sample_pendulum(episodes: usize, seed: u64) -> Command {
+    let mut c = bin();
+    c.args(["sample", "--domain", "pendulum", "--episodes"])
+        .arg(episodes.to_string())
+        .arg("--seed")
+        .arg(seed.to_string());
+    c
+}
