@@ -195,6 +195,10 @@ pub struct Model {
     pub calibration_states: Vec<Vec<f64>>,
 }
 
+/// The largest coordinate of an RBF map in kernel units the firmware takes (a difference of
+/// two is then exact in its 32-bit coordinates).
+pub const MAX_KERNEL_UNITS: f64 = 64.0;
+
 impl FeatureSpec {
     /// The thesis's pendulum/bicycle map: a constant plus an RBF grid over the first
     /// principal component and the action variables, of width `sigma` (the thesis's 1).
@@ -223,9 +227,16 @@ impl FeatureSpec {
     /// the kernel's units would put that beyond the firmware's coordinate range of ±64 (the
     /// thesis kernel's unit is σ²: 8 units of σ = 0.35 are 65 of them).
     pub fn rbf_limit(sigma: f64, kernel: Kernel) -> f64 {
+        8.0f64.min(MAX_KERNEL_UNITS / FeatureSpec::kernel_units(sigma, kernel))
+    }
+
+    /// Kernel units per normalised unit of an RBF map: the blob's coordinates are divided by
+    /// σ² (thesis kernel) or σ (Gaussian), so the tables in bas-embedded need no parameter,
+    /// and must stay within ±[`MAX_KERNEL_UNITS`].
+    pub fn kernel_units(sigma: f64, kernel: Kernel) -> f64 {
         match kernel {
-            Kernel::Thesis => 8.0f64.min(64.0 * sigma * sigma),
-            Kernel::Gaussian => 8.0f64.min(64.0 * sigma),
+            Kernel::Thesis => 1.0 / (sigma * sigma),
+            Kernel::Gaussian => 1.0 / sigma,
         }
     }
 
@@ -293,12 +304,7 @@ impl Model {
                 kernel,
                 ..
             } => {
-                // Kernel units: divide by σ² (thesis kernel) or σ (Gaussian), so the tables
-                // in bas-embedded need no parameter.
-                let ks = match kernel {
-                    Kernel::Thesis => 1.0 / (sigma * sigma),
-                    Kernel::Gaussian => 1.0 / sigma,
-                };
+                let ks = FeatureSpec::kernel_units(*sigma, *kernel);
                 (projection, state_norm, action_norm, *limit, ks)
             }
             FeatureSpec::Poly {

@@ -4,8 +4,8 @@ use anyhow::{bail, Result};
 use bas_embedded::Kernel;
 
 use super::monomials::monomials;
+use super::spec::SpecFormulation;
 use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
-use super::spec::{SpecFormulation, SpecKernel};
 use crate::learn::{LearnOptions, Ridge};
 use crate::model::{grid, FeatureSpec, Projection};
 use crate::plant::{ActionVariable, Domain};
@@ -27,7 +27,7 @@ impl PlantSpec {
             SpecFormulation::Q => Formulation::Q,
         };
         let (kernel, zscore) = match self.features.get_ref() {
-            FeaturesSpec::Rbf { kernel, zscore, .. } => (kernel_of(*kernel), *zscore),
+            FeaturesSpec::Rbf { kernel, zscore, .. } => (kernel.kernel(), *zscore),
             FeaturesSpec::Polynomial { zscore, .. } => (Kernel::Thesis, *zscore),
         };
         cfg.kernel = kernel;
@@ -85,8 +85,8 @@ impl PlantSpec {
                 state_norm,
                 action_norm,
                 sigma: *sigma,
-                kernel: kernel_of(*kernel),
-                limit: *limit,
+                kernel: kernel.kernel(),
+                limit,
             },
             FeaturesSpec::Polynomial { terms, degree, .. } => FeatureSpec::Poly {
                 projection,
@@ -97,16 +97,9 @@ impl PlantSpec {
                     (None, Some(d)) => monomials(coords + actions.len(), *d),
                     (None, None) => bail!("[features]: expected `terms` or `degree`"),
                 },
-                limit: *limit,
+                limit,
             },
         })
-    }
-}
-
-fn kernel_of(k: SpecKernel) -> Kernel {
-    match k {
-        SpecKernel::Thesis => Kernel::Thesis,
-        SpecKernel::Gaussian => Kernel::Gaussian,
     }
 }
 

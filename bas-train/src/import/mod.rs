@@ -50,7 +50,8 @@
 //! action_centres = [6]       # per action: a count (spread over the action's range) or positions
 //! sigma = 1.0
 //! kernel = "thesis"          # thesis: exp(-|x-c|/2σ²) | gaussian: exp(-|x-c|²/2σ²)
-//! limit = 8.0                # state coordinates saturate at ± this (normalised units)
+//! limit = 8.0                # state coordinates saturate at ± this (normalised units;
+//!                            # default 8, nearer where σ is narrow: see below)
 //! ```
 //!
 //! A `polynomial` feature map takes `terms` (exponents per coordinate, state coordinates then
@@ -58,6 +59,11 @@
 //! defaults to `projection = "identity"`, `zscore = false` and `limit = 1.25` (the most the
 //! fixed-point format takes). An optional `[learn]` table sets `epsilon`, `max_iterations`
 //! and `ridge` of the learner (a fixed ridge instead of the one chosen from the data).
+//!
+//! An RBF map's coordinates are kept in kernel units on the microcontroller (normalised units
+//! over σ², or over σ for the Gaussian), within ±64 there: a `limit`, an action's extreme
+//! or a centre beyond that is refused with the value to give instead, and without `limit`
+//! the state saturates at 8 or at the firmware's edge, whichever is nearer.
 //!
 //! `mirror = true` is refused unless every action's values are symmetric about 0 (code k's
 //! value the negative of code L − 1 − k's). `fit = "first-file"` keeps the map where the

@@ -53,6 +53,16 @@ pub enum SpecKernel {
     Gaussian,
 }
 
+impl SpecKernel {
+    /// The kernel it names.
+    pub fn kernel(self) -> bas_embedded::Kernel {
+        match self {
+            SpecKernel::Thesis => bas_embedded::Kernel::Thesis,
+            SpecKernel::Gaussian => bas_embedded::Kernel::Gaussian,
+        }
+    }
+}
+
 /// How the state becomes coordinates.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -327,9 +337,6 @@ fn unit() -> PerAxis {
 fn sigma_one() -> f64 {
     1.0
 }
-fn rbf_limit() -> f64 {
-    8.0
-}
 fn poly_limit() -> f64 {
     1.25
 }
@@ -364,9 +371,11 @@ pub enum FeaturesSpec {
         /// The kernel (default thesis).
         #[serde(default)]
         kernel: SpecKernel,
-        /// Saturation of the normalised state coordinates (default 8).
-        #[serde(default = "rbf_limit")]
-        limit: f64,
+        /// Saturation of the normalised state coordinates (default 8, or nearer where the
+        /// kernel's width puts 8 units beyond the firmware's ±64 kernel units:
+        /// [`crate::model::FeatureSpec::rbf_limit`]).
+        #[serde(default)]
+        limit: Option<f64>,
         /// The logs the projection and z-scores are fitted to (default all).
         #[serde(default)]
         fit: FitStates,
@@ -462,8 +471,8 @@ pub struct Coordinates<'a> {
     pub state_norm: &'a PerAxis,
     /// Divisor of each action.
     pub action_norm: &'a Option<PerAxis>,
-    /// Saturation of the normalised state coordinates.
-    pub limit: &'a f64,
+    /// Saturation of the normalised state coordinates (an RBF map's default resolved).
+    pub limit: f64,
     /// The logs the projection and z-scores are fitted to.
     pub fit: &'a FitStates,
 }
@@ -480,9 +489,21 @@ impl FeaturesSpec {
                 action_norm,
                 limit,
                 fit,
+                sigma,
+                kernel,
                 ..
-            }
-            | FeaturesSpec::Polynomial {
+            } => Coordinates {
+                projection,
+                zscore,
+                components,
+                state_norm,
+                action_norm,
+                limit: limit.unwrap_or_else(|| {
+                    crate::model::FeatureSpec::rbf_limit(*sigma, kernel.kernel())
+                }),
+                fit,
+            },
+            FeaturesSpec::Polynomial {
                 projection,
                 zscore,
                 components,
@@ -497,7 +518,7 @@ impl FeaturesSpec {
                 components,
                 state_norm,
                 action_norm,
-                limit,
+                limit: *limit,
                 fit,
             },
         }
