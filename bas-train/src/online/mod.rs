@@ -325,11 +325,16 @@ pub fn train_online(
     // Whether the mirror images are learned too (as `train_on` decides it).
     let mirror_grid = cfg.mirrors() && has_mirror_images(plant);
     let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
-    // The map the learner explores with: the thesis's (its own kernel) when the model is to
-    // be the project's map, which is fitted at the end.
+    // The map the learner explores with: the thesis's (with its own kernel, and the options
+    // asked for: formulation, z-scores, stopping rule) when the model is to be the project's
+    // map, which is fitted at the end.
     let explore_cfg = match cfg.features {
         FeatureSet::Thesis => cfg.clone(),
-        FeatureSet::Full => TrainConfig::thesis(domain, cfg.method),
+        FeatureSet::Full => TrainConfig {
+            features: FeatureSet::Thesis,
+            kernel: FeatureSet::Thesis.kernel(domain),
+            ..cfg.clone()
+        },
     };
     // The random stretch's transitions (and mirror images): what both maps are fitted to.
     let mut warm_len = 0usize;
