@@ -27,3 +27,11 @@ pub(super) fn read(csv: &str) -> Result<(Vec<Transition>, Report)> {
 
 /// The header of the CSV [`pendulum_spec`] describes.
 pub(super) const HEADER: &str = "theta,theta_dot,force,reward,next_theta,next_theta_dot,terminal";
+
+/// The error, with its context, of parsing `text` as `p.toml`, which must fail.
+pub(super) fn spec_error(text: &str) -> String {
+    format!(
+        "{:#}",
+        PlantSpec::parse(text, Path::new("p.toml")).unwrap_err()
+    )
+}

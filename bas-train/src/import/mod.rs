@@ -75,7 +75,8 @@
 //! code of the action grid; how many were off the grid, and by how much, is reported.
 //!
 //! The parts, one per file: `spec` (the schema serde reads), `check` (its located checks),
-//! `config` (spec → training configuration and feature map), `monomials`, `csv` (reading
+//! `config` (spec → training configuration and feature map), `monomials`, `range` (an RBF
+//! map's coordinates within the firmware's), `csv` (reading
 //! the transitions), `snap` (logged actions → codes, and how far off they were), `report`,
 //! `train` (the entry points) and `write` (a built-in plant's spec and transitions, for
 //! `bas-train sample`).
@@ -86,6 +87,7 @@ mod csv;
 #[cfg(test)]
 mod fixtures;
 mod monomials;
+mod range;
 mod report;
 mod snap;
 mod spec;
