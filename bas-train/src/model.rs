@@ -197,7 +197,18 @@ pub struct Model {
 
 /// The largest coordinate of an RBF map in kernel units the firmware takes (a difference of
 /// two is then exact in its 32-bit coordinates).
-pub const MAX_KERNEL_UNITS: f64 = 64.0;
+pub const MAX_KERNEL_UNITS: f64 = bas_embedded::num::COORD_MAX;
+
+/// The axis of one action in the blob: its search points, half a code apart from the
+/// value of code 0, in units of `norm` times `ks` ([`FeatureSpec::kernel_units`]; 1 for
+/// a polynomial map).
+pub fn action_axis(a: &ActionVariable, norm: f64, ks: f64) -> ActionAxis<bas_embedded::F64> {
+    let half_codes = 2.0 * f64::from(a.max_code());
+    ActionAxis {
+        origin: a.min / norm * ks,
+        step: (a.max - a.min) / half_codes / norm * ks,
+    }
+}
 
 impl FeatureSpec {
     /// The thesis's pendulum/bicycle map: a constant plus an RBF grid over the first
@@ -227,7 +238,10 @@ impl FeatureSpec {
     /// the kernel's units would put that beyond the firmware's coordinate range of ±64 (the
     /// thesis kernel's unit is σ²: 8 units of σ = 0.35 are 65 of them).
     pub fn rbf_limit(sigma: f64, kernel: Kernel) -> f64 {
-        8.0f64.min(MAX_KERNEL_UNITS / FeatureSpec::kernel_units(sigma, kernel))
+        match kernel {
+            Kernel::Thesis => 8.0f64.min(MAX_KERNEL_UNITS * sigma * sigma),
+            Kernel::Gaussian => 8.0f64.min(MAX_KERNEL_UNITS * sigma),
+        }
     }
 
     /// Kernel units per normalised unit of an RBF map: the blob's coordinates are divided by
@@ -348,12 +362,7 @@ impl Model {
         }
         let mut action_axes = heapless::Vec::new();
         for (a, n) in self.actions.iter().zip(action_norm) {
-            let half_codes = 2.0 * f64::from(a.max_code());
-            let axis = ActionAxis {
-                origin: a.min / n * ks,
-                step: (a.max - a.min) / half_codes / n * ks,
-            };
-            if action_axes.push(axis).is_err() {
+            if action_axes.push(action_axis(a, *n, ks)).is_err() {
                 bail!("more than 4 action variables");
             }
         }

@@ -72,7 +72,7 @@ impl Formulation {
 }
 
 /// Everything a training run needs besides the data.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct TrainConfig {
     /// The learner.
     pub method: Method,

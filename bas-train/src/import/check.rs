@@ -189,6 +189,14 @@ impl PlantSpec {
         if let Some(n) = action_norm {
             per_axis(n, actions.len(), "action_norm", "action").map_err(fat)?;
         }
+        // σ first: an RBF map's default limit is computed from it.
+        if let FeaturesSpec::Rbf { sigma, .. } = self.features.get_ref() {
+            if !(sigma.is_finite() && *sigma > 0.0) {
+                return Err(fat(format!(
+                    "sigma: expected a positive number, found {sigma}"
+                )));
+            }
+        }
         if !(limit.is_finite() && limit > 0.0) {
             return Err(fat(format!(
                 "limit: expected a positive number, found {limit}"
@@ -202,11 +210,6 @@ impl PlantSpec {
                 kernel,
                 ..
             } => {
-                if !(sigma.is_finite() && *sigma > 0.0) {
-                    return Err(fat(format!(
-                        "sigma: expected a positive number, found {sigma}"
-                    )));
-                }
                 centre_axes(state_centres, coords, "state_centres", "state coordinate")
                     .map_err(fat)?;
                 centre_axes(action_centres, actions.len(), "action_centres", "action")
@@ -324,9 +327,10 @@ fn centre_axes(c: &Centres, n: usize, field: &str, what: &str) -> std::result::R
                         xs.len()
                     ));
                 }
-                if let Some(x) = xs.iter().find(|x| !(x.is_finite() && x.abs() <= 64.0)) {
+                // Their range is the firmware's, in kernel units (`range`).
+                if let Some(x) = xs.iter().find(|x| !x.is_finite()) {
                     return Err(format!(
-                        "{field}[{i}]: expected positions within ±64, found {x}"
+                        "{field}[{i}]: expected finite positions, found {x}"
                     ));
                 }
             }

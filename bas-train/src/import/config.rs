@@ -47,12 +47,46 @@ impl PlantSpec {
         cfg
     }
 
+    /// Each action's n_u: the spec's `action_norm`, or half the action's range.
+    pub(super) fn action_norms(&self) -> Vec<f64> {
+        let vars = self.action_variables();
+        match self.features.get_ref().coordinates().action_norm {
+            Some(a) => expand(a, vars.len()),
+            None => vars.iter().map(|a| (a.max - a.min) / 2.0).collect(),
+        }
+    }
+
+    /// An RBF map's state centres per coordinate, in normalised units (a count is a grid on
+    /// [−1, 1]); none for a polynomial map.
+    pub(super) fn state_centres(&self) -> Vec<Vec<f64>> {
+        match self.features.get_ref() {
+            FeaturesSpec::Rbf { state_centres, .. } => {
+                centres_of(state_centres, self.coordinates(), |_| (-1.0, 1.0))
+            }
+            FeaturesSpec::Polynomial { .. } => Vec::new(),
+        }
+    }
+
+    /// An RBF map's action centres per action, in normalised units (a count is spread over
+    /// the action's range); none for a polynomial map.
+    pub(super) fn action_centres(&self) -> Vec<Vec<f64>> {
+        let vars = self.action_variables();
+        let norm = self.action_norms();
+        match self.features.get_ref() {
+            FeaturesSpec::Rbf { action_centres, .. } => {
+                centres_of(action_centres, vars.len(), |j| {
+                    (vars[j].min / norm[j], vars[j].max / norm[j])
+                })
+            }
+            FeaturesSpec::Polynomial { .. } => Vec::new(),
+        }
+    }
+
     /// The feature map fitted to the training states.
     pub fn feature_spec(&self, states: &[Vec<f64>]) -> Result<FeatureSpec> {
         let n = self.state.get_ref().len();
         let coords = self.coordinates();
         let actions = self.action.get_ref();
-        let vars = self.action_variables();
         let c = self.features.get_ref().coordinates();
         let limit = c.limit;
         let projection = match c.projection {
@@ -64,24 +98,12 @@ impl PlantSpec {
             ProjectionKind::Identity => Projection::identity(vec![0.0; n], vec![1.0; n]),
         };
         let state_norm = expand(c.state_norm, coords);
-        let action_norm = match c.action_norm {
-            Some(a) => expand(a, actions.len()),
-            None => vars.iter().map(|a| (a.max - a.min) / 2.0).collect(),
-        };
+        let action_norm = self.action_norms();
         Ok(match self.features.get_ref() {
-            FeaturesSpec::Rbf {
-                state_centres,
-                action_centres,
-                sigma,
-                kernel,
-                ..
-            } => FeatureSpec::Rbf {
+            FeaturesSpec::Rbf { sigma, kernel, .. } => FeatureSpec::Rbf {
                 projection,
-                state_centres: centres_of(state_centres, coords, |_| (-1.0, 1.0)),
-                action_centres: centres_of(action_centres, actions.len(), |j| {
-                    let a = &vars[j];
-                    (a.min / action_norm[j], a.max / action_norm[j])
-                }),
+                state_centres: self.state_centres(),
+                action_centres: self.action_centres(),
                 state_norm,
                 action_norm,
                 sigma: *sigma,

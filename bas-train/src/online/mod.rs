@@ -305,6 +305,22 @@ impl Recent {
     }
 }
 
+/// The configuration of the map the learner explores with: `cfg`'s own, or, when the model
+/// is to be the project's map (fitted at the end), the thesis's map with its own kernel and
+/// the formulation and z-scores asked for. (The stopping rule is the final fit's: online
+/// LSTD has none.)
+fn exploring_config(domain: Domain, cfg: &TrainConfig) -> TrainConfig {
+    match cfg.features {
+        FeatureSet::Thesis => cfg.clone(),
+        FeatureSet::Full => TrainConfig {
+            features: FeatureSet::Thesis,
+            kernel: FeatureSet::Thesis.kernel(domain),
+            learn: None,
+            ..cfg.clone()
+        },
+    }
+}
+
 /// Learn a controller for a built-in plant by interacting with it (`train --method
 /// online-lspi --steps N`).
 pub fn train_online(
@@ -325,17 +341,7 @@ pub fn train_online(
     // Whether the mirror images are learned too (as `train_on` decides it).
     let mirror_grid = cfg.mirrors() && has_mirror_images(plant);
     let mut learner: Option<(Model, AnyPolicyF64, Lstd, DVector<f64>)> = None;
-    // The map the learner explores with: the thesis's (with its own kernel, and the options
-    // asked for: formulation, z-scores, stopping rule) when the model is to be the project's
-    // map, which is fitted at the end.
-    let explore_cfg = match cfg.features {
-        FeatureSet::Thesis => cfg.clone(),
-        FeatureSet::Full => TrainConfig {
-            features: FeatureSet::Thesis,
-            kernel: FeatureSet::Thesis.kernel(domain),
-            ..cfg.clone()
-        },
-    };
+    let explore_cfg = exploring_config(domain, cfg);
     // The random stretch's transitions (and mirror images): what both maps are fitted to.
     let mut warm_len = 0usize;
     let mut episodes = 0usize;
@@ -481,6 +487,8 @@ pub fn train_online(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::train::Method;
+    use bas_embedded::Kernel;
 
     /// A one-feature leaf sample whose two nexts have features `a` and `b`.
     fn sample(a: f64, b: f64, discount: f64) -> Sample {
@@ -558,5 +566,33 @@ mod tests {
         }
         assert_eq!(recent.0.len(), RECENT);
         assert_eq!(recent.best(&l), Some(&w(2.5)));
+    }
+
+    /// With the project's map, the exploring map is the thesis's: on the defaults exactly
+    /// the thesis's configuration (so online-lspi's default runs are those measured), and the
+    /// formulation and z-scores asked for otherwise.
+    #[test]
+    fn the_exploring_map_is_the_thesis_s_with_the_options_asked_for() {
+        for d in [Domain::Pendulum, Domain::Bicycle, Domain::DoubleIntegrator] {
+            let full = TrainConfig::with_features(d, Method::OnlineLspi, FeatureSet::Full);
+            let thesis = TrainConfig::thesis(d, Method::OnlineLspi);
+            assert_eq!(exploring_config(d, &full), thesis, "{d:?}");
+            assert_eq!(exploring_config(d, &thesis), thesis, "{d:?}");
+            let asked = TrainConfig {
+                zscore: false,
+                formulation: Formulation::Q,
+                ..full
+            };
+            let got = exploring_config(d, &asked);
+            assert_eq!(
+                (got.zscore, got.formulation),
+                (false, Formulation::Q),
+                "{d:?}"
+            );
+            assert_eq!(
+                (got.features, got.kernel),
+                (FeatureSet::Thesis, Kernel::Thesis)
+            );
+        }
     }
 }
