@@ -23,13 +23,23 @@ fn score(blob: &Path, episodes: usize) -> (f64, f64) {
 fn train(dir: &Path, round: usize, logs: &[PathBuf], spec: &Path) -> PathBuf {
     let model = dir.join(format!("m{round}.json"));
     let blob = dir.join(format!("b{round}.bas"));
-    ok(bin()
+    let said = ok(bin()
         .args(["train", "--data"])
         .args(logs)
         .arg("--spec")
         .arg(spec)
         .arg("--out")
         .arg(&model));
+    // The recipe's mirror images and map, said as the provenance records them.
+    let n: usize = logs
+        .iter()
+        .map(|l| std::fs::read_to_string(l).unwrap().lines().count() - 1)
+        .sum();
+    let how = format!(
+        "  fit=first-file ({}); mirror=on ({n} mirror images)",
+        logs[0].display()
+    );
+    assert!(said.contains(&how), "{said}");
     ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
     blob
 }

@@ -309,6 +309,16 @@ fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
         model.weights.len(),
         out.display()
     );
+    // What the spec's `mirror` and `fit` did, as the provenance records it.
+    let how: Vec<&str> = p
+        .options
+        .iter()
+        .filter(|o| o.starts_with("mirror=") || o.starts_with("fit="))
+        .map(String::as_str)
+        .collect();
+    if !how.is_empty() {
+        println!("  {}", how.join("; "));
+    }
     Ok(())
 }
 
