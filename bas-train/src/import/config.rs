@@ -7,7 +7,7 @@ use super::monomials::monomials;
 use super::spec::SpecFormulation;
 use super::spec::{CentreAxis, Centres, FeaturesSpec, PerAxis, PlantSpec, ProjectionKind};
 use crate::learn::{LearnOptions, Ridge};
-use crate::model::{grid, FeatureSpec, Projection};
+use crate::model::{grid, FeatureSpec, Model, Projection, Provenance};
 use crate::plant::{ActionVariable, Domain};
 use crate::train::{Formulation, TrainConfig};
 
@@ -15,6 +15,23 @@ impl PlantSpec {
     /// The action variables of the model.
     pub fn action_variables(&self) -> Vec<ActionVariable> {
         self.action.get_ref().iter().map(|a| a.variable()).collect()
+    }
+
+    /// The model this spec trains, its weights still to be learned: the spec's state names,
+    /// action variables, schedule and discount around `features`.
+    pub fn skeleton(&self, features: FeatureSpec, provenance: Provenance) -> Model {
+        crate::train::skeleton(
+            self.state
+                .get_ref()
+                .iter()
+                .map(|s| s.name.clone())
+                .collect(),
+            self.action_variables(),
+            self.schedule,
+            *self.gamma.get_ref(),
+            features,
+            provenance,
+        )
     }
 
     /// The training configuration the spec describes.

@@ -97,18 +97,7 @@ mod tests {
         let map = spec
             .feature_spec(&[vec![0.1, -0.2], vec![-0.3, 0.5]])
             .map_err(|e| format!("{e:#}"))?;
-        let sk = crate::train::skeleton(
-            spec.state
-                .get_ref()
-                .iter()
-                .map(|s| s.name.clone())
-                .collect(),
-            spec.action_variables(),
-            spec.schedule,
-            0.98,
-            map.clone(),
-            crate::model::Provenance::default(),
-        );
+        let sk = spec.skeleton(map.clone(), crate::model::Provenance::default());
         let model = crate::model::Model {
             weights: vec![0.0; map.len()],
             ..sk

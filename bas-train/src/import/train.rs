@@ -115,18 +115,7 @@ pub fn train_spec(
         .collect(),
         tool: concat!("bas-train ", env!("CARGO_PKG_VERSION")).to_string(),
     };
-    let sk = train::skeleton(
-        spec.state
-            .get_ref()
-            .iter()
-            .map(|s| s.name.clone())
-            .collect(),
-        spec.action_variables(),
-        spec.schedule,
-        *spec.gamma.get_ref(),
-        features,
-        provenance,
-    );
+    let sk = spec.skeleton(features, provenance);
     let (mut model, learned, samples) = train::fit(sk, &transitions, &cfg, progress)
         .with_context(|| format!("{}: cannot learn", spec_path.display()))?;
     train::record_outcome(&mut model, &transitions, &learned, samples);
