@@ -134,13 +134,15 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
             .collect();
     }
     let training = twins.tally(&states)?;
+    // A built-in plant's closed loop, where the model is that plant's shape (a spec may take
+    // a built-in plant's name for a plant of its own: its loop is not this one).
     let closed = match Domain::from_str(&model.provenance.source, true) {
-        Ok(domain) => {
+        Ok(domain) if fits_plant(model, domain) => {
             let states =
                 closed_loop_states(&controller, domain, CLOSED_LOOP_STATES, 0x5EED_0000, 10);
             Some(twins.tally(&states)?)
         }
-        Err(_) => None,
+        _ => None,
     };
     let report = ExportReport {
         blob_bytes: buf.len(),
@@ -163,6 +165,13 @@ pub fn export(model: &Model) -> Result<(Vec<u8>, ExportReport)> {
             .map_or(training.unexplained, |t| t.unexplained),
     };
     Ok((buf, report))
+}
+
+/// Whether `model` reads the states and sets the actions of `domain`'s plant (as many of each).
+fn fits_plant(model: &Model, domain: Domain) -> bool {
+    let plant = domain.plant();
+    plant.state_names().len() == model.state_names.len()
+        && plant.action_variables().len() == model.actions.len()
 }
 
 impl ExportReport {

@@ -356,3 +356,50 @@ fn malformed_spec_is_located_and_writes_nothing() {
         "{err}"
     );
 }
+
+/// A plant of your own may keep a built-in plant's name (the spec `sample` wrote, a state
+/// added): the export checks fixed point on the training states, not on the built-in
+/// plant's closed loop, whose states it cannot read.
+#[test]
+fn own_plant_with_a_built_in_name_exports() {
+    let dir = tmp("renamed");
+    let (spec, csv) = spec_and_csv(&dir);
+    // A third state: the cart's own clock, say (here the step index), and its next value.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut grown = String::new();
+    for (i, line) in text.lines().enumerate() {
+        if i == 0 {
+            grown.push_str(&format!("{line},clock,next_clock\n"));
+        } else {
+            let step: f64 = line.split(',').nth(1).unwrap().parse().unwrap();
+            grown.push_str(&format!("{line},{},{}\n", step / 10.0, (step + 1.0) / 10.0));
+        }
+    }
+    std::fs::write(&csv, grown).unwrap();
+    let text = std::fs::read_to_string(&spec).unwrap();
+    assert!(text.contains("name = \"pendulum\""), "{text}");
+    let text = text.replacen(
+        "[[action]]",
+        "[[state]]\nname = \"clock\"\ncolumn = \"clock\"\nnext = \"next_clock\"\n\n[[action]]",
+        1,
+    );
+    std::fs::write(&spec, text).unwrap();
+    let model = dir.join("m.model.json");
+    ok(bin()
+        .arg("train")
+        .arg("--data")
+        .arg(&csv)
+        .arg("--spec")
+        .arg(&spec)
+        .arg("--out")
+        .arg(&model));
+    let out = ok(bin()
+        .arg("export")
+        .arg(&model)
+        .arg("--out")
+        .arg(dir.join("m.bas"))
+        .arg("--json"));
+    let report = out.lines().last().unwrap();
+    assert!(report.contains("\"closed_loop_states\":0"), "{report}");
+    assert!(report.contains("\"training_states\":"), "{report}");
+}
