@@ -62,14 +62,7 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
     assert!(spec.exists(), "sample writes the spec next to the CSV");
 
     let own = dir.join("own/m.model.json");
-    let out = ok(bin()
-        .arg("train")
-        .arg("--data")
-        .arg(&csv)
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&own));
+    let out = ok(&mut train(&csv, &spec, &own));
     assert!(
         out.contains("read 4543 transitions (500 terminal, 500 episodes)")
             && out.contains("every logged value is on the code grid"),
@@ -128,14 +121,7 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
     let rcsv = dir.join("rounded.csv");
     std::fs::write(&rcsv, rounded).unwrap();
     let rmodel = dir.join("rounded/r.model.json");
-    let out = ok(bin()
-        .arg("train")
-        .arg("--data")
-        .arg(&rcsv)
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&rmodel));
+    let out = ok(&mut train(&rcsv, &spec, &rmodel));
     assert!(
         out.contains("logged values were off the code grid and were snapped"),
         "{out}"
@@ -174,17 +160,21 @@ fn spec_and_csv(dir: &Path) -> (PathBuf, PathBuf) {
     (csv.with_extension("toml"), csv)
 }
 
+/// `bas-train train --data DATA --spec SPEC --out OUT`.
+fn train(data: &Path, spec: &Path, out: &Path) -> Command {
+    let mut cmd = bin();
+    cmd.arg("train")
+        .arg("--data")
+        .arg(data)
+        .arg("--spec")
+        .arg(spec)
+        .arg("--out")
+        .arg(out);
+    cmd
+}
+
 fn train_fails(data: &Path, spec: &Path, out: &Path) -> String {
-    let err = fails(
-        bin()
-            .arg("train")
-            .arg("--data")
-            .arg(data)
-            .arg("--spec")
-            .arg(spec)
-            .arg("--out")
-            .arg(out),
-    );
+    let err = fails(&mut train(data, spec, out));
     assert!(!out.exists(), "nothing may be written on failure: {err}");
     let dir = out.parent().unwrap();
     if dir.exists() {
@@ -224,33 +214,39 @@ fn malformed_csv_is_located_and_writes_nothing() {
     };
 
     // Header: episode,step,theta,theta_dot,force,reward,next_theta,next_theta_dot,terminal
-    let bad = with_line(5, &|l| replace_field(l, 3, "fast"));
-    let err = train_fails(&bad, &spec, &out);
-    assert!(
-        err.contains(&format!(
-            "bad.csv:5:{}: column \"theta_dot\": expected a number, found \"fast\"",
-            col(5, 3)
-        )),
-        "{err}"
-    );
-    let bad = with_line(7, &|l| replace_field(l, 5, "NaN"));
-    let err = train_fails(&bad, &spec, &out);
-    assert!(
-        err.contains(&format!(
-            "bad.csv:7:{}: column \"reward\": expected a number, found NaN",
-            col(7, 5)
-        )),
-        "{err}"
-    );
-    let bad = with_line(3, &|l| replace_field(l, 6, ""));
-    let err = train_fails(&bad, &spec, &out);
-    assert!(
-        err.contains(&format!(
-            "bad.csv:3:{}: column \"next_theta\": expected a number, the value is missing",
-            col(3, 6)
-        )),
-        "{err}"
-    );
+    // (line, field, its new value, what the error must say after `bad.csv:LINE:COLUMN: `).
+    let bad_fields = [
+        (
+            5,
+            3,
+            "fast",
+            "column \"theta_dot\": expected a number, found \"fast\"",
+        ),
+        (
+            7,
+            5,
+            "NaN",
+            "column \"reward\": expected a number, found NaN",
+        ),
+        (
+            3,
+            6,
+            "",
+            "column \"next_theta\": expected a number, the value is missing",
+        ),
+        (
+            6,
+            4,
+            "75",
+            "column \"force\": expected an action in [-50, 50]",
+        ),
+    ];
+    for (n, k, value, message) in bad_fields {
+        let bad = with_line(n, &|l| replace_field(l, k, value));
+        let err = train_fails(&bad, &spec, &out);
+        let at = format!("bad.csv:{n}:{}: {message}", col(n, k));
+        assert!(err.contains(&at), "{err}\nexpected: {at}");
+    }
     let bad = with_line(4, &|l| l.rsplit_once(',').unwrap().0.to_string());
     let err = train_fails(&bad, &spec, &out);
     assert!(
@@ -261,15 +257,6 @@ fn malformed_csv_is_located_and_writes_nothing() {
     let err = train_fails(&bad, &spec, &out);
     assert!(
         err.contains("bad.csv:1:1: expected a column \"reward\" (the reward) in the header"),
-        "{err}"
-    );
-    let bad = with_line(6, &|l| replace_field(l, 4, "75"));
-    let err = train_fails(&bad, &spec, &out);
-    assert!(
-        err.contains(&format!(
-            "bad.csv:6:{}: column \"force\": expected an action in [-50, 50]",
-            col(6, 4)
-        )),
         "{err}"
     );
     let err = train_fails(&dir.join("missing.csv"), &spec, &out);
@@ -385,14 +372,7 @@ fn own_plant_with_a_built_in_name_exports() {
     );
     std::fs::write(&spec, text).unwrap();
     let model = dir.join("m.model.json");
-    ok(bin()
-        .arg("train")
-        .arg("--data")
-        .arg(&csv)
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&model));
+    ok(&mut train(&csv, &spec, &model));
     let out = ok(bin()
         .arg("export")
         .arg(&model)
