@@ -282,13 +282,7 @@ fn exploring_answers_and_several_logs() {
         .arg(&r1));
     let m1 = d.join("m1.json");
     let b1 = d.join("b1.bas");
-    ok(bin()
-        .args(["train", "--data"])
-        .arg(&r1)
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&m1));
+    ok(&mut common::train_logs(&[&r1], &spec, &m1));
     ok(bin().arg("export").arg(&m1).arg("--out").arg(&b1));
     // ε = 0 answers as the firmware does; ε = 1 explores, marks what it changed, and the
     // same seed gives the same answers.
@@ -329,14 +323,7 @@ fn exploring_answers_and_several_logs() {
         .arg(d.join("r2.toml")));
     assert!(s.contains("exploring with ε = 0.05"), "{s}");
     let m2 = d.join("m2.json");
-    let s = ok(bin()
-        .args(["train", "--data"])
-        .arg(&r1)
-        .arg(&r2)
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&m2));
+    let s = ok(&mut common::train_logs(&[&r1, &r2], &spec, &m2));
     for r in [&r1, &r2] {
         assert!(s.contains(&format!("{}: read ", r.display())), "{s}");
     }
@@ -348,14 +335,7 @@ fn exploring_answers_and_several_logs() {
     assert!(n(&m2) > n(&m1), "both logs learn together");
     // A missing log is named, and nothing is written.
     let m3 = d.join("m3.json");
-    let o = bin()
-        .args(["train", "--data"])
-        .arg(&r1)
-        .arg(d.join("nope.csv"))
-        .arg("--spec")
-        .arg(&spec)
-        .arg("--out")
-        .arg(&m3)
+    let o = common::train_logs(&[r1.clone(), d.join("nope.csv")], &spec, &m3)
         .output()
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("nope.csv"));

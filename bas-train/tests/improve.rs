@@ -23,13 +23,7 @@ fn score(blob: &Path, episodes: usize) -> (f64, f64) {
 fn train(dir: &Path, round: usize, logs: &[PathBuf], spec: &Path) -> PathBuf {
     let model = dir.join(format!("m{round}.json"));
     let blob = dir.join(format!("b{round}.bas"));
-    let said = ok(bin()
-        .args(["train", "--data"])
-        .args(logs)
-        .arg("--spec")
-        .arg(spec)
-        .arg("--out")
-        .arg(&model));
+    let said = ok(&mut common::train_logs(logs, spec, &model));
     // The recipe's mirror images and map, said as the provenance records them.
     let n: usize = logs
         .iter()

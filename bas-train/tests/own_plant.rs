@@ -9,7 +9,7 @@ use bas_train::export::load_blob;
 use bas_train::plant::Domain;
 
 mod common;
-use common::{bin, ok};
+use common::{bin, ok, sample_pendulum, train_logs};
 
 /// A fresh directory for one test.
 fn tmp(name: &str) -> PathBuf {
@@ -62,7 +62,7 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
     assert!(spec.exists(), "sample writes the spec next to the CSV");
 
     let own = dir.join("own/m.model.json");
-    let out = ok(&mut train(&csv, &spec, &own));
+    let out = ok(&mut train_logs(&[&csv], &spec, &own));
     assert!(
         out.contains("read 4543 transitions (500 terminal, 500 episodes)")
             && out.contains("every logged value is on the code grid"),
@@ -121,7 +121,7 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
     let rcsv = dir.join("rounded.csv");
     std::fs::write(&rcsv, rounded).unwrap();
     let rmodel = dir.join("rounded/r.model.json");
-    let out = ok(&mut train(&rcsv, &spec, &rmodel));
+    let out = ok(&mut train_logs(&[&rcsv], &spec, &rmodel));
     assert!(
         out.contains("logged values were off the code grid and were snapped"),
         "{out}"
@@ -147,34 +147,12 @@ fn logged_pendulum_controller_is_as_good_as_the_direct_one() {
 
 fn spec_and_csv(dir: &Path) -> (PathBuf, PathBuf) {
     let csv = dir.join("p.csv");
-    ok(bin()
-        .args([
-            "sample",
-            "--domain",
-            "pendulum",
-            "--episodes",
-            "20",
-            "--out",
-        ])
-        .arg(&csv));
+    ok(sample_pendulum(20, 1).arg("--out").arg(&csv));
     (csv.with_extension("toml"), csv)
 }
 
-/// `bas-train train --data DATA --spec SPEC --out OUT`.
-fn train(data: &Path, spec: &Path, out: &Path) -> Command {
-    let mut cmd = bin();
-    cmd.arg("train")
-        .arg("--data")
-        .arg(data)
-        .arg("--spec")
-        .arg(spec)
-        .arg("--out")
-        .arg(out);
-    cmd
-}
-
 fn train_fails(data: &Path, spec: &Path, out: &Path) -> String {
-    let err = fails(&mut train(data, spec, out));
+    let err = fails(&mut train_logs(&[data], spec, out));
     assert!(!out.exists(), "nothing may be written on failure: {err}");
     let dir = out.parent().unwrap();
     if dir.exists() {
@@ -372,7 +350,7 @@ fn own_plant_with_a_built_in_name_exports() {
     );
     std::fs::write(&spec, text).unwrap();
     let model = dir.join("m.model.json");
-    ok(&mut train(&csv, &spec, &model));
+    ok(&mut train_logs(&[&csv], &spec, &model));
     let out = ok(bin()
         .arg("export")
         .arg(&model)

@@ -49,14 +49,14 @@ impl PlantSpec {
             ));
         }
         for (a, norm) in self.action_variables().iter().zip(self.action_norms()) {
-            let axis = action_axis(a, norm, ks);
-            let last = F64::point(axis.origin, axis.step, 2 * u32::from(a.max_code()));
-            if !(ok(axis.origin) && ok(last)) {
+            // The first and last search points with the action norm `n`.
+            let fits = |n: f64| {
+                let axis = action_axis(a, n, ks);
+                let last = F64::point(axis.origin, axis.step, 2 * u32::from(a.max_code()));
+                ok(axis.origin) && ok(last)
+            };
+            if !fits(norm) {
                 let reach = a.min.abs().max(a.max.abs());
-                let fits = |n: f64| {
-                    let ax = action_axis(a, n, ks);
-                    ok(ax.origin) && ok(F64::point(ax.origin, ax.step, 2 * u32::from(a.max_code())))
-                };
                 return Err(format!(
                     "action_norm: action {:?} reaches ±{} in normalised units (n_u = {norm}), beyond the firmware's range ({unit}): give action_norm = {} or more for it, or a larger sigma",
                     a.name,

@@ -1,5 +1,5 @@
 //! Helpers of the integration tests that run the `bas-train` binary.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// The `bas-train` binary of this build.
@@ -34,5 +34,18 @@ pub fn sample_pendulum(episodes: usize, seed: u64) -> Command {
         .arg(episodes.to_string())
         .arg("--seed")
         .arg(seed.to_string());
+    c
+}
+
+/// `bas-train train --data LOGS... --spec SPEC --out OUT`.
+#[allow(dead_code)] // not every test file trains from logs
+pub fn train_logs<P: AsRef<std::ffi::OsStr>>(logs: &[P], spec: &Path, out: &Path) -> Command {
+    let mut c = bin();
+    c.args(["train", "--data"])
+        .args(logs)
+        .arg("--spec")
+        .arg(spec)
+        .arg("--out")
+        .arg(out);
     c
 }
