@@ -155,23 +155,43 @@ const RAW_PER_UNIT: f64 = (1u64 << 24) as f64;
 /// `exp(-√t / 2)` (both tested).
 #[inline(always)]
 pub(crate) fn thesis_f64(t: f64) -> f64 {
-    // t < 256 kernel units (two squared distances below 128): raw t < 2^32, so every
-    // conversion below is exact through i64 (one instruction each way on the host).
+    // t < 256 kernel units (two squared distances below 128): raw t < 2^32.
+    let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
+    let (i, position) = if x >= 64.0 {
+        // Octave e ≥ 6 (every t but the last 2^-18 units at a centre): its 32 segments are
+        // x's top 5 mantissa bits, so the segment's node is x's exponent and those bits
+        // (64 + 32 (e − 6) + the segment, with the exponent's bias 1023), and the position
+        // in the segment is the 47 mantissa bits below them, exactly (x − start) / width.
+        let bits = x.to_bits();
+        let i = (bits >> 47).wrapping_sub(32 * (1023 + 4)) as usize;
+        let below = bits & ((1u64 << 47) - 1);
+        (i, f64::from_bits(1f64.to_bits() | (below << 5)) - 1.0)
+    } else {
+        // One node per raw integer: conversions exact through i64 (NaN reads as 0 here and
+        // stays NaN in the position).
+        let xi = x as i64;
+        (xi as usize, x - xi as f64)
+    };
+    let (ka, kb) = match tables::THESIS_F64.get(i..i.wrapping_add(2)) {
+        Some(&[ka, kb]) => (ka, kb),
+        _ => (0.0, 0.0),
+    };
+    ka + (kb - ka) * position
+}
+
+/// [`thesis_f64`] as first written, with the segment from the integer raw t's leading
+/// zeros: what the bit-level form must equal bit for bit (tested).
+#[cfg(test)]
+fn thesis_f64_by_shift(t: f64) -> f64 {
     let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
     let xi = x as i64 as u64;
-    // Segment width 2^shift: 1 below 2^6 LSB, 2^(e - 5) in the octave [2^e, 2^(e+1)).
     let shift = 63u32
         .wrapping_sub((xi | 1).leading_zeros())
         .saturating_sub(5);
     let a = ((xi >> shift) << shift) as i64 as f64;
-    // 2^-shift from its exponent bits (shift ≤ 26): the division by the width, exactly.
     let inv_width = f64::from_bits(u64::from(1023u32.wrapping_sub(shift)) << 52);
-    // The segment's first node in `THESIS_F64`: raw t itself below 2^6; in octave e ≥ 6,
-    // 64 + 32 (e − 6) + the segment within it (xi >> shift is 32 … 63 there), which with
-    // s = e − 5 is 32 s + (xi >> shift).
     let i = match shift {
         0 => xi as usize,
-        // s ≤ 26 and xi >> shift ≥ 32: no term wraps.
         s => (s as usize)
             .wrapping_mul(32)
             .wrapping_add((xi >> shift) as usize),
@@ -340,6 +360,49 @@ mod tests {
         // At a node it is the printed form itself.
         let node = f64::from(48u32 << 20) / f64::from(1u32 << 24);
         assert_eq!(thesis_f64(node), libm::exp(-libm::sqrt(node) / 2.0));
+    }
+
+    /// The bit-level segment lookup is the shift-based one, bit for bit: at every node and
+    /// either side of it, on a dense grid, at random t, at the clamps, and for NaN.
+    #[test]
+    fn thesis_f64_bits_equal_the_shift_form() {
+        let same = |t: f64| {
+            let (a, b) = (thesis_f64(t), thesis_f64_by_shift(t));
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "t {t:e}: {a:e} vs {b:e}"
+            );
+        };
+        let unit = f64::from(1u32 << 24);
+        for e in 0..33u32 {
+            for j in 0..=64u64 {
+                let raw = (1u64 << e) + j * (1u64 << e.saturating_sub(6));
+                for d in [-1e-9, 0.0, 1e-9, 0.5, -0.5] {
+                    same((raw as f64 + d) / unit);
+                }
+            }
+        }
+        dense_raw_grid(|raw| same(f64::from(raw) / unit));
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            same((x >> 11) as f64 / (1u64 << 53) as f64 * 300.0);
+        }
+        for t in [
+            0.0,
+            -1.0,
+            63.0 / unit,
+            64.0 / unit,
+            255.9,
+            256.0,
+            1e300,
+            f64::NAN,
+            f64::INFINITY,
+        ] {
+            same(t);
+        }
     }
 
     /// The Gaussian's shift and mask: exactly 0 once 2^-y underflows, and continuous across
