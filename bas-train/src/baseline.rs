@@ -55,9 +55,17 @@ pub fn fit_exhaustive(
                     DMatrix::zeros(0, f)
                 } else {
                     // φ(s', a) of every action in one call (the state's terms computed
-                    // once), one row per action, read column by column into the matrix.
+                    // once), one row per action, read in order into the column-major
+                    // matrix (the writes stride; a row's few columns stay in cache).
                     policy.features_at(&t.next, &points, rows).ok();
-                    DMatrix::from_fn(actions, f, |a, j| rows[a * f + j] as f32)
+                    let mut all = DMatrix::<f32>::zeros(actions, f);
+                    let cols = all.as_mut_slice();
+                    for (a, row) in rows.chunks_exact(f).enumerate() {
+                        for (j, &x) in row.iter().enumerate() {
+                            cols[j * actions + a] = x as f32;
+                        }
+                    }
+                    all
                 };
                 (x, all)
             },

@@ -273,11 +273,13 @@ pub fn lspi_exhaustive(
     iterate(opts, f, progress, |w| {
         let wf: DVector<f32> = w.map(|x: f64| x as f32);
         let mut next = DMatrix::zeros(phi.nrows(), f);
+        let mut q = DVector::<f32>::zeros(0);
         for (i, all) in next_all.iter().enumerate() {
             if discount[i] == 0.0 || all.nrows() == 0 {
                 continue;
             }
-            let q = all * &wf;
+            q.resize_vertically_mut(all.nrows(), 0.0);
+            all.mul_to(&wf, &mut q);
             let mut best = 0;
             for a in 1..q.len() {
                 if q[a] >= q[best] {
