@@ -104,10 +104,52 @@ fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<(
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// One V-form sample before it goes into the matrices: φ(x), φ(left), φ(right), r, d.
-type VRow = (Vec<f64>, Vec<f64>, Vec<f64>, f64, f64);
-/// One Q-form sample: φ(x), choice, φ(next), r, d.
-type QRow = (Vec<f64>, u8, Vec<f64>, f64, f64);
+/// Rows laid end to end (`f` values each) as a column-major matrix, copied in blocks of
+/// rows so that the reads and the column writes both stay in cache.
+fn from_rows(rows: &[f64], f: usize) -> DMatrix<f64> {
+    const BLOCK: usize = 64;
+    let n = rows.len().checked_div(f).unwrap_or(0);
+    let mut m = DMatrix::zeros(n, f);
+    let out = m.as_mut_slice();
+    for start in (0..n).step_by(BLOCK) {
+        let end = (start + BLOCK).min(n);
+        for j in 0..f {
+            for i in start..end {
+                out[j * n + i] = rows[i * f + j];
+            }
+        }
+    }
+    m
+}
+
+/// One transition's samples before they go into the matrices: `M` rows of `f`
+/// values per sample, one after another, then the samples' rewards, discounts and choices.
+#[derive(Default)]
+struct Block {
+    rows: Vec<f64>,
+    reward: Vec<f64>,
+    discount: Vec<f64>,
+    choice: Vec<u8>,
+}
+
+/// Every transition's [`Block`], in order, as one row-major buffer per matrix and the
+/// samples' columns.
+fn gather<const M: usize>(blocks: Vec<Block>, f: usize) -> ([DMatrix<f64>; M], Block) {
+    let n: usize = blocks.iter().map(|b| b.reward.len()).sum();
+    let mut rows: [Vec<f64>; M] = std::array::from_fn(|_| Vec::with_capacity(n * f));
+    let mut all = Block::default();
+    for b in blocks {
+        for sample in b.rows.chunks_exact(M * f) {
+            for (m, x) in rows.iter_mut().zip(sample.chunks_exact(f)) {
+                m.extend_from_slice(x);
+            }
+        }
+        all.reward.extend(b.reward);
+        all.discount.extend(b.discount);
+        all.choice.extend(b.choice);
+    }
+    (rows.map(|r| from_rows(&r, f)), all)
+}
 
 /// Transformed samples of the V form, as matrices (one row per sample).
 pub struct VSamples {
@@ -159,9 +201,9 @@ pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
         check(policy, t)?;
     }
     let first = first(policy);
-    let rows: Vec<VRow> = data
+    let blocks: Vec<Block> = data
         .par_iter()
-        .flat_map_iter(|t| {
+        .map(|t| {
             let p = path(policy, &t.codes);
             let l = p.len();
             // In the state: φ at the path's first node (row 0), then both children of every
@@ -185,40 +227,43 @@ pub fn v_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
                 )
                 .ok();
             }
-            let row = |m: &[f64], j: usize| m[j * f..(j + 1) * f].to_vec();
-            (0..l)
-                .map(|k| {
-                    let x = match k {
-                        0 => row(&here, 0),
-                        _ => row(&here, if p[k].choice { 2 * k } else { 2 * k - 1 }),
-                    };
-                    if k + 1 < l {
-                        (x, row(&here, 2 * k + 1), row(&here, 2 * k + 2), 0.0, 1.0)
-                    } else if t.terminal {
-                        (x, vec![0.0; f], vec![0.0; f], t.reward, 0.0)
-                    } else {
-                        (x, row(&next, 0), row(&next, 1), t.reward, gamma)
-                    }
-                })
-                .collect::<Vec<_>>()
+            fn nth(m: &[f64], f: usize, j: usize) -> &[f64] {
+                &m[j * f..(j + 1) * f]
+            }
+            let row = |m, j| nth(m, f, j);
+            let zeros = vec![0.0; f];
+            let mut b = Block {
+                rows: Vec::with_capacity(3 * f * l),
+                ..Block::default()
+            };
+            for (k, c) in p.iter().enumerate() {
+                b.rows.extend_from_slice(match k {
+                    0 => row(&here, 0),
+                    _ => row(&here, if c.choice { 2 * k } else { 2 * k - 1 }),
+                });
+                let (kids, r, d) = if k + 1 < l {
+                    ([row(&here, 2 * k + 1), row(&here, 2 * k + 2)], 0.0, 1.0)
+                } else if t.terminal {
+                    ([&zeros[..], &zeros[..]], t.reward, 0.0)
+                } else {
+                    ([row(&next, 0), row(&next, 1)], t.reward, gamma)
+                };
+                b.rows.extend_from_slice(kids[0]);
+                b.rows.extend_from_slice(kids[1]);
+                b.reward.push(r);
+                b.discount.push(d);
+            }
+            b
         })
         .collect();
-    let n = rows.len();
-    let mut out = VSamples {
-        phi: DMatrix::zeros(n, f),
-        left: DMatrix::zeros(n, f),
-        right: DMatrix::zeros(n, f),
-        reward: DVector::zeros(n),
-        discount: DVector::zeros(n),
-    };
-    for (i, (x, lf, rf, r, d)) in rows.into_iter().enumerate() {
-        out.phi.row_mut(i).copy_from_slice(&x);
-        out.left.row_mut(i).copy_from_slice(&lf);
-        out.right.row_mut(i).copy_from_slice(&rf);
-        out.reward[i] = r;
-        out.discount[i] = d;
-    }
-    Ok(out)
+    let ([phi, left, right], all) = gather(blocks, f);
+    Ok(VSamples {
+        phi,
+        left,
+        right,
+        reward: DVector::from_vec(all.reward),
+        discount: DVector::from_vec(all.discount),
+    })
 }
 
 /// The Q-form samples of all transitions (one per comparison on each path).
@@ -227,48 +272,44 @@ pub fn q_samples(policy: &AnyPolicyF64, data: &[Transition], gamma: f64) -> Resu
     for t in data {
         check(policy, t)?;
     }
-    let rows: Vec<QRow> = data
+    let r0 = root(policy);
+    let blocks: Vec<Block> = data
         .par_iter()
-        .flat_map_iter(|t| {
+        .map(|t| {
             let p = path(policy, &t.codes);
             let l = p.len();
-            let r0 = root(policy);
-            (0..l)
-                .map(|k| {
-                    let mut x = vec![0.0; f];
-                    let mut nx = vec![0.0; f];
-                    phi(policy, &t.state, &p[k].before, &mut x).ok();
-                    let (r, d) = if k + 1 < l {
-                        phi(policy, &t.state, p[k].after(), &mut nx).ok();
-                        (0.0, 1.0)
-                    } else if t.terminal {
-                        (t.reward, 0.0)
-                    } else {
-                        phi(policy, &t.next, &r0, &mut nx).ok();
-                        (t.reward, gamma)
-                    };
-                    (x, u8::from(p[k].choice), nx, r, d)
-                })
-                .collect::<Vec<_>>()
+            let mut b = Block {
+                rows: vec![0.0; 2 * f * l],
+                ..Block::default()
+            };
+            for (k, sample) in b.rows.chunks_exact_mut(2 * f).enumerate() {
+                let (x, nx) = sample.split_at_mut(f);
+                phi(policy, &t.state, &p[k].before, x).ok();
+                let (r, d) = if k + 1 < l {
+                    phi(policy, &t.state, p[k].after(), nx).ok();
+                    (0.0, 1.0)
+                } else if t.terminal {
+                    (t.reward, 0.0)
+                } else {
+                    phi(policy, &t.next, &r0, nx).ok();
+                    (t.reward, gamma)
+                };
+                b.choice.push(u8::from(p[k].choice));
+                b.reward.push(r);
+                b.discount.push(d);
+            }
+            b
         })
         .collect();
-    let n = rows.len();
-    let mut out = QSamples {
-        phi: DMatrix::zeros(n, f),
-        choice: Vec::with_capacity(n),
-        next: DMatrix::zeros(n, f),
-        reward: DVector::zeros(n),
-        discount: DVector::zeros(n),
+    let ([phi, next], all) = gather(blocks, f);
+    Ok(QSamples {
+        phi,
+        choice: all.choice,
+        next,
+        reward: DVector::from_vec(all.reward),
+        discount: DVector::from_vec(all.discount),
         blocks: 2,
-    };
-    for (i, (x, c, nx, r, d)) in rows.into_iter().enumerate() {
-        out.phi.row_mut(i).copy_from_slice(&x);
-        out.next.row_mut(i).copy_from_slice(&nx);
-        out.choice.push(c);
-        out.reward[i] = r;
-        out.discount[i] = d;
-    }
-    Ok(out)
+    })
 }
 
 #[cfg(test)]
