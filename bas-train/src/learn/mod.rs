@@ -145,13 +145,15 @@ pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f
 fn greedy_next(s: &VSamples, w: &DVector<f64>) -> DMatrix<f64> {
     let vl = &s.left * w;
     let vr = &s.right * w;
-    let mut next = s.right.clone();
-    for i in 0..next.nrows() {
-        if vl[i] > vr[i] {
-            next.row_mut(i).copy_from(&s.left.row(i));
+    let left: Vec<bool> = vl.iter().zip(vr.iter()).map(|(l, r)| l > r).collect();
+    // Column by column (the matrices are column-major).
+    let (n, f) = s.right.shape();
+    let mut next = DMatrix::zeros(n, f);
+    for j in 0..f {
+        let (lc, rc) = (s.left.column(j), s.right.column(j));
+        for (i, x) in next.column_mut(j).iter_mut().enumerate() {
+            *x = if left[i] { lc[i] } else { rc[i] } * s.discount[i];
         }
-        let d = s.discount[i];
-        next.row_mut(i).scale_mut(d);
     }
     next
 }
