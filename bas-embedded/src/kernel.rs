@@ -158,7 +158,7 @@ pub(crate) fn thesis_f64(t: f64) -> f64 {
     // t < 256 kernel units (two squared distances below 128): raw t < 2^32.
     let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
     let (i, position) = if x >= 64.0 {
-        // Octave e ≥ 6 (every t but the last 2^-18 units at a centre): its 32 segments are
+        // Octave e ≥ 6 (every t from 2^-18 kernel units on): its 32 segments are
         // x's top 5 mantissa bits, so the segment's node is x's exponent and those bits
         // (64 + 32 (e − 6) + the segment, with the exponent's bias 1023), and the position
         // in the segment is the 47 mantissa bits below them, exactly (x − start) / width.
@@ -180,7 +180,8 @@ pub(crate) fn thesis_f64(t: f64) -> f64 {
 }
 
 /// [`thesis_f64`] as first written, with the segment from the integer raw t's leading
-/// zeros: what the bit-level form must equal bit for bit (tested).
+/// zeros (width 2^shift: 1 below 2^6, 2^(e − 5) in the octave [2^e, 2^(e+1)); first node
+/// 32 shift + (xi >> shift) there): what the bit-level form must equal bit for bit (tested).
 #[cfg(test)]
 fn thesis_f64_by_shift(t: f64) -> f64 {
     let x = (t * RAW_PER_UNIT).clamp(0.0, (u32::MAX) as f64);
