@@ -24,6 +24,7 @@ pub mod select;
 pub mod study;
 pub mod train;
 pub mod tree;
+pub mod visits;
 
 use std::path::Path;
 

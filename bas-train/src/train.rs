@@ -96,14 +96,16 @@ pub enum FeatureSet {
     Thesis,
     /// The project's representation: for the pendulum a richer map, a 7 × 8 grid of narrow
     /// Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features (see [`full_features`]); the
-    /// double integrator five more monomials; the bicycle the thesis's map on two projections
-    /// (see [`full_feature_candidates`]: several maps are chosen between by validation on the
-    /// plant). On every plant symmetric under x ↦ −x (all three), each transition is learned
+    /// double integrator five more monomials, its samples near the controller's own states
+    /// counted twice ([`crate::visits`]); the bicycle the thesis's map on two projections
+    /// (see [`full_feature_candidates`]: several maps are chosen between by validation on
+    /// the plant). On every plant symmetric under x ↦ −x (all three), each transition is learned
     /// with its mirror image too ([`TrainConfig::mirrors`]).
     #[value(
         help = "The project's representation: for the pendulum a 7 × 8 grid of narrow \
         Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features, at three action widths; the \
-        double integrator five more monomials; the bicycle the thesis's map on two projections \
+        double integrator five more monomials, the samples near the controller's own states \
+        counted twice; the bicycle the thesis's map on two projections \
         (several maps are trained and the one that earns most on the plant's validation \
         episodes kept). On every plant symmetric under x ↦ −x (all three), each transition is \
         learned with its mirror image too"
@@ -506,6 +508,57 @@ pub fn train_domain(
 /// they are and the seed they came from (the coarse baseline's must come from
 /// [`collect_random_discrete`]).
 pub fn train_on(
+    domain: Domain,
+    plant: &dyn Plant,
+    data: Vec<Transition>,
+    (episodes, seed): (usize, u64),
+    cfg: &TrainConfig,
+    options: Vec<String>,
+    progress: impl FnMut(usize),
+) -> Result<Model> {
+    let Some(w) = crate::visits::recipe(domain, cfg) else {
+        return fit_transitions(
+            domain,
+            plant,
+            data,
+            (episodes, seed),
+            cfg,
+            options,
+            progress,
+        );
+    };
+    // The samples weighted towards the controller's own states (see `visits`).
+    let mut progress = progress;
+    let at = (episodes, seed);
+    let mut model = fit_transitions(
+        domain,
+        plant,
+        data.clone(),
+        at,
+        cfg,
+        options.clone(),
+        &mut progress,
+    )?;
+    let mirrored = cfg.mirrors() && plant.mirror_symmetric();
+    let mut visited = Vec::new();
+    for round in 1..=w.rounds {
+        visited.extend(crate::visits::visited_states(plant, &model, seed)?);
+        let doubled = crate::visits::doubled_near(&data, &visited, w.radius, mirrored);
+        let mut opts = options.clone();
+        opts.push(format!(
+            "visits=round {round} of {}: {} transitions within {} of the controllers' validation states counted twice",
+            w.rounds,
+            doubled.len() - data.len(),
+            w.radius
+        ));
+        model = fit_transitions(domain, plant, doubled, at, cfg, opts, &mut progress)?;
+    }
+    model.provenance.transitions = data.len();
+    Ok(model)
+}
+
+/// [`train_on`] without the weighting: one fit of `data`.
+fn fit_transitions(
     domain: Domain,
     plant: &dyn Plant,
     data: Vec<Transition>,

@@ -88,16 +88,17 @@ fn double_integrator_reaches_the_bar_from_one_zero() {
 }
 
 /// `--features full` on the double integrator: the thesis's features and five of higher
-/// degree in the action, learned from every transition and its mirror image. Measured −3.58
-/// over seeds 1–10 where the thesis's way earns −4.10 (the bar sits between them; the
-/// discounted LQR earns −3.37).
+/// degree in the action, learned from every transition and its mirror image, the samples
+/// near the controllers' own validation states counted twice (two rounds). Measured −3.45
+/// over seeds 1–10; the same map without the weighting −3.58, the thesis's way −4.10 (the
+/// bar sits between the weighted map and the unweighted one; the discounted LQR earns −3.37).
 #[test]
 fn double_integrator_full_map_beats_the_thesis_map() {
     let cfg = full_map(Domain::DoubleIntegrator);
     let r: Vec<f64> = (1..=10)
         .map(|s| fixed_eval(Domain::DoubleIntegrator, &cfg, 1000, s, 1).mean_return)
         .collect();
-    assert!(mean(&r) >= -3.7, "mean {} over {r:?}", mean(&r));
+    assert!(mean(&r) >= -3.52, "mean {} over {r:?}", mean(&r));
 }
 
 #[test]
