@@ -9,7 +9,9 @@
 //! transitions near the controller's own path (the start states are part of the task; no
 //! other controller is consulted) moves the fit's accuracy there. The path moves with the
 //! controller, so the weighting is iterated, over the union of every round's states, which
-//! keeps the rounds from oscillating. The README's double-integrator section has the figures.
+//! keeps the rounds from oscillating. It needs the plant (its validation episodes), so it is
+//! a built-in plant's recipe; logged data (`train --data`) learns as its spec says. The
+//! README's double-integrator section has the figures.
 use std::collections::HashSet;
 
 use anyhow::Result;
@@ -34,8 +36,8 @@ pub struct VisitWeighting {
 
 /// The weighting a configuration learns with, if any: the project's double-integrator map
 /// (`--features full`) under the tree learners. Measured with BAS-LSPI (fixed point, 1,000
-/// episodes): seeds 1–10 −3.58 without, −3.49 after one round, −3.45 after two; radii 0.3–0.5
-/// and one weight per round's path alone did less.
+/// episodes): seeds 1–10 −3.58 without, −3.49 after one round, −3.45 after two; radii 0.3,
+/// 0.4 and 0.5 did less, and each round's own path alone oscillates from the third round.
 pub fn recipe(domain: Domain, cfg: &TrainConfig) -> Option<VisitWeighting> {
     let tree = matches!(cfg.method, Method::BasLspi | Method::BasFqi);
     (domain == Domain::DoubleIntegrator && cfg.features == FeatureSet::Full && tree).then_some(
