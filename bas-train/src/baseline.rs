@@ -55,17 +55,9 @@ pub fn fit_exhaustive(
                     DMatrix::zeros(0, f)
                 } else {
                     // φ(s', a) of every action in one call (the state's terms computed
-                    // once), one row per action, read in order into the column-major
-                    // matrix (the writes stride; a row's few columns stay in cache).
+                    // once), one row per action, into the column-major matrix.
                     policy.features_at(&t.next, &points, rows).ok();
-                    let mut all = DMatrix::<f32>::zeros(actions, f);
-                    let cols = all.as_mut_slice();
-                    for (a, row) in rows.chunks_exact(f).enumerate() {
-                        for (j, &x) in row.iter().enumerate() {
-                            cols[j * actions + a] = x as f32;
-                        }
-                    }
-                    all
+                    crate::tree::from_rows(rows, f, |x| x as f32)
                 };
                 (x, all)
             },

@@ -99,8 +99,8 @@ pub enum FeatureSet {
     /// double integrator five more monomials, its samples near the controller's own states
     /// counted twice ([`crate::visits`]); the bicycle the thesis's map on two projections
     /// (see [`full_feature_candidates`]: several maps are chosen between by validation on
-    /// the plant). On every plant symmetric under x ↦ −x (all three), each transition is learned
-    /// with its mirror image too ([`TrainConfig::mirrors`]).
+    /// the plant). On every plant symmetric under x ↦ −x (all three), each transition is
+    /// learned with its mirror image too ([`TrainConfig::mirrors`]).
     #[value(
         help = "The project's representation: for the pendulum a 7 × 8 grid of narrow \
         Gaussians (σ = 0.35) over (pc/n_pc, u/n_u), 57 features, at three action widths; the \
@@ -539,7 +539,8 @@ pub fn train_on(
         options.clone(),
         &mut progress,
     )?;
-    let mirrored = cfg.mirrors() && plant.mirror_symmetric();
+    // Mirror images of the visited states where the transitions' mirror images are learned.
+    let mirrored = cfg.mirrors() && crate::data::has_mirror_images(plant);
     let mut visited = Vec::new();
     for round in 1..=w.rounds {
         visited.extend(crate::visits::visited_states(plant, &model, seed)?);

@@ -104,9 +104,14 @@ fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<(
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// Rows laid end to end (`f` values each) as a column-major matrix, copied in blocks of
-/// rows so that the reads and the column writes both stay in cache.
-fn from_rows(rows: &[f64], f: usize) -> DMatrix<f64> {
+/// Rows laid end to end (`f` values each) as a column-major matrix, each value through
+/// `cast`, copied in blocks of rows so that the reads and the column writes both stay in
+/// cache.
+pub(crate) fn from_rows<T: nalgebra::RealField + Copy>(
+    rows: &[f64],
+    f: usize,
+    cast: impl Fn(f64) -> T,
+) -> DMatrix<T> {
     const BLOCK: usize = 64;
     let n = rows.len().checked_div(f).unwrap_or(0);
     let mut m = DMatrix::zeros(n, f);
@@ -115,7 +120,7 @@ fn from_rows(rows: &[f64], f: usize) -> DMatrix<f64> {
         let end = (start + BLOCK).min(n);
         for j in 0..f {
             for i in start..end {
-                out[j * n + i] = rows[i * f + j];
+                out[j * n + i] = cast(rows[i * f + j]);
             }
         }
     }
@@ -148,7 +153,7 @@ fn gather<const M: usize>(blocks: Vec<Block>, f: usize) -> ([DMatrix<f64>; M], B
         all.discount.extend(b.discount);
         all.choice.extend(b.choice);
     }
-    (rows.map(|r| from_rows(&r, f)), all)
+    (rows.map(|r| from_rows(&r, f, |x| x)), all)
 }
 
 /// Transformed samples of the V form, as matrices (one row per sample).
