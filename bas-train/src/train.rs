@@ -527,7 +527,9 @@ pub fn train_on(
             progress,
         );
     };
-    // The samples weighted towards the controller's own states (see `visits`).
+    // The samples weighted towards the controller's own states (see `visits`); every
+    // round's controller is a candidate, the unweighted first fit too, and the one that
+    // earns most on the validation episodes is kept, as the feature map and the learner are.
     let mut progress = progress;
     let at = (episodes, seed);
     let mut model = fit_transitions(
@@ -542,6 +544,9 @@ pub fn train_on(
     // Mirror images of the visited states where the transitions' mirror images are learned.
     let mirrored = cfg.mirrors() && crate::data::has_mirror_images(plant);
     let mut visited = Vec::new();
+    let first = validate(plant, &model, seed)?.mean_return;
+    let mut figures = vec![format!("round 0:{first:.4}")];
+    let mut best = (first, model.clone());
     for round in 1..=w.rounds {
         visited.extend(crate::visits::visited_states(plant, &model, seed)?);
         let doubled = crate::visits::doubled_near(&data, &visited, w.radius, mirrored);
@@ -553,8 +558,18 @@ pub fn train_on(
             w.radius
         ));
         model = fit_transitions(domain, plant, doubled, at, cfg, opts, &mut progress)?;
+        let validation = validate(plant, &model, seed)?.mean_return;
+        figures.push(format!("round {round}:{validation:.4}"));
+        if validation > best.0 {
+            best = (validation, model.clone());
+        }
     }
+    let (_, mut model) = best;
     model.provenance.transitions = data.len();
+    model
+        .provenance
+        .options
+        .push(chosen_option("visits round", seed, &figures));
     Ok(model)
 }
 

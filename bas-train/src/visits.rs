@@ -1,6 +1,8 @@
 //! Samples weighted towards the states the controller visits: fit, run the controller on the
 //! plant's validation episodes, count every transition that starts near a visited state
-//! twice, fit again; each round adds the new controller's states to the ones before.
+//! twice, fit again; each round adds the new controller's states to the ones before, and the
+//! round whose controller earns most on the validation episodes is kept (the unweighted first
+//! fit among them), as the feature map and the learner are chosen.
 //!
 //! A least-squares fit spends its accuracy where its samples are. Random episodes of the
 //! double integrator (~5 steps from U[−1, 1]²) mostly end at the walls, so the squares are
@@ -9,7 +11,9 @@
 //! transitions near the controller's own path (the start states are part of the task; no
 //! other controller is consulted) moves the fit's accuracy there. The path moves with the
 //! controller, so the weighting is iterated, over the union of every round's states, which
-//! keeps the rounds from oscillating. It needs the plant (its validation episodes), so it is
+//! keeps the rounds from oscillating; a round can still do worse than one before it (a
+//! controller already near the optimum, whose doubled states pull the fit elsewhere), which
+//! the choice by validation catches. It needs the plant (its validation episodes), so it is
 //! a built-in plant's recipe; logged data (`train --data`) learns as its spec says. The
 //! README's double-integrator section has the figures.
 use std::collections::HashSet;
@@ -26,7 +30,8 @@ use crate::train::{FeatureSet, Method, TrainConfig};
 /// How the samples are weighted towards the controller's states.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisitWeighting {
-    /// Fits after the first, each with the states of every controller before it.
+    /// Fits after the first, each with the states of every controller before it; the best of
+    /// all the fits by validation is kept.
     pub rounds: usize,
     /// A transition counts twice when its state is within this Euclidean distance (in the
     /// plant's units) of a visited state or, when the mirror images are learned too, of a
@@ -36,13 +41,14 @@ pub struct VisitWeighting {
 
 /// The weighting a configuration learns with, if any: the project's double-integrator map
 /// (`--features full`) under the tree learners. Measured with BAS-LSPI (fixed point, 1,000
-/// episodes): seeds 1–10 −3.58 without, −3.49 after one round, −3.45 after two; radii 0.3,
-/// 0.4 and 0.5 did less, and each round's own path alone oscillates from the third round.
+/// episodes, seeds 1–10): −3.58 without; the last of one, two, three rounds −3.49, −3.4545,
+/// −3.452; the best of three by validation −3.444 (a fourth round changed no choice); radii
+/// 0.3, 0.4 and 0.5 did less, and each round's own path alone oscillates from the third round.
 pub fn recipe(domain: Domain, cfg: &TrainConfig) -> Option<VisitWeighting> {
     let tree = matches!(cfg.method, Method::BasLspi | Method::BasFqi);
     (domain == Domain::DoubleIntegrator && cfg.features == FeatureSet::Full && tree).then_some(
         VisitWeighting {
-            rounds: 2,
+            rounds: 3,
             radius: 0.35,
         },
     )

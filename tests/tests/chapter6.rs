@@ -14,11 +14,16 @@ fn fixed_eval(
 ) -> EvalReport {
     let plant = domain.plant();
     let model = train_domain(domain, plant.as_ref(), episodes, seed, cfg, vec![], |_| {}).unwrap();
-    // The exported blob, run as the firmware runs it (tables for a Gaussian blob).
-    let (blob, _) = bas_train::export::export(&model).unwrap();
+    fixed_eval_model(domain, &model, tests)
+}
+
+/// `model`'s exported blob, run as the firmware runs it (tables for a Gaussian blob), on
+/// `tests` test episodes of `domain`.
+fn fixed_eval_model(domain: Domain, model: &bas_train::model::Model, tests: usize) -> EvalReport {
+    let (blob, _) = bas_train::export::export(model).unwrap();
     let controller = load_controller(&blob).unwrap();
     let ctl = blob_controller(&controller);
-    evaluate(plant.as_ref(), &ctl, tests, 7)
+    evaluate(domain.plant().as_ref(), &ctl, tests, 7)
 }
 
 /// BAS-LSPI with the project's representation (`--features full`) on `domain`.
@@ -89,16 +94,52 @@ fn double_integrator_reaches_the_bar_from_one_zero() {
 
 /// `--features full` on the double integrator: the thesis's features and five of higher
 /// degree in the action, learned from every transition and its mirror image, the samples
-/// near the controllers' own validation states counted twice (two rounds). Measured −3.45
-/// over seeds 1–10; the same map without the weighting −3.58, the thesis's way −4.10 (the
-/// bar sits between the weighted map and the unweighted one; the discounted LQR earns −3.37).
+/// near the controllers' own validation states counted twice over three rounds, the round
+/// whose controller does best on the validation episodes kept. Measured −3.444 over seeds
+/// 1–10 (always the last round: −3.452; the map without the weighting −3.58, the thesis's
+/// way −4.10; the discounted LQR earns −3.37). The bar sits between the weighted map and the
+/// unweighted one, with room for a near-tie decided the other way on another machine.
 #[test]
 fn double_integrator_full_map_beats_the_thesis_map() {
     let cfg = full_map(Domain::DoubleIntegrator);
+    let plant = Domain::DoubleIntegrator.plant();
     let r: Vec<f64> = (1..=10)
-        .map(|s| fixed_eval(Domain::DoubleIntegrator, &cfg, 1000, s, 1).mean_return)
+        .map(|s| {
+            let model = train_domain(
+                Domain::DoubleIntegrator,
+                plant.as_ref(),
+                1000,
+                s,
+                &cfg,
+                vec![],
+                |_| {},
+            )
+            .unwrap();
+            // The kept round is the best of the recorded ones, and its record is the model's.
+            let choice = model
+                .provenance
+                .options
+                .iter()
+                .find_map(|o| o.strip_prefix("visits round=chosen by validation"))
+                .expect("the weighting records its choice");
+            let rounds: Vec<f64> = choice
+                .trim_end_matches(')')
+                .split("; ")
+                .nth(1)
+                .unwrap()
+                .split(", ")
+                .map(|f| f.rsplit(':').next().unwrap().parse().unwrap())
+                .collect();
+            assert_eq!(rounds.len(), 4, "{choice}");
+            let own = bas_train::select::validate(plant.as_ref(), &model, s)
+                .unwrap()
+                .mean_return;
+            let best = rounds.iter().cloned().fold(f64::MIN, f64::max);
+            assert!((own - best).abs() < 1e-4, "seed {s}: kept {own}, {choice}");
+            fixed_eval_model(Domain::DoubleIntegrator, &model, 1).mean_return
+        })
         .collect();
-    assert!(mean(&r) >= -3.52, "mean {} over {r:?}", mean(&r));
+    assert!(mean(&r) >= -3.47, "mean {} over {r:?}", mean(&r));
 }
 
 #[test]
