@@ -3,6 +3,12 @@ use std::process::ExitCode;
 
 mod cli;
 
+/// The trainer allocates and frees matrices of a few megabytes every iteration; glibc's
+/// allocator maps each afresh (page faults and zeroing), mimalloc keeps them (the README's
+/// "Training cost" has the measurement). Arithmetic and results are unchanged.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     match cli::run() {
         Ok(code) => code,
