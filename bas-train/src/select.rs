@@ -12,6 +12,7 @@ use anyhow::{bail, Result};
 
 use crate::data::{collect_random, Transition};
 use crate::eval::{evaluate, f64_controller, EvalReport};
+use crate::learn::Learned;
 use crate::model::Model;
 use crate::plant::{Domain, Plant};
 use crate::train::{train_domain, train_on, Method, TrainConfig};
@@ -50,6 +51,41 @@ pub fn chosen_option(what: &str, seed: u64, figures: &[String]) -> String {
         validation_seed(seed),
         figures.join(", ")
     )
+}
+
+/// Where policy iteration stopped at its limit without settling (`learned.recent` holds its
+/// last iterates; see [`Learned::recent`]): `model` with the weights of the iterate whose
+/// controller earns most on the validation episodes, the latest on a tie, the choice in its
+/// provenance. Where it converged, `model` as it is.
+pub fn best_iterate(
+    plant: &dyn Plant,
+    model: Model,
+    learned: &Learned,
+    seed: u64,
+) -> Result<Model> {
+    if learned.recent.len() < 2 {
+        return Ok(model);
+    }
+    let first = learned.iterations + 1 - learned.recent.len();
+    let mut best: Option<(f64, Model)> = None;
+    let mut figures = Vec::with_capacity(learned.recent.len());
+    for (k, w) in learned.recent.iter().enumerate() {
+        let mut m = model.clone();
+        m.weights.clone_from(w);
+        let validation = validate(plant, &m, seed)?.mean_return;
+        figures.push(format!("{}:{validation:.1}", first + k));
+        if best.as_ref().is_none_or(|(v, _)| validation >= *v) {
+            best = Some((validation, m));
+        }
+    }
+    let Some((_, mut model)) = best else {
+        bail!("no iterate to choose from");
+    };
+    model
+        .provenance
+        .options
+        .push(chosen_option("iterate", seed, &figures));
+    Ok(model)
 }
 
 /// One candidate's controller and how it did on the validation episodes.
@@ -135,6 +171,47 @@ pub fn train_chosen(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Of a cycle's iterates the one whose controller does best on validation is kept, with
+    /// every iterate's figure recorded; a converged fit is left as it is.
+    #[test]
+    fn keeps_the_best_of_the_last_iterates() {
+        let domain = Domain::DoubleIntegrator;
+        let plant = domain.plant();
+        let cfg = TrainConfig::thesis(domain, Method::BasLspi);
+        let model =
+            crate::train::train_domain(domain, plant.as_ref(), 200, 1, &cfg, vec![], |_| {})
+                .unwrap();
+        let good = model.weights.clone();
+        // Zero weights decide nothing in particular; negated ones push away from the goal.
+        let zero = vec![0.0; good.len()];
+        let away: Vec<f64> = good.iter().map(|w| -w).collect();
+        let learned = |recent: Vec<Vec<f64>>| Learned {
+            weights: recent.last().cloned().unwrap_or_default(),
+            iterations: 30,
+            converged: false,
+            ridge_used: 0.0,
+            recent,
+        };
+        let of = |w: &Vec<f64>| {
+            let mut m = model.clone();
+            m.weights.clone_from(w);
+            validate(plant.as_ref(), &m, 1).unwrap().mean_return
+        };
+        assert!(of(&good) > of(&zero) && of(&good) > of(&away));
+        let cycle = learned(vec![away.clone(), good.clone(), zero.clone()]);
+        let chosen = best_iterate(plant.as_ref(), model.clone(), &cycle, 1).unwrap();
+        assert_eq!(chosen.weights, good);
+        let last = chosen.provenance.options.last().unwrap();
+        assert!(last.starts_with("iterate=chosen by validation"), "{last}");
+        assert!(
+            last.contains("28:") && last.contains("29:") && last.contains("30:"),
+            "{last}"
+        );
+        // One iterate (or a converged fit): nothing to choose, nothing recorded.
+        let one = best_iterate(plant.as_ref(), model.clone(), &learned(vec![zero]), 1).unwrap();
+        assert_eq!(one, model);
+    }
 
     /// The chosen model is the candidate with the higher validation return, trained exactly
     /// as naming that learner would train it (same bits), and the provenance says so.

@@ -136,6 +136,15 @@ impl TrainConfig {
         self.features == FeatureSet::Full && self.method != Method::CoarseLspi
     }
 
+    /// Whether a fit that stops at its iteration limit keeps the best of its last iterates by
+    /// validation ([`crate::select::best_iterate`]): the project's map (`--features full`,
+    /// whose other choices are by validation too) under LSPI, whose policy iteration can
+    /// cycle (FQI's value iteration creeps instead; its last iterate is kept).
+    pub fn chooses_iterate(&self) -> bool {
+        self.features == FeatureSet::Full
+            && matches!(self.method, Method::BasLspi | Method::ExhaustiveLspi)
+    }
+
     /// The stopping rule in force for a tree of `comparisons` levels a decision: the
     /// configured one or the learner's default.
     pub fn learn_options(&self, comparisons: u32) -> LearnOptions {
@@ -653,6 +662,9 @@ fn fit_transitions(
             _ => fit(sk, &data, cfg, &mut progress)?,
         };
         record_outcome(&mut model, &data, &learned, samples);
+        if cfg.chooses_iterate() {
+            model = crate::select::best_iterate(plant, model, &learned, seed)?;
+        }
         Ok(model)
     };
     if let [(_, map)] = maps.as_slice() {

@@ -105,7 +105,17 @@ pub struct Learned {
     /// The ridge λ of the solve that produced the weights (added to A's diagonal for LSPI, to
     /// ΦᵀΦ's for FQI; the largest over the blocks of the Q form's FQI), 0 if none.
     pub ridge_used: f64,
+    /// Where the iteration stopped at its limit: the last [`RECENT_ITERATES`] iterates'
+    /// weights, oldest first, the last of them `weights` (empty where it converged or ran
+    /// away). Policy iteration can cycle instead of settling (the pendulum's project map
+    /// under LSPI goes round three policies, one of which falls at once), and which of them the
+    /// limit lands on is chance; these are the candidates a choice by validation takes from.
+    pub recent: Vec<Vec<f64>>,
 }
+
+/// How many of the last iterates a learner that hit its iteration limit keeps
+/// ([`Learned::recent`]): a cycle of up to six policies is covered.
+pub const RECENT_ITERATES: usize = 6;
 
 /// Weights a learner should not continue from: not finite, or beyond 1e9 (no value of
 /// these problems comes near; only a diverging fixed-point iteration gets there).
@@ -180,26 +190,32 @@ fn iterate(
 ) -> Learned {
     let mut w = DVector::zeros(n);
     let mut ridge_used = 0.0;
-    let done = |w: &DVector<f64>, it, converged, ridge_used| Learned {
+    let mut recent: std::collections::VecDeque<Vec<f64>> = Default::default();
+    let done = |w: &DVector<f64>, it, converged, ridge_used, recent: Vec<Vec<f64>>| Learned {
         weights: w.iter().copied().collect(),
         iterations: it,
         converged,
         ridge_used,
+        recent,
     };
     for it in 1..=opts.max_iterations {
         let (w_new, r) = step(&w);
         if diverged(&w_new) {
-            return done(&w, it, false, ridge_used);
+            return done(&w, it, false, ridge_used, vec![]);
         }
         let delta = (&w_new - &w).norm();
         w = w_new;
         ridge_used = r;
         progress(it);
         if delta < opts.epsilon {
-            return done(&w, it, true, ridge_used);
+            return done(&w, it, true, ridge_used, vec![]);
         }
+        if recent.len() == RECENT_ITERATES {
+            recent.pop_front();
+        }
+        recent.push_back(w.iter().copied().collect());
     }
-    done(&w, opts.max_iterations, false, ridge_used)
+    done(&w, opts.max_iterations, false, ridge_used, recent.into())
 }
 
 /// Features of (x, c) in the block layout: φ in block c, zeros in the others.

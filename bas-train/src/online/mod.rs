@@ -475,6 +475,7 @@ pub fn train_online(
         iterations: improvements,
         converged: false,
         ridge_used: opts.delta,
+        recent: vec![],
     };
     if cfg.features == FeatureSet::Full {
         if let Some(project) = fit_project_map(domain, &model, &data, warm_len, cfg)? {
