@@ -53,10 +53,39 @@ pub fn chosen_option(what: &str, seed: u64, figures: &[String]) -> String {
     )
 }
 
+/// Of `candidates` (label, model), the one whose f64 controller earns most on the
+/// validation episodes of `plant` for training seed `seed`, the first of equals, with the
+/// choice of `what` and every candidate's figure in its provenance: the one way the trainer
+/// chooses among its own fits (feature maps, weighting rounds, iterates).
+pub fn choose(
+    plant: &dyn Plant,
+    seed: u64,
+    what: &str,
+    candidates: Vec<(String, Model)>,
+) -> Result<Model> {
+    let mut best: Option<(f64, Model)> = None;
+    let mut figures = Vec::with_capacity(candidates.len());
+    for (label, model) in candidates {
+        let validation = validate(plant, &model, seed)?.mean_return;
+        figures.push(format!("{label}:{validation:.4}"));
+        if best.as_ref().is_none_or(|(v, _)| validation > *v) {
+            best = Some((validation, model));
+        }
+    }
+    let Some((_, mut model)) = best else {
+        bail!("no {what} to choose from");
+    };
+    model
+        .provenance
+        .options
+        .push(chosen_option(what, seed, &figures));
+    Ok(model)
+}
+
 /// Where policy iteration stopped at its limit without settling (`learned.recent` holds its
 /// last iterates; see [`Learned::recent`]): `model` with the weights of the iterate whose
-/// controller earns most on the validation episodes, the latest on a tie, the choice in its
-/// provenance. Where it converged, `model` as it is.
+/// controller earns most on the validation episodes ([`choose`], the latest first, so that
+/// of equals the limit's own is kept). Where it converged, `model` as it is.
 pub fn best_iterate(
     plant: &dyn Plant,
     model: Model,
@@ -66,26 +95,16 @@ pub fn best_iterate(
     if learned.recent.len() < 2 {
         return Ok(model);
     }
-    let first = learned.iterations + 1 - learned.recent.len();
-    let mut best: Option<(f64, Model)> = None;
-    let mut figures = Vec::with_capacity(learned.recent.len());
-    for (k, w) in learned.recent.iter().enumerate() {
-        let mut m = model.clone();
-        m.weights.clone_from(w);
-        let validation = validate(plant, &m, seed)?.mean_return;
-        figures.push(format!("{}:{validation:.1}", first + k));
-        if best.as_ref().is_none_or(|(v, _)| validation >= *v) {
-            best = Some((validation, m));
-        }
-    }
-    let Some((_, mut model)) = best else {
-        bail!("no iterate to choose from");
-    };
-    model
-        .provenance
-        .options
-        .push(chosen_option("iterate", seed, &figures));
-    Ok(model)
+    let candidates = (0..learned.recent.len())
+        .rev()
+        .map(|k| {
+            let mut m = model.clone();
+            m.weights.clone_from(&learned.recent[k]);
+            let iteration = learned.iterations + 1 + k - learned.recent.len();
+            (iteration.to_string(), m)
+        })
+        .collect();
+    choose(plant, seed, "iterate", candidates)
 }
 
 /// One candidate's controller and how it did on the validation episodes.

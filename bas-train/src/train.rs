@@ -8,7 +8,7 @@ use crate::data::{collect_random, collect_random_discrete, with_mirror_images, T
 use crate::learn::{self, LearnOptions, Learned};
 use crate::model::{grid, FeatureSpec, Model, Projection, Provenance, MODEL_FORMAT};
 use crate::plant::{ActionVariable, Domain, Plant};
-use crate::select::{chosen_option, validate};
+use crate::select::choose;
 use crate::tree;
 
 /// The learner.
@@ -553,9 +553,7 @@ pub fn train_on(
     // Mirror images of the visited states where the transitions' mirror images are learned.
     let mirrored = cfg.mirrors() && crate::data::has_mirror_images(plant);
     let mut visited = Vec::new();
-    let first = validate(plant, &model, seed)?.mean_return;
-    let mut figures = vec![format!("round 0:{first:.4}")];
-    let mut best = (first, model.clone());
+    let mut rounds = vec![("round 0".to_string(), model.clone())];
     for round in 1..=w.rounds {
         visited.extend(crate::visits::visited_states(plant, &model, seed)?);
         let doubled = crate::visits::doubled_near(&data, &visited, w.radius, mirrored);
@@ -567,19 +565,10 @@ pub fn train_on(
             w.radius
         ));
         model = fit_transitions(domain, plant, doubled, at, cfg, opts, &mut progress)?;
-        let validation = validate(plant, &model, seed)?.mean_return;
-        figures.push(format!("round {round}:{validation:.4}"));
-        if validation > best.0 {
-            best = (validation, model.clone());
-        }
+        model.provenance.transitions = data.len();
+        rounds.push((format!("round {round}"), model.clone()));
     }
-    let (_, mut model) = best;
-    model.provenance.transitions = data.len();
-    model
-        .provenance
-        .options
-        .push(chosen_option("visits round", seed, &figures));
-    Ok(model)
+    choose(plant, seed, "visits round", rounds)
 }
 
 /// [`train_on`] without the weighting: one fit of `data`.
@@ -672,24 +661,11 @@ fn fit_transitions(
     }
     // Several maps (the pendulum's action widths, the bicycle's projections): the one whose
     // controller earns most on the plant's validation episodes, as the learner is chosen.
-    let mut best: Option<(f64, Model)> = None;
-    let mut figures = Vec::new();
-    for (label, map) in maps {
-        let model = fit_map(map)?;
-        let validation = validate(plant, &model, seed)?.mean_return;
-        figures.push(format!("{label}:{validation:.1}"));
-        if best.as_ref().is_none_or(|(v, _)| validation > *v) {
-            best = Some((validation, model));
-        }
-    }
-    let Some((_, mut model)) = best else {
-        bail!("no feature map to choose from");
-    };
-    model
-        .provenance
-        .options
-        .push(chosen_option("feature map", seed, &figures));
-    Ok(model)
+    let candidates = maps
+        .into_iter()
+        .map(|(label, map)| Ok((label, fit_map(map)?)))
+        .collect::<Result<Vec<_>>>()?;
+    choose(plant, seed, "feature map", candidates)
 }
 
 /// Write what learning did into the model: calibration states, sample and iteration
