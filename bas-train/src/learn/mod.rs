@@ -108,8 +108,9 @@ pub struct Learned {
     /// Where the iteration stopped at its limit: the last [`RECENT_ITERATES`] iterates'
     /// weights, oldest first, the last of them `weights` (empty where it converged or ran
     /// away). Policy iteration can cycle instead of settling (the pendulum's project map
-    /// under LSPI goes round three policies, one of which falls at once), and which of them the
-    /// limit lands on is chance; these are the candidates a choice by validation takes from.
+    /// under LSPI goes round three policies, two of which fall), and which of them the limit
+    /// lands on is the cycle's phase, not their merit; these are the candidates a choice by
+    /// validation takes from.
     pub recent: Vec<Vec<f64>>,
 }
 
