@@ -55,19 +55,23 @@ pub fn chosen_option(what: &str, seed: u64, figures: &[String]) -> String {
 
 /// Of `candidates` (label, model), the one whose f64 controller earns most on the
 /// validation episodes of `plant` for training seed `seed`, the first of equals, with the
-/// choice of `what` and every candidate's figure in its provenance: the one way the trainer
-/// chooses among its own fits (feature maps, weighting rounds, iterates).
+/// choice of `what` and every candidate's figure in its provenance, and every candidate's
+/// validation report in order: the one way the trainer chooses among its own fits (learners,
+/// feature maps, weighting rounds, iterates).
 pub fn choose(
     plant: &dyn Plant,
     seed: u64,
     what: &str,
     candidates: Vec<(String, Model)>,
-) -> Result<Model> {
+) -> Result<(Model, Vec<EvalReport>)> {
     let mut best: Option<(f64, Model)> = None;
     let mut figures = Vec::with_capacity(candidates.len());
+    let mut reports = Vec::with_capacity(candidates.len());
     for (label, model) in candidates {
-        let validation = validate(plant, &model, seed)?.mean_return;
+        let report = validate(plant, &model, seed)?;
+        let validation = report.mean_return;
         figures.push(format!("{label}:{validation:.4}"));
+        reports.push(report);
         if best.as_ref().is_none_or(|(v, _)| validation > *v) {
             best = Some((validation, model));
         }
@@ -79,7 +83,7 @@ pub fn choose(
         .provenance
         .options
         .push(chosen_option(what, seed, &figures));
-    Ok(model)
+    Ok((model, reports))
 }
 
 /// Where policy iteration stopped at its limit without settling (`learned.recent` holds its
@@ -104,7 +108,7 @@ pub fn best_iterate(
             (iteration.to_string(), m)
         })
         .collect();
-    choose(plant, seed, "iterate", candidates)
+    choose(plant, seed, "iterate", candidates).map(|(model, _)| model)
 }
 
 /// One candidate's controller and how it did on the validation episodes.
@@ -142,8 +146,7 @@ pub fn train_chosen(
         bail!("--episodes must be at least 1");
     }
     let data: Vec<Transition> = collect_random(plant, episodes, seed);
-    let mut best: Option<Model> = None;
-    let mut candidates = Vec::with_capacity(methods.len());
+    let mut trained = Vec::with_capacity(methods.len());
     let mut done = 0usize;
     for &method in methods {
         let cfg = TrainConfig {
@@ -164,26 +167,14 @@ pub fn train_chosen(
             },
         )?;
         done += last;
-        let validation = validate(plant, &model, seed)?;
-        let better = candidates
-            .iter()
-            .all(|c: &Candidate| validation.mean_return > c.validation.mean_return);
-        candidates.push(Candidate { method, validation });
-        if better {
-            best = Some(model);
-        }
+        trained.push((method.name().to_string(), model));
     }
-    let Some(mut model) = best else {
-        bail!("no learner to choose from");
-    };
-    let figures: Vec<String> = candidates
+    let (model, reports) = choose(plant, seed, "learner", trained)?;
+    let candidates = methods
         .iter()
-        .map(|c| format!("{}:{:.1}", c.method.name(), c.validation.mean_return))
+        .zip(reports)
+        .map(|(&method, validation)| Candidate { method, validation })
         .collect();
-    model
-        .provenance
-        .options
-        .push(chosen_option("learner", seed, &figures));
     Ok((model, candidates))
 }
 

@@ -568,7 +568,7 @@ pub fn train_on(
         model.provenance.transitions = data.len();
         rounds.push((format!("round {round}"), model.clone()));
     }
-    choose(plant, seed, "visits round", rounds)
+    choose(plant, seed, "visits round", rounds).map(|(model, _)| model)
 }
 
 /// [`train_on`] without the weighting: one fit of `data`.
@@ -665,7 +665,7 @@ fn fit_transitions(
         .into_iter()
         .map(|(label, map)| Ok((label, fit_map(map)?)))
         .collect::<Result<Vec<_>>>()?;
-    choose(plant, seed, "feature map", candidates)
+    choose(plant, seed, "feature map", candidates).map(|(model, _)| model)
 }
 
 /// Write what learning did into the model: calibration states, sample and iteration
