@@ -44,32 +44,37 @@ pub fn fit_exhaustive(
     }
     let f = policy.feature_len();
     let points: Vec<u32> = (0..actions as u32).map(|a| 2 * a).collect();
-    let rows: Vec<(Vec<f64>, DMatrix<f32>)> = data
-        .par_iter()
-        // One buffer per worker for the rows of φ(s', ·), not one per sample.
-        .map_init(
-            || vec![0.0; actions * f],
-            |rows, t| {
-                let x = features(&policy, &t.state, &[2 * u32::from(t.codes[0])]);
-                let all = if t.terminal {
-                    DMatrix::zeros(0, f)
-                } else {
-                    // φ(s', a) of every action in one call (the state's terms computed
-                    // once), one row per action, into the column-major matrix.
-                    policy.features_at(&t.next, &points, rows).ok();
-                    crate::tree::from_rows(rows, f, |x| x as f32)
-                };
-                (x, all)
-            },
-        )
-        .collect();
-    let n = rows.len();
+    let n = data.len();
     let mut phi = DMatrix::zeros(n, f);
-    let mut next_all = Vec::with_capacity(n);
-    for (i, (x, all)) in rows.into_iter().enumerate() {
+    for (i, t) in data.iter().enumerate() {
+        let x = features(&policy, &t.state, &[2 * u32::from(t.codes[0])]);
         phi.row_mut(i).copy_from_slice(&x);
-        next_all.push(all);
     }
+    // φ(s', a) of every action at every non-terminal next state, in one buffer: per state
+    // a column-major block (action × feature), so that the greedy search's products run
+    // down contiguous columns.
+    let live: Vec<usize> = (0..n).filter(|&i| !data[i].terminal).collect();
+    let mut next = vec![0f32; live.len() * actions * f];
+    next.par_chunks_mut((actions * f).max(1))
+        .zip(live.par_iter())
+        // One buffer per worker for the rows of φ(s', ·), not one per state.
+        .for_each_init(
+            || vec![0.0; actions * f],
+            |rows, (block, &i)| {
+                // Every action in one call (the state's terms computed once), one row each.
+                policy.features_at(&data[i].next, &points, rows).ok();
+                crate::tree::transpose_rows(rows, f, block, |x| x as f32);
+            },
+        );
+    let mut at = vec![None; n];
+    for (k, &i) in live.iter().enumerate() {
+        at[i] = Some(k);
+    }
+    let next_all = learn::NextActions {
+        features: &next,
+        actions,
+        at,
+    };
     let reward = DVector::from_iterator(n, data.iter().map(|t| t.reward));
     let discount = DVector::from_iterator(
         n,

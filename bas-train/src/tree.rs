@@ -112,10 +112,21 @@ pub(crate) fn from_rows<T: nalgebra::RealField + Copy>(
     f: usize,
     cast: impl Fn(f64) -> T,
 ) -> DMatrix<T> {
-    const BLOCK: usize = 64;
     let n = rows.len().checked_div(f).unwrap_or(0);
     let mut m = DMatrix::zeros(n, f);
-    let out = m.as_mut_slice();
+    transpose_rows(rows, f, m.as_mut_slice(), cast);
+    m
+}
+
+/// [`from_rows`] into an existing column-major buffer of `rows.len()` values.
+pub(crate) fn transpose_rows<T: Copy>(
+    rows: &[f64],
+    f: usize,
+    out: &mut [T],
+    cast: impl Fn(f64) -> T,
+) {
+    const BLOCK: usize = 64;
+    let n = rows.len().checked_div(f).unwrap_or(0);
     for start in (0..n).step_by(BLOCK) {
         let end = (start + BLOCK).min(n);
         for j in 0..f {
@@ -124,7 +135,6 @@ pub(crate) fn from_rows<T: nalgebra::RealField + Copy>(
             }
         }
     }
-    m
 }
 
 /// One transition's samples before they go into the matrices: `M` rows of `f`

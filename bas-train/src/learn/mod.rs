@@ -275,38 +275,65 @@ pub fn lspi_q(s: &QSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> 
     })
 }
 
+/// φ(s'_i, a) of every action a at each sample's next state, for the exhaustive baseline:
+/// one column-major block (`actions` rows, one per action, by the features) per
+/// non-terminal next state, in f32 to halve the memory of 2^N rows per sample.
+pub struct NextActions<'a> {
+    /// The blocks end to end.
+    pub features: &'a [f32],
+    /// Actions (rows) per block.
+    pub actions: usize,
+    /// Sample i's block, or none where its next state is terminal.
+    pub at: Vec<Option<usize>>,
+}
+
 /// LSPI with one combined approximator Q(s, a) = w·φ(s, a), maximised over every action
-/// (the exhaustive baseline). `next_all[i]` holds φ(s'_i, a') for every action a', one row
-/// each (f32 to halve the memory of 2^N rows per sample).
+/// (the exhaustive baseline); ties go to the later action.
 pub fn lspi_exhaustive(
     phi: &DMatrix<f64>,
-    next_all: &[DMatrix<f32>],
+    next_all: &NextActions<'_>,
     reward: &DVector<f64>,
     discount: &DVector<f64>,
     opts: LearnOptions,
     progress: impl FnMut(usize),
 ) -> Learned {
     let f = phi.ncols();
+    let m = next_all.actions;
     let phi_t = phi.transpose();
     let mut rs = LstdRidge::new(opts.ridge);
     iterate(opts, f, progress, |w| {
-        let wf: DVector<f32> = w.map(|x: f64| x as f32);
+        let wf: Vec<f32> = w.iter().map(|&x| x as f32).collect();
+        // w = 0 (the first iteration) values every action alike: the last one is greedy.
+        let zero = wf.iter().all(|&x| x == 0.0);
         let mut next = DMatrix::zeros(phi.nrows(), f);
-        let mut q = DVector::<f32>::zeros(0);
-        for (i, all) in next_all.iter().enumerate() {
-            if discount[i] == 0.0 || all.nrows() == 0 {
+        let mut q = vec![0f32; m];
+        for (i, at) in next_all.at.iter().enumerate() {
+            let Some(k) = *at else { continue };
+            if discount[i] == 0.0 || m == 0 {
                 continue;
             }
-            q.resize_vertically_mut(all.nrows(), 0.0);
-            all.mul_to(&wf, &mut q);
-            let mut best = 0;
-            for a in 1..q.len() {
-                if q[a] >= q[best] {
-                    best = a;
+            let block = &next_all.features[k * m * f..(k + 1) * m * f];
+            let best = if zero {
+                m - 1
+            } else {
+                // Column by column, as a column-major matrix-vector product accumulates.
+                for (j, (col, &wj)) in block.chunks_exact(m).zip(&wf).enumerate() {
+                    if j == 0 {
+                        q.iter_mut().zip(col).for_each(|(y, &x)| *y = x * wj);
+                    } else {
+                        q.iter_mut().zip(col).for_each(|(y, &x)| *y += x * wj);
+                    }
                 }
-            }
+                let mut best = 0;
+                for a in 1..m {
+                    if q[a] >= q[best] {
+                        best = a;
+                    }
+                }
+                best
+            };
             for j in 0..f {
-                next[(i, j)] = f64::from(all[(best, j)]) * discount[i];
+                next[(i, j)] = f64::from(block[j * m + best]) * discount[i];
             }
         }
         rs.solve(phi, &phi_t, &next, reward)
