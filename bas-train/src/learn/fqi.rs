@@ -30,25 +30,54 @@ trait Candidates {
     /// Weight blocks (1 for the V form, the number of choices for the Q form).
     fn blocks(&self) -> usize;
     /// The greedy candidate of every sample under w.
-    fn greedy(&self, w: &DVector<f64>, out: &mut [u8]);
+    fn greedy(&mut self, w: &DVector<f64>, out: &mut [u8]);
     /// Candidate `c` of sample `i`: its features and the weight block they multiply.
     fn candidate(&self, i: usize, c: u8) -> (Row<'_>, usize);
 }
 
 /// The V form: the better of the two children, left only where strictly better.
+///
+/// Which is better is decided in f32 (as the exhaustive baseline's greedy action is): the
+/// products of the differences with w are most of an iteration's work, and at half the
+/// memory the differences of two concurrent fits stay in this machine's last-level cache
+/// (the README's "Training cost" has the measurement). Where the two children's values lie
+/// within f32's rounding of each other, either is the max to within that rounding; the
+/// targets and statistics use the chosen child's f64 features.
 struct Children<'a> {
     s: &'a VSamples,
     /// left − right, one row per sample.
-    diff: DMatrix<f64>,
+    diff: DMatrix<f32>,
+    /// `diff · w`, kept between iterations.
+    d: DVector<f32>,
+}
+
+impl<'a> Children<'a> {
+    fn new(s: &'a VSamples) -> Self {
+        let (n, f) = s.left.shape();
+        let diff = DMatrix::from_iterator(
+            n,
+            f,
+            s.left
+                .iter()
+                .zip(s.right.iter())
+                .map(|(l, r)| (l - r) as f32),
+        );
+        Children {
+            s,
+            diff,
+            d: DVector::zeros(n),
+        }
+    }
 }
 
 impl Candidates for Children<'_> {
     fn blocks(&self) -> usize {
         1
     }
-    fn greedy(&self, w: &DVector<f64>, out: &mut [u8]) {
-        let d = &self.diff * w;
-        for (o, m) in out.iter_mut().zip(d.iter()) {
+    fn greedy(&mut self, w: &DVector<f64>, out: &mut [u8]) {
+        let wf: DVector<f32> = w.map(|x| x as f32);
+        self.diff.mul_to(&wf, &mut self.d);
+        for (o, m) in out.iter_mut().zip(self.d.iter()) {
             *o = u8::from(*m <= 0.0);
         }
     }
@@ -67,7 +96,7 @@ impl Candidates for Blocks<'_> {
     fn blocks(&self) -> usize {
         self.s.blocks
     }
-    fn greedy(&self, w: &DVector<f64>, out: &mut [u8]) {
+    fn greedy(&mut self, w: &DVector<f64>, out: &mut [u8]) {
         let f = self.s.next.ncols();
         let q: Vec<DVector<f64>> = (0..self.s.blocks)
             .map(|c| &self.s.next * w.rows(c * f, f))
@@ -260,10 +289,7 @@ impl<'a, C: Candidates> Targets<'a, C> {
 
 /// Fitted V iteration: regress V on r + d · max(V(left), V(right)), repeat.
 pub fn fqi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> Learned {
-    let cand = Children {
-        s,
-        diff: &s.left - &s.right,
-    };
+    let cand = Children::new(s);
     let member = vec![0; s.phi.nrows()];
     let mut t = Targets::new(cand, &s.phi, &s.reward, &s.discount, member, opts);
     iterate(opts, s.phi.ncols(), progress, |w| t.step(w))
@@ -359,10 +385,7 @@ mod tests {
             assert!((a - b).amax() <= 1e-9 * (1.0 + b.amax()), "{a} vs {b}");
         };
         let mut tv = Targets::new(
-            Children {
-                s: &v,
-                diff: &v.left - &v.right,
-            },
+            Children::new(&v),
             &v.phi,
             &v.reward,
             &v.discount,
