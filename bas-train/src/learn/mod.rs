@@ -151,22 +151,19 @@ pub fn solve(a: &DMatrix<f64>, b: &DVector<f64>, ridge: f64) -> (DVector<f64>, f
     (DVector::zeros(b.len()), lambda)
 }
 
-/// Rows of `left` where `left·w > right·w` strictly, otherwise of `right` (ties go right),
-/// each scaled by its discount.
-fn greedy_next(s: &VSamples, w: &DVector<f64>) -> DMatrix<f64> {
+/// Into `next`: the rows of `left` where `left·w > right·w` strictly, otherwise of `right`
+/// (ties go right), each scaled by its discount (every entry written).
+fn greedy_next(s: &VSamples, w: &DVector<f64>, next: &mut DMatrix<f64>) {
     let vl = &s.left * w;
     let vr = &s.right * w;
     let left: Vec<bool> = vl.iter().zip(vr.iter()).map(|(l, r)| l > r).collect();
     // Column by column (the matrices are column-major).
-    let (n, f) = s.right.shape();
-    let mut next = DMatrix::zeros(n, f);
-    for j in 0..f {
+    for j in 0..s.right.ncols() {
         let (lc, rc) = (s.left.column(j), s.right.column(j));
         for (i, x) in next.column_mut(j).iter_mut().enumerate() {
             *x = if left[i] { lc[i] } else { rc[i] } * s.discount[i];
         }
     }
-    next
 }
 
 /// LSPI in the V form: the policy picks the better child; LSTD on the transformed samples.
@@ -174,8 +171,10 @@ pub fn lspi_v(s: &VSamples, opts: LearnOptions, progress: impl FnMut(usize)) -> 
     let f = s.phi.ncols();
     let phi_t = s.phi.transpose();
     let mut rs = LstdRidge::new(opts.ridge);
+    // One buffer for the next features across the iterations.
+    let mut next = DMatrix::zeros(s.phi.nrows(), f);
     iterate(opts, f, progress, |w| {
-        let next = greedy_next(s, w);
+        greedy_next(s, w, &mut next);
         rs.solve(&s.phi, &phi_t, &next, &s.reward)
     })
 }
@@ -301,11 +300,13 @@ pub fn lspi_exhaustive(
     let m = next_all.actions;
     let phi_t = phi.transpose();
     let mut rs = LstdRidge::new(opts.ridge);
+    // One buffer for the next features across the iterations: a terminal sample's row is
+    // never written and stays zero.
+    let mut next = DMatrix::zeros(phi.nrows(), f);
     iterate(opts, f, progress, |w| {
         let wf: Vec<f32> = w.iter().map(|&x| x as f32).collect();
         // w = 0 (the first iteration) values every action alike: the last one is greedy.
         let zero = wf.iter().all(|&x| x == 0.0);
-        let mut next = DMatrix::zeros(phi.nrows(), f);
         let mut q = vec![0f32; m];
         for (i, at) in next_all.at.iter().enumerate() {
             let Some(k) = *at else { continue };

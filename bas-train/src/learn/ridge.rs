@@ -37,7 +37,7 @@ pub fn lstd(
             let a = phi_t * (phi - next);
             solve(&a, &(phi_t * reward), r)
         }
-        Ridge::Chosen => lstd_cv(phi, next, reward, None),
+        Ridge::Chosen => lstd_cv_folds(phi, phi_t, next, reward, None, &mut None),
     }
 }
 
@@ -59,6 +59,8 @@ pub(super) struct LstdRidge {
     ridge: Ridge,
     iteration: usize,
     frozen: Option<f64>,
+    /// The folds' `b_k`, which do not change across the iterations.
+    folds: Option<Vec<DVector<f64>>>,
 }
 
 impl LstdRidge {
@@ -67,6 +69,7 @@ impl LstdRidge {
             ridge,
             iteration: 0,
             frozen: None,
+            folds: None,
         }
     }
     pub(super) fn solve(
@@ -80,7 +83,7 @@ impl LstdRidge {
         if self.ridge != Ridge::Chosen {
             return lstd(phi, phi_t, next, reward, self.ridge);
         }
-        let (w, l) = lstd_cv(phi, next, reward, self.frozen);
+        let (w, l) = lstd_cv_folds(phi, phi_t, next, reward, self.frozen, &mut self.folds);
         if self.iteration >= LSTD_CHOOSE_AT && self.frozen.is_none() {
             self.frozen = Some(l);
         }
@@ -128,23 +131,40 @@ pub fn lstd_cv(
     reward: &DVector<f64>,
     given: Option<f64>,
 ) -> (DVector<f64>, f64) {
+    lstd_cv_folds(phi, &phi.transpose(), next, reward, given, &mut None)
+}
+
+/// [`lstd_cv`] given Φᵀ, and the folds' `b_k = Φ_kᵀ r_k` where an earlier solve over the
+/// same Φ and r left them (LSPI's iterations change only `next`).
+fn lstd_cv_folds(
+    phi: &DMatrix<f64>,
+    phi_t: &DMatrix<f64>,
+    next: &DMatrix<f64>,
+    reward: &DVector<f64>,
+    given: Option<f64>,
+    fold_b: &mut Option<Vec<DVector<f64>>>,
+) -> (DVector<f64>, f64) {
     let (n, p) = phi.shape();
     let k = LSTD_FOLDS.min(n);
+    let ranges: Vec<(usize, usize)> = (0..k)
+        .map(|f| (f * n / k, (f + 1) * n / k - f * n / k))
+        .filter(|&(_, len)| len > 0)
+        .collect();
+    let bs = fold_b.get_or_insert_with(|| {
+        ranges
+            .iter()
+            .map(|&(start, len)| phi_t.columns(start, len) * reward.rows(start, len))
+            .collect()
+    });
     let mut a = DMatrix::zeros(p, p);
     let mut b = DVector::zeros(p);
-    let mut folds = Vec::with_capacity(k);
-    for f in 0..k {
-        let (start, end) = (f * n / k, (f + 1) * n / k);
-        let len = end - start;
-        if len == 0 {
-            continue;
-        }
-        let pt = phi.rows(start, len).transpose();
-        let ak = &pt * (phi.rows(start, len) - next.rows(start, len));
-        let bk = &pt * reward.rows(start, len);
+    let mut folds = Vec::with_capacity(ranges.len());
+    for (&(start, len), bk) in ranges.iter().zip(bs.iter()) {
+        // Φ_kᵀ as columns of Φᵀ (the same strides as a transposed copy of Φ_k).
+        let ak = phi_t.columns(start, len) * (phi.rows(start, len) - next.rows(start, len));
         a += &ak;
-        b += &bk;
-        folds.push((ak, bk));
+        b += bk;
+        folds.push((ak, bk.clone()));
     }
     let with_ridge = |m: &DMatrix<f64>, lambda: f64| {
         let mut r = m.clone();
