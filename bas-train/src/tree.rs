@@ -104,21 +104,9 @@ fn phi(policy: &AnyPolicyF64, s: &[f64], h: &[u32], out: &mut [f64]) -> Result<(
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
-/// Rows laid end to end (`f` values each) as a column-major matrix, each value through
-/// `cast`, copied in blocks of rows so that the reads and the column writes both stay in
-/// cache.
-pub(crate) fn from_rows<T: nalgebra::RealField + Copy>(
-    rows: &[f64],
-    f: usize,
-    cast: impl Fn(f64) -> T,
-) -> DMatrix<T> {
-    let n = rows.len().checked_div(f).unwrap_or(0);
-    let mut m = DMatrix::zeros(n, f);
-    transpose_rows(rows, f, m.as_mut_slice(), cast);
-    m
-}
-
-/// [`from_rows`] into an existing column-major buffer of `rows.len()` values.
+/// Rows laid end to end (`f` values each) into a column-major buffer of `rows.len()`
+/// values, each value through `cast`, copied in blocks of rows so that the reads and the
+/// column writes both stay in cache.
 pub(crate) fn transpose_rows<T: Copy>(
     rows: &[f64],
     f: usize,
@@ -147,23 +135,28 @@ struct Block {
     choice: Vec<u8>,
 }
 
-/// Every transition's [`Block`], in order, as one row-major buffer per matrix and the
-/// samples' columns.
+/// Every transition's [`Block`], in order, as the samples' matrices (column-major, written
+/// row by row straight from the blocks) and columns.
 fn gather<const M: usize>(blocks: Vec<Block>, f: usize) -> ([DMatrix<f64>; M], Block) {
     let n: usize = blocks.iter().map(|b| b.reward.len()).sum();
-    let mut rows: [Vec<f64>; M] = std::array::from_fn(|_| Vec::with_capacity(n * f));
+    let mut mats: [DMatrix<f64>; M] = std::array::from_fn(|_| DMatrix::zeros(n, f));
     let mut all = Block::default();
+    let mut i = 0;
     for b in blocks {
         for sample in b.rows.chunks_exact(M * f) {
-            for (m, x) in rows.iter_mut().zip(sample.chunks_exact(f)) {
-                m.extend_from_slice(x);
+            for (m, x) in mats.iter_mut().zip(sample.chunks_exact(f)) {
+                let out = m.as_mut_slice();
+                for (j, v) in x.iter().enumerate() {
+                    out[j * n + i] = *v;
+                }
             }
+            i += 1;
         }
         all.reward.extend(b.reward);
         all.discount.extend(b.discount);
         all.choice.extend(b.choice);
     }
-    (rows.map(|r| from_rows(&r, f, |x| x)), all)
+    (mats, all)
 }
 
 /// Transformed samples of the V form, as matrices (one row per sample).
