@@ -198,11 +198,21 @@ fn bad_files_give_clear_errors_and_write_nothing() {
     assert!(!dir.join("y.bas").exists());
 }
 
+/// The main job ships the project's map on the firmware's fast path, and it balances near
+/// the optimum (2,948 on these test episodes; seed 1 earns 2,947.5, the thesis's map 2,828).
 #[test]
 fn demo_runs_on_defaults() {
     let dir = tmp("demo");
     let out = ok(bin().arg("demo").arg("--out").arg(&dir));
     assert!(out.contains("100 % of episodes balanced"), "{out}");
+    assert!(out.contains("decision path NodeTables"), "{out}");
+    let reward: f64 = out
+        .split("mean total reward ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no mean total reward in: {out}"));
+    assert!(reward > 2_900.0, "{reward}: {out}");
     for f in [
         "pendulum.model.json",
         "pendulum.bas",

@@ -1,5 +1,6 @@
-//! `bas-train demo`: the main job on built-in defaults: train the pendulum, export, run the
-//! fixed-point controller in closed loop, plot one episode.
+//! `bas-train demo`: the main job on built-in defaults: train the pendulum with the project's
+//! map (`--features full`: the best controller this tool makes, on the firmware's fast path),
+//! export, run the fixed-point controller in closed loop, plot one episode.
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
@@ -8,7 +9,7 @@ use bas_train::plant::options::PlantOptions;
 use bas_train::plant::Domain;
 use bas_train::train::FeatureSet;
 
-use super::train::{self, KernelArg, Learner};
+use super::train::{self, Learner};
 use super::{export, Collection};
 
 #[derive(clap::Args)]
@@ -30,12 +31,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let learner = Learner {
         method: None,
         formulation: None,
-        kernel: Some(KernelArg::Thesis),
+        kernel: None,
         raw_pca: false,
-        features: Some(FeatureSet::Thesis),
+        features: Some(FeatureSet::Full),
     };
     println!(
-        "1/4 training the inverted pendulum with binary action search + LSPI and + FQI ({episodes} random episodes, seed {seed}), keeping the better"
+        "1/4 training the inverted pendulum with binary action search on the project's map (--features full), by LSPI and by FQI ({episodes} random episodes, seed {seed}), keeping the best by validation"
     );
     let model = train::train_model(
         Domain::Pendulum,

@@ -37,7 +37,8 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Hardware-in-the-loop: read states on stdin (one per line), answer codes and values.
     Act(act::ActArgs),
-    /// The main job on built-in defaults: train the pendulum, export, run in fixed point, plot.
+    /// The main job on built-in defaults: train the pendulum on the project's map, export, run
+    /// in fixed point, plot.
     Demo(demo::DemoArgs),
     /// Reproduce a chapter-6 experiment: learning curves of every method, CSV and plots.
     Experiment(experiment::ExperimentArgs),
