@@ -14,9 +14,10 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
 fn main() -> ExitCode {
-    // Keep freed memory rather than return it to the system after 10 ms: a learner frees
-    // its sample matrices (hundreds of megabytes for the exhaustive baseline) and the next
-    // fit asks for as much again, which the kernel would otherwise fault in and zero afresh.
+    // Keep freed memory rather than return it to the system after mimalloc's purge delay
+    // (a second by default): a learner frees its sample matrices (hundreds of megabytes for
+    // the exhaustive baseline) and the next fit asks for as much again, which the kernel
+    // would otherwise fault in and zero afresh.
     // The process's peak footprint is the same either way.
     // SAFETY: set before any other thread exists (the option table is not synchronised).
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };

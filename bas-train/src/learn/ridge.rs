@@ -164,7 +164,7 @@ fn lstd_cv_folds(
         let ak = phi_t.columns(start, len) * (phi.rows(start, len) - next.rows(start, len));
         a += &ak;
         b += bk;
-        folds.push((ak, bk.clone()));
+        folds.push((ak, bk));
     }
     let with_ridge = |m: &DMatrix<f64>, lambda: f64| {
         let mut r = m.clone();
@@ -181,7 +181,7 @@ fn lstd_cv_folds(
         for rel in ridge_grid() {
             let lambda = rel * scale;
             let mut errs = Vec::with_capacity(folds.len());
-            for (ak, bk) in &folds {
+            for &(ref ak, bk) in &folds {
                 let m = with_ridge(&(&a - ak), lambda);
                 match m.lu().solve(&(&b - bk)) {
                     Some(w) if bounded(&w) => errs.push((bk - ak * &w).norm_squared()),
