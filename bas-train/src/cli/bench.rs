@@ -19,7 +19,8 @@ enum BenchKind {
     /// Training and decision time against the number of actions, 2^4 to 2^16.
     Scaling,
     /// The pendulum's best achievable return (value iteration on a dense grid) beside the
-    /// tuned linear feedback, on 20 test episodes from seed 7 (`--episodes`, `--seed` are
+    /// least-force law and the tuned linear feedback, under the bound on any controller, on
+    /// 20 test episodes from seed 7 (`--episodes`, `--seed` are
     /// for `scaling`).
     Optimum,
 }

@@ -121,6 +121,15 @@ impl Pendulum {
         }
     }
 
+    /// The disturbance's variance \[N²\]: m²/3 for U\[−m, m\], σ² for the Gaussian.
+    pub fn noise_variance(&self) -> f64 {
+        match self.noise {
+            PendulumNoise::Uniform => self.noise_magnitude.powi(2) / 3.0,
+            PendulumNoise::Gaussian => self.noise_magnitude.powi(2),
+            PendulumNoise::None => 0.0,
+        }
+    }
+
     fn start(rng: &mut ChaCha8Rng) -> Vec<f64> {
         (0..2)
             .map(|_| START_HALF_WIDTH * (2.0 * rng.gen::<f64>() - 1.0))

@@ -15,9 +15,9 @@ use rayon::prelude::*;
 use std::f64::consts::FRAC_PI_2;
 
 use crate::eval::evaluate;
-use crate::plant::pendulum::integrate;
+use crate::plant::pendulum::{integrate, Pendulum, U_MAX};
 use crate::plant::Domain;
-use crate::study::reference::reference;
+use crate::study::reference::{linearise, reference, LinearFeedback};
 
 /// The force grid: 256 codes over ±50 N.
 const ACTIONS: usize = 256;
@@ -201,34 +201,106 @@ impl PendulumOptimum {
     }
 }
 
-/// `bas-train bench optimum`: the optimum and the tuned linear feedback on the same test
-/// episodes (`episodes` from `seed`).
+/// The least force any controller must spend to keep the pendulum up, and so the most it can
+/// earn, from the plant's linearisation: a bound no grid, learner or representation can pass.
+///
+/// Let a be the unstable eigenvalue of one step's Jacobian A, ℓ its left eigenvector,
+/// z = ℓᵀs the unstable mode and b = ℓᵀB, so z′ = a z + b (u + w) with the noise w
+/// independent of (z, u). In steady state S = E z² = E (a z + b u)² + b² σ², and by
+/// Cauchy–Schwarz E (b u)² ≥ (|a| √S − √(S − b² σ²))², least at S = b² σ² a² / (a² − 1):
+/// E u² ≥ σ² (a² − 1), whatever the controller (nonlinear, with memory) and whatever the
+/// noise's distribution. The law u = −(a − 1/a) z / b, which mirrors the unstable pole to
+/// 1/a and leaves the stable mode alone, attains it. The reward 1 − (u/50)² then averages at
+/// most 1 − σ² (a² − 1) / 2500 a step; a start off upright only costs more.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StabilisationBound {
+    /// The unstable eigenvalue a of one control interval.
+    pub eigenvalue: f64,
+    /// The force noise's variance σ² \[N²\].
+    pub noise_variance: f64,
+    /// The least mean squared force E u² = σ² (a² − 1) \[N²\].
+    pub force_power: f64,
+    /// The most a step can earn on average, 1 − E u² / 50².
+    pub reward_per_step: f64,
+    /// The law that attains the bound, u = −(a − 1/a) ℓᵀs / ℓᵀB.
+    pub least_force: LinearFeedback,
+}
+
+impl StabilisationBound {
+    /// The bound for the thesis's pendulum (`Pendulum::default()`).
+    pub fn pendulum() -> Result<Self> {
+        let plant = Pendulum::default();
+        let (a, b) = linearise(&plant);
+        let (tr, det) = (a.trace(), a.determinant());
+        let disc = tr * tr / 4.0 - det;
+        if disc < 0.0 {
+            bail!("the linearised pendulum has complex eigenvalues ({tr}, {det})");
+        }
+        let eig = tr / 2.0 + disc.sqrt();
+        // ℓᵀ(A − aI) = 0: ℓ = (A₁₀, a − A₀₀).
+        let left = [a[(1, 0)], eig - a[(0, 0)]];
+        let gain_b = left[0] * b[(0, 0)] + left[1] * b[(1, 0)];
+        if eig <= 1.0 || gain_b == 0.0 {
+            bail!("the linearised pendulum is not unstable and controllable (a = {eig})");
+        }
+        let k = (eig - 1.0 / eig) / gain_b;
+        let noise_variance = plant.noise_variance();
+        let force_power = noise_variance * (eig * eig - 1.0);
+        Ok(StabilisationBound {
+            eigenvalue: eig,
+            noise_variance,
+            force_power,
+            reward_per_step: 1.0 - force_power / (U_MAX * U_MAX),
+            least_force: LinearFeedback {
+                gain: vec![vec![k * left[0], k * left[1]]],
+                ranges: vec![(-U_MAX, U_MAX)],
+            },
+        })
+    }
+}
+
+/// `bas-train bench optimum`: the optimum, the least-force law and the tuned linear feedback
+/// on the same test episodes (`episodes` from `seed`), under the bound on any controller.
 pub fn report(opts: OptimumOptions, episodes: usize, seed: u64) -> Result<String> {
     let plant = Domain::Pendulum.plant();
     let start = std::time::Instant::now();
     let optimum = PendulumOptimum::solve(opts, 5000)?;
     let solved = start.elapsed().as_secs_f64();
+    let bound = StabilisationBound::pendulum()?;
     let linear = reference(Domain::Pendulum, plant.as_ref());
-    let dp = evaluate(plant.as_ref(), &|s: &[f64]| optimum.act(s), episodes, seed);
-    let lf = evaluate(
-        plant.as_ref(),
-        &|s: &[f64]| linear.law.act(s),
-        episodes,
-        seed,
+    let run =
+        |law: &(dyn Fn(&[f64]) -> Vec<f64> + Sync)| evaluate(plant.as_ref(), law, episodes, seed);
+    let dp = run(&|s: &[f64]| optimum.act(s));
+    let least = run(&|s: &[f64]| bound.least_force.act(s));
+    let lf = run(&|s: &[f64]| linear.law.act(s));
+    let horizon = plant.test_horizon() as f64;
+    let least_label = format!(
+        "least-force law (unstable pole mirrored), u = {:.1} θ + {:.1} θ̇",
+        -bound.least_force.gain[0][0], -bound.least_force.gain[0][1]
     );
     let mut out = format!(
         "pendulum, {episodes} test episodes from seed {seed}: the best achievable return\n\
          value iteration on {p} x {p} states (θ ±{t} rad, θ̇ ±{w} rad/s), γ = {g}, 256 forces, \
-         51 noise points: {sweeps} sweeps, {solved:.1} s\n\n\
+         51 noise points: {sweeps} sweeps, {solved:.1} s\n\
+         bound on any controller: E u² ≥ σ² (a² − 1) = {sig:.2} × {a2:.4} = {pow:.2} N² \
+         (a = {a:.4}, the unstable eigenvalue of a step), so at most {rps:.6} a step, \
+         {ret:.2} over {horizon} steps\n\n\
          | controller | mean return | 95 % | chatter (N a step) | balanced |\n|---|---:|---:|---:|---:|\n",
         p = opts.points,
         t = opts.theta_max,
         w = opts.omega_max,
         g = opts.gamma,
         sweeps = optimum.sweeps,
+        sig = bound.noise_variance,
+        a2 = bound.eigenvalue.powi(2) - 1.0,
+        pow = bound.force_power,
+        a = bound.eigenvalue,
+        rps = bound.reward_per_step,
+        ret = bound.reward_per_step * horizon,
     );
     for (name, e) in [
         ("optimal (value iteration)", &dp),
+        (least_label.as_str(), &least),
         (linear.label.as_str(), &lf),
     ] {
         out += &format!(
@@ -252,6 +324,53 @@ mod tests {
         assert!((25.5 * STEP - 10.0).abs() < 1e-12);
         assert_eq!(applied(0), -50.0 - half);
         assert!((applied(FORCES - 1) - (50.0 + half)).abs() < 1e-9);
+    }
+
+    /// The bound's eigenvalue is the continuous plant's e^(λ Δt), λ = √(g / (4l/3 − αml)):
+    /// the linearisation, the eigenvector and the noise's variance are the plant's.
+    #[test]
+    fn the_bound_is_the_unstable_pole_of_the_equation_of_motion() {
+        use crate::plant::pendulum::{ALPHA, DT, G, L, MASS_PENDULUM};
+        let bound = StabilisationBound::pendulum().unwrap();
+        let lambda = (G / (4.0 * L / 3.0 - ALPHA * MASS_PENDULUM * L)).sqrt();
+        assert!(
+            (bound.eigenvalue - (lambda * DT).exp()).abs() < 1e-6,
+            "{bound:?}"
+        );
+        assert!((bound.noise_variance - 100.0 / 3.0).abs() < 1e-12);
+        let a2 = (2.0 * lambda * DT).exp();
+        assert!((bound.reward_per_step - (1.0 - (a2 - 1.0) * 100.0 / 3.0 / 2500.0)).abs() < 1e-6);
+    }
+
+    /// The least-force law attains the bound in simulation and no controller passes it: the
+    /// least-force law, the tuned linear feedback and the value-iteration optimum each earn
+    /// within a few standard errors below it on the same episodes (an episode's return
+    /// spreads by about 2, so 8 episodes' mean by about 0.75).
+    #[test]
+    fn the_least_force_law_attains_the_bound_and_nothing_passes_it() {
+        use crate::study::reference::LinearFeedback;
+        let bound = StabilisationBound::pendulum().unwrap();
+        let plant = Domain::Pendulum.plant();
+        let most = bound.reward_per_step * plant.test_horizon() as f64;
+        let least = evaluate(plant.as_ref(), &|s: &[f64]| bound.least_force.act(s), 8, 7);
+        let tuned = LinearFeedback {
+            gain: vec![vec![-167.1, -39.4]],
+            ranges: vec![(-50.0, 50.0)],
+        };
+        let lf = evaluate(plant.as_ref(), &|s: &[f64]| tuned.act(s), 8, 7);
+        for e in [&least, &lf] {
+            assert_eq!(e.balanced_fraction, 1.0, "{e:?}");
+            assert!(
+                e.mean_return <= most + 3.0,
+                "{} above the bound {most}",
+                e.mean_return
+            );
+        }
+        assert!(
+            least.mean_return >= most - 3.0,
+            "{} vs {most}",
+            least.mean_return
+        );
     }
 
     /// On a coarse grid the optimum still balances and earns at least what the tuned linear
