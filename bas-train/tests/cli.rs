@@ -199,7 +199,8 @@ fn bad_files_give_clear_errors_and_write_nothing() {
 }
 
 /// The main job ships the project's map on the firmware's fast path, and it balances near
-/// the optimum (2,948 on these test episodes; seed 1 earns 2,947.5, the thesis's map 2,828).
+/// the optimum (2,948 on these test episodes; seed 1 earns 2,947.5, the thesis's map 2,828),
+/// under the bound it prints.
 #[test]
 fn demo_runs_on_defaults() {
     let dir = tmp("demo");
@@ -213,6 +214,18 @@ fn demo_runs_on_defaults() {
         .and_then(|r| r.parse().ok())
         .unwrap_or_else(|| panic!("no mean total reward in: {out}"));
     assert!(reward > 2_900.0, "{reward}: {out}");
+    // No controller earns more than the bound in expectation; 20 episodes' mean spreads by
+    // about 0.5, so a return 2 above it would mean a wrong reward or noise.
+    let most: f64 = out
+        .split("the most any controller can earn against this noise: ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no bound in: {out}"));
+    assert!(
+        reward <= most + 2.0 && most < 2_950.0,
+        "{reward} vs {most}: {out}"
+    );
     for f in [
         "pendulum.model.json",
         "pendulum.bas",

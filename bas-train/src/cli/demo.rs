@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use bas_train::eval::{self, evaluate};
 use bas_train::plant::options::PlantOptions;
 use bas_train::plant::Domain;
+use bas_train::study::optimum::StabilisationBound;
 use bas_train::train::FeatureSet;
 
 use super::train::{self, Learner};
@@ -62,6 +63,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         report.ci95,
         100.0 * report.balanced_fraction,
         report.mean_steps
+    );
+    let bound = StabilisationBound::pendulum()?;
+    println!(
+        "    the most any controller can earn against this noise: {:.1} an episode on average (holding the pendulum up takes E u² ≥ {:.1} N²; bas-train bench optimum)",
+        bound.reward_per_step * plant.test_horizon() as f64,
+        bound.force_power
     );
     let chatter = report.chatter.first().copied().unwrap_or(f64::NAN);
     println!(
