@@ -34,6 +34,12 @@ fn train(dir: &Path, round: usize, logs: &[PathBuf], spec: &Path) -> PathBuf {
         logs[0].display()
     );
     assert!(said.contains(&how), "{said}");
+    // Every round of this seed balances on the plant, and the check on the logs says so.
+    assert!(
+        said.contains("pre-flight check on a linear model of the logs")
+            && said.contains("keeps the state within the logged range in all 20 episodes"),
+        "{said}"
+    );
     ok(bin().arg("export").arg(&model).arg("--out").arg(&blob));
     blob
 }

@@ -288,10 +288,14 @@ pub(super) fn print_train(model: &Model, out: &Path) {
 }
 
 fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
-    let (model, reports) = bas_train::import::train_from_files(data, spec, |_| {})?;
+    let (model, reports, check) = bas_train::import::train_from_files(data, spec, |_| {})?;
     model.save(out)?;
     for (path, report) in data.iter().zip(&reports) {
         println!("{}: {report}", path.display());
+    }
+    match check {
+        Ok(check) => println!("{check}"),
+        Err(e) => println!("no pre-flight check: {e:#}"),
     }
     let p = &model.provenance;
     println!(

@@ -87,6 +87,7 @@ mod csv;
 #[cfg(test)]
 mod fixtures;
 mod monomials;
+mod preflight;
 mod range;
 mod report;
 mod snap;
@@ -97,6 +98,7 @@ mod write;
 pub use check::{line_col, MAX_ACTIONS, MAX_STATES};
 pub use csv::read_transitions;
 pub use monomials::monomials;
+pub use preflight::{preflight, LinearModel, Preflight, PREFLIGHT_EPISODES, PREFLIGHT_STEPS};
 pub use report::Report;
 pub use snap::{SnapReport, ON_GRID};
 pub use spec::{

@@ -5,6 +5,7 @@ use anyhow::{Context, Result};
 
 use super::check::located;
 use super::csv::read_transitions;
+use super::preflight::{preflight, Preflight};
 use super::report::Report;
 use super::spec::{FitStates, PlantSpec};
 use crate::data::{append_mirror_images, Transition};
@@ -13,14 +14,15 @@ use crate::train;
 
 /// Read `spec` and the transitions in every file of `data` (logs of one plant: random ones,
 /// exploring ones, in any number; each file's episodes stay its own), and learn a model with
-/// [`train_spec`]. Returns each file's report.
+/// [`train_spec`]. Returns each file's report, and the model's [`preflight`] check on the
+/// logs (an error if the logs are too few for its linear model).
 ///
 /// Nothing is written: the caller saves the model (atomically) if it wants it.
 pub fn train_from_files(
     data: &[PathBuf],
     spec: &Path,
     progress: impl FnMut(usize),
-) -> Result<(Model, Vec<Report>)> {
+) -> Result<(Model, Vec<Report>, Result<Preflight>)> {
     let plant = PlantSpec::load(spec)?;
     let mut logs = Vec::with_capacity(data.len());
     let mut reports = Vec::with_capacity(data.len());
@@ -36,8 +38,10 @@ pub fn train_from_files(
         logs.push(t);
         reports.push(report);
     }
+    let logged: Vec<Transition> = logs.iter().flatten().cloned().collect();
     let model = train_spec(&plant, logs, data, spec, progress)?;
-    Ok((model, reports))
+    let check = preflight(&model, &logged, 1);
+    Ok((model, reports, check))
 }
 
 /// The files' names, comma-separated.
