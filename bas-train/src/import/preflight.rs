@@ -32,6 +32,9 @@ use crate::plant::ActionVariable;
 pub const PREFLIGHT_EPISODES: usize = 20;
 /// Steps of each episode of the check.
 pub const PREFLIGHT_STEPS: usize = 1000;
+/// The least share of each action's logged variance that must not be a linear function of
+/// the state, for its effect to be fitted.
+pub const MIN_INDEPENDENT: f64 = 0.1;
 
 /// The least-squares fit s′ = A s + B u + c of logged transitions, and its residuals.
 #[derive(Clone, Debug)]
@@ -75,6 +78,33 @@ impl LinearModel {
             }
             for (j, v) in t.next.iter().enumerate() {
                 y[(i, j)] = *v;
+            }
+        }
+        // An action's effect can be told from the state's only as far as the logs vary it
+        // independently of the state: not in a log of a fixed controller alone, whose action
+        // is (all but) a function of the state, so that any split of its effect between A
+        // and B fits as well.
+        let states = x.columns(0, d).clone_owned();
+        let with_offset =
+            DMatrix::from_fn(n, d + 1, |i, j| if j < d { states[(i, j)] } else { 1.0 });
+        let svd = with_offset.clone().svd(true, true);
+        for k in 0..m {
+            let u = x.column(d + k).clone_owned();
+            let mean = u.mean();
+            let spread: f64 = u.iter().map(|v| (v - mean).powi(2)).sum();
+            let independent = match svd.solve(&u, 1e-12) {
+                Ok(g) if spread > 0.0 => (&u - &with_offset * g).norm_squared() / spread,
+                _ => 0.0,
+            };
+            if independent < MIN_INDEPENDENT {
+                bail!(
+                    "the logs do not vary action {} independently of the states ({:.1} % of its \
+                     variance is not a linear function of the state; {:.0} % needed), so its \
+                     effect cannot be fitted",
+                    k + 1,
+                    100.0 * independent,
+                    100.0 * MIN_INDEPENDENT
+                );
             }
         }
         let solved = x.clone().svd(true, true).solve(&y, 1e-12);
@@ -160,9 +190,16 @@ impl fmt::Display for Preflight {
     }
 }
 
-/// The check of `model` against `transitions` (every log, in order: an episode starts
+/// The check of `model` against `logs` (each log's transitions in order: an episode starts
 /// where a state is not the previous transition's next state), seeded by `seed`.
-pub fn preflight(model: &Model, transitions: &[Transition], seed: u64) -> Result<Preflight> {
+///
+/// The linear model is fitted to the first of these whose actions vary independently of
+/// the states ([`MIN_INDEPENDENT`]): the transitions near the operating point, every
+/// transition, the first log's near it, the first log's. (Where a log of a good controller's
+/// long runs outnumbers the random one, only the random one shows what the action does.)
+pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<Preflight> {
+    let transitions: Vec<Transition> = logs.iter().flatten().cloned().collect();
+    let transitions = transitions.as_slice();
     let Some(first) = transitions.first() else {
         bail!("no transitions to check the controller on");
     };
@@ -191,13 +228,15 @@ pub fn preflight(model: &Model, transitions: &[Transition], seed: u64) -> Result
         })
         .collect();
     let is_near = |s: &[f64]| (0..d).all(|j| (s[j] - mean[j]).abs() <= sd[j]);
-    let near: Vec<Transition> = transitions
-        .iter()
-        .filter(|t| is_near(&t.state))
-        .cloned()
-        .collect();
-    let linear = LinearModel::fit(&near, &model.actions)
-        .or_else(|_| LinearModel::fit(transitions, &model.actions))?;
+    let near = |ts: &[Transition]| -> Vec<Transition> {
+        ts.iter().filter(|t| is_near(&t.state)).cloned().collect()
+    };
+    let first_log = logs.first().map_or(&[][..], Vec::as_slice);
+    let fit = |ts: &[Transition]| LinearModel::fit(ts, &model.actions);
+    let linear = fit(&near(transitions))
+        .or_else(|_| fit(transitions))
+        .or_else(|_| fit(&near(first_log)))
+        .or_else(|e| fit(first_log).map_err(|_| e))?;
     // The logs' episode starts near the operating point (all of them if none is).
     let all_starts: Vec<&[f64]> = transitions
         .iter()
@@ -272,6 +311,23 @@ mod tests {
         }
         let few = LinearModel::fit(&log[..7], &plant.action_variables());
         assert!(few.unwrap_err().to_string().contains("too few"));
+        // A log whose action never changes, or follows a fixed linear law of the state (up to
+        // the code grid), cannot show what the action does.
+        let vars = plant.action_variables();
+        let mut same = log.clone();
+        same.iter_mut().for_each(|t| t.codes = vec![3]);
+        let e = LinearModel::fit(&same, &vars).unwrap_err().to_string();
+        assert!(e.contains("do not vary action 1 independently"), "{e}");
+        let mut law = log.clone();
+        for t in &mut law {
+            let u = (-0.5 * t.state[0] - 0.7 * t.state[1]).clamp(-1.0, 1.0);
+            t.codes = vec![vars[0].nearest_code(u).unwrap()];
+        }
+        let e = LinearModel::fit(&law, &vars).unwrap_err().to_string();
+        assert!(
+            e.contains("% of its variance is not a linear function"),
+            "{e}"
+        );
     }
 
     /// The loop's first round (10 random pendulum episodes, seed 2; it balances every test
@@ -293,15 +349,16 @@ mod tests {
             |_| {},
         )
         .unwrap();
-        let good = preflight(&model, &log, 1).unwrap();
+        let logs = [log];
+        let good = preflight(&model, &logs, 1).unwrap();
         assert!(good.passed(), "{good}");
         assert!(good.to_string().starts_with("pre-flight check"), "{good}");
         let mut wrong = model.clone();
         wrong.weights.iter_mut().for_each(|w| *w = -*w);
-        let bad = preflight(&wrong, &log, 1).unwrap();
+        let bad = preflight(&wrong, &logs, 1).unwrap();
         assert_eq!(bad.held, 0, "{bad}");
         assert!(bad.mean_steps < 20.0, "{bad}");
         assert!(bad.to_string().starts_with("warning: "), "{bad}");
-        assert_eq!(preflight(&model, &log, 1).unwrap(), good, "seeded");
+        assert_eq!(preflight(&model, &logs, 1).unwrap(), good, "seeded");
     }
 }

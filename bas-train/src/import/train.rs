@@ -38,7 +38,7 @@ pub fn train_from_files(
         logs.push(t);
         reports.push(report);
     }
-    let logged: Vec<Transition> = logs.iter().flatten().cloned().collect();
+    let logged = logs.clone();
     let model = train_spec(&plant, logs, data, spec, progress)?;
     let check = preflight(&model, &logged, 1);
     Ok((model, reports, check))
