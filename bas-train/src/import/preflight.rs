@@ -12,10 +12,12 @@
 //! fit and the starts are those within a standard deviation of the logged states' mean in
 //! every coordinate: the plant near its operating point, where it is near linear, and starts
 //! it can recover from (from a random start at a wall, as the double integrator's can be,
-//! every controller leaves). An
-//! episode *holds* if the state stays within the range of the logged states (where the plant
-//! was seen alive) for every step. It is a check, not a proof: a controller that holds here
-//! can still fail on the plant, and the model is only as good as its fit (R², printed).
+//! every controller leaves). The fit needs logs that vary the action independently of the
+//! state ([`MIN_INDEPENDENT`]); a fixed controller's log alone gets no check rather than a
+//! wrong one. An episode *holds* if the state stays within the range of the logged states
+//! (where the plant was seen alive) for every step. It is a check, not a proof: a controller
+//! that holds here can still fail on the plant, and the model is only as good as its fit
+//! (R², printed).
 use std::fmt;
 
 use anyhow::{bail, Result};
@@ -152,8 +154,8 @@ pub struct Preflight {
     pub episodes: usize,
     /// Episodes that stayed within the logged range for every step.
     pub held: usize,
-    /// Mean steps before an episode left the range (the full length if it held).
-    pub mean_steps: f64,
+    /// Mean steps of the episodes that left the range, before they left (0 if none did).
+    pub left_after: f64,
     /// Steps an episode runs.
     pub steps: usize,
 }
@@ -184,7 +186,7 @@ impl fmt::Display for Preflight {
                 "warning: pre-flight check {model}: the controller leaves the logged range in {} of {} episodes, after {:.0} steps on average; it may well fall on the plant: log more episodes (random ones, or exploring with a controller that held) and train again",
                 self.episodes - self.held,
                 self.episodes,
-                self.mean_steps
+                self.left_after
             )
         }
     }
@@ -210,9 +212,8 @@ pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<P
             *r = (r.0.min(*v), r.1.max(*v));
         }
     }
-    // The model of the plant near where it was started and held: the transitions within a
-    // standard deviation of the logged states' mean in every coordinate (all of them if
-    // those are too few).
+    // Near the operating point: within a standard deviation of the logged states' mean in
+    // every coordinate.
     let n = transitions.len() as f64;
     let mean: Vec<f64> = (0..d)
         .map(|j| transitions.iter().map(|t| t.state[j]).sum::<f64>() / n)
@@ -254,7 +255,7 @@ pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<P
     let controller = f64_controller(&policy, &model.actions);
     let inside = |s: &[f64]| s.iter().zip(&range).all(|(v, r)| *v >= r.0 && *v <= r.1);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut held, mut total) = (0, 0);
+    let (mut held, mut left_steps) = (0, 0);
     for _ in 0..PREFLIGHT_EPISODES {
         let mut s = starts[rng.gen_range(0..starts.len())].to_vec();
         let mut steps = 0;
@@ -265,14 +266,22 @@ pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<P
             }
             steps += 1;
         }
-        held += usize::from(steps == PREFLIGHT_STEPS);
-        total += steps;
+        if steps == PREFLIGHT_STEPS {
+            held += 1;
+        } else {
+            left_steps += steps;
+        }
     }
+    let left = PREFLIGHT_EPISODES - held;
     Ok(Preflight {
         r2: linear.r2,
         episodes: PREFLIGHT_EPISODES,
         held,
-        mean_steps: total as f64 / PREFLIGHT_EPISODES as f64,
+        left_after: if left > 0 {
+            left_steps as f64 / left as f64
+        } else {
+            0.0
+        },
         steps: PREFLIGHT_STEPS,
     })
 }
@@ -357,7 +366,7 @@ mod tests {
         wrong.weights.iter_mut().for_each(|w| *w = -*w);
         let bad = preflight(&wrong, &logs, 1).unwrap();
         assert_eq!(bad.held, 0, "{bad}");
-        assert!(bad.mean_steps < 20.0, "{bad}");
+        assert!(bad.left_after < 20.0, "{bad}");
         assert!(bad.to_string().starts_with("warning: "), "{bad}");
         assert_eq!(preflight(&model, &logs, 1).unwrap(), good, "seeded");
     }
