@@ -98,7 +98,9 @@ mod write;
 pub use check::{line_col, MAX_ACTIONS, MAX_STATES};
 pub use csv::read_transitions;
 pub use monomials::monomials;
-pub use preflight::{preflight, LinearModel, Preflight, PREFLIGHT_EPISODES, PREFLIGHT_STEPS};
+pub use preflight::{
+    preflight, LinearModel, Preflight, MIN_INDEPENDENT, PREFLIGHT_EPISODES, PREFLIGHT_STEPS,
+};
 pub use report::Report;
 pub use snap::{SnapReport, ON_GRID};
 pub use spec::{
