@@ -293,10 +293,6 @@ fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
     for (path, report) in data.iter().zip(&reports) {
         println!("{}: {report}", path.display());
     }
-    match check {
-        Ok(check) => println!("{check}"),
-        Err(e) => println!("no pre-flight check: {e:#}"),
-    }
     let p = &model.provenance;
     println!(
         "trained {} on {}: {} transitions, {} tree samples, {} iterations ({}), {} weights -> {}",
@@ -322,6 +318,11 @@ fn train_logged(data: &[PathBuf], spec: &Path, out: &Path) -> Result<()> {
         .collect();
     if !how.is_empty() {
         println!("  {}", how.join("; "));
+    }
+    // Last, where it is seen: whether the controller holds a model of the logs.
+    match check {
+        Ok(check) => println!("{check}"),
+        Err(e) => println!("no pre-flight check: {e:#}"),
     }
     Ok(())
 }

@@ -15,7 +15,8 @@ use crate::train;
 /// Read `spec` and the transitions in every file of `data` (logs of one plant: random ones,
 /// exploring ones, in any number; each file's episodes stay its own), and learn a model with
 /// [`train_spec`]. Returns each file's report, and the model's [`preflight`] check on the
-/// logs (an error if the logs are too few for its linear model).
+/// logs (an error where the logs are too few for its linear model, or do not show what the
+/// action does).
 ///
 /// Nothing is written: the caller saves the model (atomically) if it wants it.
 pub fn train_from_files(
