@@ -207,21 +207,19 @@ fn demo_runs_on_defaults() {
     let out = ok(bin().arg("demo").arg("--out").arg(&dir));
     assert!(out.contains("100 % of episodes balanced"), "{out}");
     assert!(out.contains("decision path NodeTables"), "{out}");
-    let reward: f64 = out
-        .split("mean total reward ")
-        .nth(1)
-        .and_then(|r| r.split_whitespace().next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no mean total reward in: {out}"));
+    // The number the output prints after `label`.
+    let number_after = |label: &str| -> f64 {
+        out.split(label)
+            .nth(1)
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|r| r.parse().ok())
+            .unwrap_or_else(|| panic!("no number after {label:?} in: {out}"))
+    };
+    let reward = number_after("mean total reward ");
     assert!(reward > 2_900.0, "{reward}: {out}");
     // No controller earns more than the bound in expectation; 20 episodes' mean spreads by
     // about 0.5, so a return 2 above it would mean a wrong reward or noise.
-    let most: f64 = out
-        .split("the most any controller can earn against this noise: ")
-        .nth(1)
-        .and_then(|r| r.split_whitespace().next())
-        .and_then(|r| r.parse().ok())
-        .unwrap_or_else(|| panic!("no bound in: {out}"));
+    let most = number_after("the most any controller can earn against this noise: ");
     assert!(
         reward <= most + 2.0 && most < 2_950.0,
         "{reward} vs {most}: {out}"

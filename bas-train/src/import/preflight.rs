@@ -58,7 +58,7 @@ fn regressors<'a>(state: &'a [f64], action: &'a [f64]) -> impl Iterator<Item = f
 
 impl LinearModel {
     /// Fit every transition (the last step before a fall too: it is the plant's dynamics).
-    pub fn fit(transitions: &[Transition], actions: &[ActionVariable]) -> Result<Self> {
+    pub fn fit(transitions: &[&Transition], actions: &[ActionVariable]) -> Result<Self> {
         let Some(first) = transitions.first() else {
             bail!("no transitions to fit a linear model to");
         };
@@ -86,9 +86,8 @@ impl LinearModel {
         // independently of the state: not in a log of a fixed controller alone, whose action
         // is (all but) a function of the state, so that any split of its effect between A
         // and B fits as well.
-        let states = x.columns(0, d).clone_owned();
-        let with_offset =
-            DMatrix::from_fn(n, d + 1, |i, j| if j < d { states[(i, j)] } else { 1.0 });
+        let state_and_offset: Vec<usize> = (0..d).chain(std::iter::once(p - 1)).collect();
+        let with_offset = x.select_columns(&state_and_offset);
         let svd = with_offset.clone().svd(true, true);
         for k in 0..m {
             let u = x.column(d + k).clone_owned();
@@ -199,8 +198,8 @@ impl fmt::Display for Preflight {
 /// the states ([`MIN_INDEPENDENT`]): the transitions near the operating point, every
 /// transition, the first log's near it, the first log's. (Where a log of a good controller's
 /// long runs outnumbers the random one, only the random one shows what the action does.)
-pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<Preflight> {
-    let transitions: Vec<Transition> = logs.iter().flatten().cloned().collect();
+pub fn preflight<'a>(model: &Model, logs: &'a [Vec<Transition>], seed: u64) -> Result<Preflight> {
+    let transitions: Vec<&'a Transition> = logs.iter().flatten().collect();
     let transitions = transitions.as_slice();
     let Some(first) = transitions.first() else {
         bail!("no transitions to check the controller on");
@@ -229,11 +228,12 @@ pub fn preflight(model: &Model, logs: &[Vec<Transition>], seed: u64) -> Result<P
         })
         .collect();
     let is_near = |s: &[f64]| (0..d).all(|j| (s[j] - mean[j]).abs() <= sd[j]);
-    let near = |ts: &[Transition]| -> Vec<Transition> {
-        ts.iter().filter(|t| is_near(&t.state)).cloned().collect()
+    let near = |ts: &[&'a Transition]| -> Vec<&'a Transition> {
+        ts.iter().copied().filter(|t| is_near(&t.state)).collect()
     };
-    let first_log = logs.first().map_or(&[][..], Vec::as_slice);
-    let fit = |ts: &[Transition]| LinearModel::fit(ts, &model.actions);
+    let first_log: Vec<&Transition> = logs.first().into_iter().flatten().collect();
+    let first_log = first_log.as_slice();
+    let fit = |ts: &[&Transition]| LinearModel::fit(ts, &model.actions);
     let linear = fit(&near(transitions))
         .or_else(|_| fit(transitions))
         .or_else(|_| fit(&near(first_log)))
@@ -296,13 +296,18 @@ mod tests {
     use crate::train::FeatureSet;
     use std::path::{Path, PathBuf};
 
+    /// A log as the fit takes it.
+    fn refs(log: &[Transition]) -> Vec<&Transition> {
+        log.iter().collect()
+    }
+
     /// The double integrator is linear and noise-free: the fit is its linearisation, with
     /// no offset and no residual.
     #[test]
     fn the_model_of_a_linear_plant_is_its_linearisation() {
         let plant = Domain::DoubleIntegrator.plant();
         let log = collect_random(plant.as_ref(), 20, 1);
-        let fit = LinearModel::fit(&log, &plant.action_variables()).unwrap();
+        let fit = LinearModel::fit(&refs(&log), &plant.action_variables()).unwrap();
         let (a, b) = linearise(plant.as_ref());
         for i in 0..2 {
             for j in 0..2 {
@@ -318,21 +323,25 @@ mod tests {
             assert!(fit.coefficients[(i, 3)].abs() < 1e-9, "{fit:?}");
             assert!(fit.r2[i] > 1.0 - 1e-12, "{fit:?}");
         }
-        let few = LinearModel::fit(&log[..7], &plant.action_variables());
+        let few = LinearModel::fit(&refs(&log[..7]), &plant.action_variables());
         assert!(few.unwrap_err().to_string().contains("too few"));
         // A log whose action never changes, or follows a fixed linear law of the state (up to
         // the code grid), cannot show what the action does.
         let vars = plant.action_variables();
         let mut same = log.clone();
         same.iter_mut().for_each(|t| t.codes = vec![3]);
-        let e = LinearModel::fit(&same, &vars).unwrap_err().to_string();
+        let e = LinearModel::fit(&refs(&same), &vars)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("do not vary action 1 independently"), "{e}");
         let mut law = log.clone();
         for t in &mut law {
             let u = (-0.5 * t.state[0] - 0.7 * t.state[1]).clamp(-1.0, 1.0);
             t.codes = vec![vars[0].nearest_code(u).unwrap()];
         }
-        let e = LinearModel::fit(&law, &vars).unwrap_err().to_string();
+        let e = LinearModel::fit(&refs(&law), &vars)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("% of its variance is not a linear function"),
             "{e}"
